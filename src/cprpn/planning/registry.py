@@ -1,0 +1,34 @@
+"""Planner names -> planner classes; the CLI, the bench and the Python API look planners up here.
+
+Imports are lazy so that asking for A* does not import torch or OMPL.
+"""
+from __future__ import annotations
+
+import importlib
+
+from cprpn.errors import ConfigError
+
+# name: (module, class, fixed keyword arguments)
+PLANNERS: dict[str, tuple[str, str, dict]] = {
+    "cprpn": ("cprpn.planning.learned", "LearnedPlanner", {}),
+    "region": ("cprpn.planning.region", "RegionPlanner", {}),
+    "astar": ("cprpn.planning.exact", "AStarPlanner", {}),
+    "anyangle": ("cprpn.planning.exact", "AnyAnglePlanner", {}),
+    "rrtstar": ("cprpn.planning.sampling", "OMPLPlanner", {"algorithm": "rrtstar", "masked": False}),
+    "informed-rrtstar": ("cprpn.planning.sampling", "OMPLPlanner", {"algorithm": "informed-rrtstar", "masked": False}),
+    "rrtstar-masked": ("cprpn.planning.sampling", "OMPLPlanner", {"algorithm": "rrtstar", "masked": True}),
+    "informed-rrtstar-masked": ("cprpn.planning.sampling", "OMPLPlanner", {"algorithm": "informed-rrtstar", "masked": True}),
+}
+
+
+def planner_names() -> list[str]:
+    return list(PLANNERS)
+
+
+def get_planner(name: str, **kwargs):
+    """Instantiate the planner registered as ``name``; extra kwargs go to its constructor."""
+    if name not in PLANNERS:
+        raise ConfigError(f"unknown planner {name!r}; choose one of: {', '.join(PLANNERS)}")
+    module, cls, fixed = PLANNERS[name]
+    klass = getattr(importlib.import_module(module), cls)
+    return klass(**{**fixed, **kwargs})
