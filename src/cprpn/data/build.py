@@ -1,0 +1,328 @@
+"""Ground-truth dataset build: forest maps, start/goal pairs, optimal paths, corridors.
+
+For each environment seed (see data.splits):
+1. map: ``random_forest(seed, density, size_px, 0.05 m/px)``, inflated by the robot radius
+   (0.1 m = 2 px); the inflated map is the planning map and the network's input.
+2. pairs: start and goal uniform over free pixels (pixel centres), accepted when the goal is
+   reachable from the start and at least ``min_dist_px`` away (default a quarter of the longer
+   map side, 120 px at 480: MPT has no minimum and its trivial near pairs teach nothing). Pairs
+   come from ``np.random.default_rng([env_seed, PAIR_SALT])``, so they are fixed by the seed.
+   Reachability is pre-filtered with 4-connected component labels, which is exact for the
+   8-connected no-corner-cutting rule (a diagonal step needs both orthogonal neighbours free, so
+   it can always be replaced by two orthogonal steps) and for supercover any-angle segments, and
+   then confirmed by both planners' ``found`` flags. After a bounded number of draws an
+   environment keeps fewer pairs rather than hang (recorded in the shard statistics).
+3. per pair: any-angle path by Theta* (``search.anyangle.theta_star``) and its length, the
+   8-connected optimal length by A* (``search.astar.astar``), and the corridor mask
+   (``encoding.corridor_mask``: free pixels within ``halfwidth_px`` of the any-angle path, the
+   part connected to the path).
+
+Shards of ``envs_per_shard`` consecutive environments are written as data.store describes; shard
+K holds environments ``[K * envs_per_shard, (K + 1) * envs_per_shard)`` of the build, so
+``shard=(i, n)`` builds the shards with ``K % n == i`` and n machines can share one build. A
+re-run resumes: complete shards (listed in the manifest, sha256 matching) are skipped; a folder
+built with other parameters is refused.
+"""
+from __future__ import annotations
+
+import math
+import os
+import time
+from dataclasses import dataclass
+from datetime import datetime, timezone
+from pathlib import Path
+
+import numpy as np
+
+from cprpn.data.encoding import corridor_mask
+from cprpn.data.splits import PAIR_SALT
+from cprpn.data.shards import (FORMAT_NAME, FORMAT_VERSION, EnvRecord, Sample, file_sha256,
+                              manifest_lock, read_manifest, shard_name, write_manifest, write_shard)
+from cprpn.errors import ConfigError, CprpnError, DatasetError
+from cprpn.maps.forest import RESOLUTION_M, ROBOT_RADIUS_M  # 0.05 m/px; 0.1 m = 2 px inflation
+from cprpn.search.astar import free_components  # 4-connected labels, exact for our moves
+
+MIN_DIST_FRACTION = 0.25  # default minimum start-goal distance, as a fraction of max(H, W)
+PAIR_DRAW_ROUNDS = 50    # candidate draws per pair requested before an env settles for fewer
+
+Pair = tuple[tuple[float, float], tuple[float, float]]
+
+
+def default_min_dist(shape: tuple[int, int]) -> float:
+    """Default minimum Euclidean start-goal distance in px: a quarter of the longer side."""
+    return MIN_DIST_FRACTION * max(shape)
+
+
+def sample_pairs(free: np.ndarray, rng: np.random.Generator, n: int,
+                 min_dist_px: float | None = None, labels: np.ndarray | None = None) -> list[Pair]:
+    """Up to ``n`` (start, goal) pairs of free pixel centres, connected, >= ``min_dist_px`` apart.
+
+    Draws candidates in vectorised batches from ``rng`` (deterministic for a given generator
+    state); gives up after ``PAIR_DRAW_ROUNDS * n`` candidates and returns what it has.
+    """
+    free = np.asarray(free, dtype=bool)
+    if n <= 0:
+        return []
+    if labels is None:
+        labels = free_components(free)[0]
+    if min_dist_px is None:
+        min_dist_px = default_min_dist(free.shape)
+    rows, cols = np.nonzero(free)
+    if len(rows) < 2:
+        return []
+    lab = labels[rows, cols]
+    out: list[Pair] = []
+    budget = PAIR_DRAW_ROUNDS * n
+    batch = max(4 * n, 64)
+    while len(out) < n and budget > 0:
+        m = min(batch, budget)
+        budget -= m
+        idx = rng.integers(len(rows), size=(m, 2))
+        a, b = idx[:, 0], idx[:, 1]
+        d2 = (rows[a] - rows[b]) ** 2 + (cols[a] - cols[b]) ** 2
+        ok = np.nonzero((lab[a] == lab[b]) & (d2 >= min_dist_px ** 2))[0]
+        for j in ok[: n - len(out)]:
+            out.append(((float(cols[a[j]]), float(rows[a[j]])), (float(cols[b[j]]), float(rows[b[j]]))))
+    return out
+
+
+def make_env(env_seed: int, density: str = "dense", pairs: int = 25, halfwidth_px: float = 10.0,
+             size_px: int = 480, min_dist_px: float | None = None) -> tuple[EnvRecord, dict]:
+    """Generate environment ``env_seed`` and its samples; also return per-env statistics."""
+    from cprpn.maps.forest import random_forest
+    from cprpn.search.anyangle import theta_star
+    from cprpn.search.astar import astar
+    from cprpn.search.geometry import path_collision_free, polyline_length
+
+    grid = random_forest(int(env_seed), density=density, size_px=size_px, resolution=RESOLUTION_M)
+    occupied = grid.occupied
+    free = grid.inflate(ROBOT_RADIUS_M).free
+    labels = free_components(free)[0]
+    rng = np.random.default_rng([int(env_seed), PAIR_SALT])
+    stats = {"planner_failures": 0, "anyangle_longer_than_8conn": 0, "pairs_short": 0}
+    samples: list[Sample] = []
+    for _ in range(3):  # top up when a planner rejects a pair (should not happen)
+        need = pairs - len(samples)
+        if need <= 0:
+            break
+        for start, goal in sample_pairs(free, rng, need, min_dist_px, labels=labels):
+            aa = theta_star(free, start, goal)
+            g8 = astar(free, start, goal)
+            if not (aa.found and g8.found):
+                stats["planner_failures"] += 1
+                continue
+            path = np.asarray(aa.path, dtype=np.float64).reshape(-1, 2)
+            if not path_collision_free(free, path):
+                raise CprpnError(f"env {env_seed}: any-angle ground-truth path {start}->{goal} "
+                                 "collides with the map (planner bug)")
+            length_aa = float(polyline_length(path))
+            length_8 = float(g8.length)
+            if length_aa > length_8 + 1e-6:
+                stats["anyangle_longer_than_8conn"] += 1
+            samples.append(Sample(
+                free=free, start=np.array(start), goal=np.array(goal), path=path,
+                mask=corridor_mask(free, path, halfwidth_px), length_anyangle=length_aa,
+                length_8conn=length_8, env_seed=int(env_seed)))
+    stats["pairs_short"] = pairs - len(samples)
+    return EnvRecord(int(env_seed), occupied, free, samples), stats
+
+
+def make_env_samples(env_seed: int, density: str = "dense", pairs: int = 25,
+                     halfwidth: float = 10.0, size_px: int = 480,
+                     min_dist_px: float | None = None) -> list[Sample]:
+    """Ground-truth samples of environment ``env_seed`` (see module docstring)."""
+    return make_env(env_seed, density, pairs, halfwidth, size_px, min_dist_px)[0].samples
+
+
+# ---------------------------------------------------------------------------------- the build
+
+@dataclass
+class BuildReport:
+    """Outcome of :func:`build_dataset`; rates count only shards built by this call."""
+
+    out_dir: str
+    n_envs: int
+    n_shards: int          # shards this call was responsible for (``shard`` selection)
+    shards_built: int
+    shards_skipped: int    # already complete (resume)
+    samples: int           # samples in shards built now
+    seconds: float
+    samples_per_s: float
+
+
+def _generator_versions() -> dict:
+    import cprpn
+    from cprpn.maps import forest
+    versions = {"cprpn": cprpn.__version__, "numpy": np.__version__}
+    versions["forest"] = int(getattr(forest, "FOREST_VERSION", 0))
+    return versions
+
+
+def _build_params(n_envs: int, pairs_per_env: int, density: str, seed_offset: int,
+                  envs_per_shard: int, halfwidth_px: float, size_px: int,
+                  min_dist_px: float | None) -> dict:
+    return {
+        "n_envs": int(n_envs), "pairs_per_env": int(pairs_per_env), "density": str(density),
+        "seed_offset": int(seed_offset), "envs_per_shard": int(envs_per_shard),
+        "halfwidth_px": float(halfwidth_px), "size_px": int(size_px),
+        "resolution_m": RESOLUTION_M, "robot_radius_m": ROBOT_RADIUS_M,
+        "min_dist_px": float(default_min_dist((size_px, size_px)) if min_dist_px is None else min_dist_px),
+        "corridor": "anyangle-supercover-euclidean-connected",
+        "pair_salt": PAIR_SALT,
+    }
+
+
+def _build_shard(out_dir: str, index: int, params: dict, versions: dict) -> dict:
+    """Build and write shard ``index``; return its manifest entry (runs in a pool worker)."""
+    t0 = time.perf_counter()
+    first = index * params["envs_per_shard"]
+    last = min(first + params["envs_per_shard"], params["n_envs"])
+    seeds = [params["seed_offset"] + k for k in range(first, last)]
+    envs, totals = [], {}
+    for seed in seeds:
+        env, st = make_env(seed, params["density"], params["pairs_per_env"], params["halfwidth_px"],
+                           params["size_px"], params["min_dist_px"])
+        envs.append(env)
+        for k, v in st.items():
+            totals[k] = totals.get(k, 0) + v
+    n = sum(len(e.samples) for e in envs)
+    totals["seconds"] = round(time.perf_counter() - t0, 3)
+    meta = {
+        "format": FORMAT_NAME, "format_version": FORMAT_VERSION, "versions": versions,
+        "params": params, "shard_index": index, "env_range": [first, last], "env_seeds": seeds,
+        "shape": [params["size_px"], params["size_px"]], "samples": n, "stats": totals,
+        "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+    }
+    path = Path(out_dir) / shard_name(index)
+    sha = write_shard(path, envs, meta)
+    return {"index": index, "name": path.name, "sha256": sha, "samples": n,
+            "env_range": [first, last], "seconds": totals["seconds"]}
+
+
+def _worker_init() -> None:
+    import cv2
+    cv2.setNumThreads(1)
+
+
+def _run_shard(task: tuple) -> dict:
+    return _build_shard(*task)
+
+
+def _parse_shard(shard) -> tuple[int, int]:
+    try:
+        i, n = (int(v) for v in shard)
+    except (TypeError, ValueError):
+        raise ConfigError(f"shard must be (i, n) integers, got {shard!r}") from None
+    if n < 1 or not 0 <= i < n:
+        raise ConfigError(f"shard i/n needs 0 <= i < n, got {i}/{n}")
+    return i, n
+
+
+def _open_manifest(out: Path, params: dict, versions: dict) -> dict:
+    with manifest_lock(out):
+        man = read_manifest(out)
+        if man is None:
+            if any(out.glob("shard-*.npz")):
+                raise DatasetError(f"{out}: holds shard files but no manifest; use an empty folder")
+            man = {"format": FORMAT_NAME, "format_version": FORMAT_VERSION, "params": params,
+                   "versions": versions, "shards": {},
+                   "created": datetime.now(timezone.utc).isoformat(timespec="seconds")}
+            write_manifest(out, man)
+        elif man["params"] != params:
+            diff = sorted(k for k in set(params) | set(man["params"])
+                          if params.get(k) != man["params"].get(k))
+            detail = ", ".join(f"{k}: folder {man['params'].get(k)!r} vs requested {params.get(k)!r}"
+                               for k in diff)
+            raise DatasetError(f"{out}: was built with different parameters ({detail}); "
+                               "use another folder or the same parameters")
+    return man
+
+
+def _record_shard(out: Path, entry: dict) -> None:
+    with manifest_lock(out):
+        man = read_manifest(out)
+        man["shards"][entry["name"]] = {k: entry[k] for k in ("sha256", "samples", "env_range")}
+        write_manifest(out, man)
+
+
+def _is_complete(out: Path, man: dict, index: int) -> bool:
+    entry = man["shards"].get(shard_name(index))
+    p = out / shard_name(index)
+    return entry is not None and p.is_file() and file_sha256(p) == entry["sha256"]
+
+
+def build_dataset(out_dir: str | os.PathLike, n_envs: int, pairs_per_env: int = 25,
+                  density: str = "dense", seed_offset: int = 0, workers: int = 1,
+                  shard: tuple[int, int] = (0, 1), envs_per_shard: int = 20,
+                  halfwidth_px: float = 10.0, size_px: int = 480, progress: bool = True,
+                  min_dist_px: float | None = None) -> BuildReport:
+    """Build (or resume) the dataset in ``out_dir``; see the module docstring."""
+    for name, v, lo in (("n_envs", n_envs, 1), ("pairs_per_env", pairs_per_env, 1),
+                        ("envs_per_shard", envs_per_shard, 1), ("workers", workers, 1),
+                        ("size_px", size_px, 8), ("seed_offset", seed_offset, 0)):
+        if int(v) != v or v < lo:
+            raise ConfigError(f"{name} must be an integer >= {lo}, got {v!r}")
+    if not (math.isfinite(halfwidth_px) and halfwidth_px >= 0):
+        raise ConfigError(f"halfwidth must be >= 0 px, got {halfwidth_px!r}")
+    i, n = _parse_shard(shard)
+    params = _build_params(n_envs, pairs_per_env, density, seed_offset, envs_per_shard,
+                           halfwidth_px, size_px, min_dist_px)
+    versions = _generator_versions()
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    man = _open_manifest(out, params, versions)
+
+    n_shards = math.ceil(n_envs / envs_per_shard)
+    mine = [k for k in range(n_shards) if k % n == i]
+    todo = [k for k in mine if not _is_complete(out, man, k)]
+    for k in todo:  # left by an interrupted run
+        (out / (shard_name(k) + ".tmp")).unlink(missing_ok=True)
+    env_count = {k: min((k + 1) * envs_per_shard, n_envs) - k * envs_per_shard for k in todo}
+
+    bar = None
+    if progress:
+        from tqdm import tqdm
+        bar = tqdm(total=sum(env_count.values()), unit="env", desc=f"build {out.name}",
+                   dynamic_ncols=True)
+    t0 = time.perf_counter()
+    samples = 0
+    tasks = [(str(out), k, params, versions) for k in todo]
+    try:
+        if workers == 1 or len(tasks) <= 1:
+            results = map(_run_shard, tasks)
+            pool = None
+        else:
+            import multiprocessing as mp
+            pool = mp.get_context("spawn").Pool(min(workers, len(tasks)), initializer=_worker_init)
+            results = pool.imap_unordered(_run_shard, tasks)
+        try:
+            for entry in results:
+                _record_shard(out, entry)
+                samples += entry["samples"]
+                if bar is not None:
+                    bar.update(env_count[entry["index"]])
+                    bar.set_postfix(samples=samples)
+        finally:
+            if pool is not None:
+                pool.terminate()
+                pool.join()
+    finally:
+        if bar is not None:
+            bar.close()
+    seconds = time.perf_counter() - t0
+    return BuildReport(str(out), int(n_envs), len(mine), len(todo), len(mine) - len(todo), samples,
+                       seconds, samples / seconds if seconds > 0 else 0.0)
+
+
+def dataset_summary(root: str | os.PathLike) -> dict:
+    """Parameters, shard count and sample count of a dataset folder (from its manifest)."""
+    man = read_manifest(root)
+    if man is None:
+        raise DatasetError(f"{root}: no manifest")
+    return {"params": man["params"], "shards": len(man["shards"]),
+            "samples": sum(int(e["samples"]) for e in man["shards"].values()),
+            "expected_shards": math.ceil(man["params"]["n_envs"] / man["params"]["envs_per_shard"])}
+
+
+__all__ = ["BuildReport", "build_dataset", "make_env", "make_env_samples", "sample_pairs",
+           "default_min_dist", "dataset_summary"]

@@ -1,0 +1,137 @@
+"""Random forest maps: the dataset the paper and its MPT baseline use (DESIGN §3).
+
+A 24 m square at 0.05 m/px (480 x 480 px) scattered with circles of radius 0.75 m and squares of
+side 1.5 m, each square turned by a uniform random angle; centres are uniform in [0.5, 23.5] m
+along both axes and obstacles may overlap. "dense" is MPT's training density (70 circles and 30
+squares, about 28 % blocked). "sparse" (25 + 10) keeps the same 7 : 3 mix at about a third of the
+obstacles, so it tests generalisation to open maps while still having obstacles to plan around.
+
+The map is the same on every machine for a given (seed, density, size): the random numbers are
+PCG64 raw 64-bit outputs turned into doubles by hand (``(x >> 11) * 2**-53``, what
+``Generator.random`` does, so no NumPy version change to ``Generator`` methods can alter them), in
+a fixed order: circle centres (x, y) per circle, then (x, y, angle) per square. A pixel is
+blocked when its centre lies inside or on an obstacle, decided by plain IEEE arithmetic on the
+pixel-centre coordinates (no antialiasing, no library drawing). Only the two ``cos``/``sin`` values
+per square come from libm; a last-bit difference there could flip a pixel only if its centre lay
+within about 1e-14 px of a square's edge.
+
+The density is mixed into the random stream (``SeedSequence(seed, spawn_key=(k,))``), so a sparse
+map never repeats the first obstacles of the dense map with the same seed: the disjoint seed
+ranges of the splits stay disjoint across densities.
+
+Maps come out NOT inflated; the robot radius (0.1 m) is a separate ``grid.inflate(0.1)`` step.
+"""
+from __future__ import annotations
+
+import math
+import numbers
+
+import numpy as np
+
+from cprpn.errors import ConfigError
+from cprpn.maps.grid import OccupancyGrid
+
+FOREST_VERSION = 1             # bump when any change alters the maps a seed produces
+
+MAP_SIZE_PX = 480              # reference map: 480 x 480 px ...
+RESOLUTION_M = 0.05            # ... at 0.05 m/px = 24 m square
+CIRCLE_RADIUS_M = 0.75         # 15 px
+SQUARE_SIDE_M = 1.5            # 30 px
+CENTRE_RANGE_M = (0.5, 23.5)   # obstacle centres, uniform along x and y: [10, 470] px
+ROBOT_RADIUS_M = 0.1           # the inflation the paper's point robot gets (2 px)
+
+# density name -> (circles, squares); the index in this order keys the random stream.
+DENSITIES: dict[str, tuple[int, int]] = {"dense": (70, 30), "sparse": (25, 10)}
+
+
+def _uniforms(seed: int, density_key: int, n: int) -> np.ndarray:
+    """``n`` doubles in [0, 1) from PCG64, independent of NumPy's Generator method code."""
+    seq = np.random.SeedSequence(seed, spawn_key=(density_key,))
+    raw = np.random.PCG64(seq).random_raw(n)
+    return (raw >> np.uint64(11)).astype(np.float64) * (1.0 / 9007199254740992.0)
+
+
+def random_forest(seed: int, density: str = "dense", size_px: int = MAP_SIZE_PX,
+                  resolution: float = RESOLUTION_M) -> OccupancyGrid:
+    """A random forest map, identical on every machine for the same arguments.
+
+    ``size_px`` other than 480 shrinks (or grows) obstacle sizes and the centre range in
+    proportion, so a 96 px map is a 480 px forest scaled by 1/5 with the same obstacle counts.
+    ``resolution`` only labels the metres of the result; the pixel geometry depends on
+    ``size_px`` alone. Obstacle geometry (pixel units, centres at integer coordinates) is kept in
+    ``meta["circles_px"]`` (x, y, radius) and ``meta["squares_px"]`` (x, y, side, angle).
+    """
+    if isinstance(seed, bool) or not isinstance(seed, numbers.Integral) or seed < 0:
+        raise ConfigError(f"forest seed must be a non-negative integer, got {seed!r}")
+    if density not in DENSITIES:
+        raise ConfigError(f"unknown forest density {density!r}; choose from "
+                          f"{', '.join(DENSITIES)}")
+    if isinstance(size_px, bool) or not isinstance(size_px, numbers.Integral) or size_px < 8:
+        raise ConfigError(f"forest size must be an integer of at least 8 px, got {size_px!r}")
+    if isinstance(resolution, bool) or not isinstance(resolution, numbers.Real) \
+            or not math.isfinite(resolution) or resolution <= 0:
+        raise ConfigError(f"forest resolution must be a positive number, got {resolution!r}")
+    size = int(size_px)
+    n_circles, n_squares = DENSITIES[density]
+    scale = size / MAP_SIZE_PX
+    radius = CIRCLE_RADIUS_M / RESOLUTION_M * scale
+    half_side = SQUARE_SIDE_M / RESOLUTION_M * scale / 2
+    lo, hi = (c / RESOLUTION_M * scale for c in CENTRE_RANGE_M)
+
+    u = _uniforms(int(seed), list(DENSITIES).index(density), 2 * n_circles + 3 * n_squares)
+    # Coordinates below are in the corner frame: the map spans [0, size], pixel (r, c) has its
+    # centre at (c + 0.5, r + 0.5).
+    circles = lo + (hi - lo) * u[:2 * n_circles].reshape(n_circles, 2)      # (n, [x, y])
+    sq = u[2 * n_circles:].reshape(n_squares, 3)
+    sq_centres = lo + (hi - lo) * sq[:, :2]                                  # (m, [x, y])
+    angles = sq[:, 2] * (math.pi / 2)  # a square repeats every quarter turn
+
+    occupied = np.zeros((size, size), dtype=bool)
+
+    def circle_test(dx: np.ndarray, dy: np.ndarray) -> np.ndarray:
+        return dx * dx + dy * dy <= radius * radius
+
+    cos, sin = np.cos(angles)[:, None, None], np.sin(angles)[:, None, None]
+
+    def square_test(dx: np.ndarray, dy: np.ndarray) -> np.ndarray:
+        a = cos * dx + sin * dy
+        b = cos * dy - sin * dx
+        return (np.abs(a) <= half_side) & (np.abs(b) <= half_side)
+
+    _stamp(occupied, circles, radius, circle_test)
+    _stamp(occupied, sq_centres, half_side * math.sqrt(2), square_test)
+
+    meta = {
+        "source": f"random_forest(seed={int(seed)}, density={density!r}, size_px={size})",
+        "format": "forest", "seed": int(seed), "density": density,
+        "forest_version": FOREST_VERSION, "size_px": size,
+        "n_circles": n_circles, "n_squares": n_squares,
+        "unknown": np.zeros((size, size), dtype=bool), "yaw": 0.0,
+        "circles_px": np.column_stack([circles - 0.5, np.full(n_circles, radius)]),
+        "squares_px": np.column_stack([sq_centres - 0.5, np.full(n_squares, 2 * half_side),
+                                       angles]),
+    }
+    return OccupancyGrid(occupied, float(resolution), (0.0, 0.0), meta)
+
+
+def _stamp(occupied: np.ndarray, centres: np.ndarray, reach: float, inside) -> None:
+    """Mark every pixel whose centre passes ``inside(dx, dy)`` for each obstacle, all at once.
+
+    ``reach`` bounds the obstacle's extent from its centre; each obstacle is tested on the same
+    K x K window of pixels around it (shape (n, K, K)), clipped to the map.
+    """
+    if len(centres) == 0:
+        return
+    h, w = occupied.shape
+    k = int(math.ceil(2 * reach)) + 2
+    offs = np.arange(k)
+    c0 = np.floor(centres[:, 0] - reach - 0.5).astype(np.int64)
+    r0 = np.floor(centres[:, 1] - reach - 0.5).astype(np.int64)
+    cols = c0[:, None] + offs                                   # (n, K)
+    rows = r0[:, None] + offs                                   # (n, K)
+    dx = (cols + 0.5 - centres[:, :1])[:, None, :]             # (n, 1, K)
+    dy = (rows + 0.5 - centres[:, 1:])[:, :, None]             # (n, K, 1)
+    hit = inside(dx, dy)                                        # (n, K, K)
+    hit &= ((rows >= 0) & (rows < h))[:, :, None] & ((cols >= 0) & (cols < w))[:, None, :]
+    n_idx, i, j = np.nonzero(hit)
+    occupied[rows[n_idx, i], cols[n_idx, j]] = True

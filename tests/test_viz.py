@@ -1,0 +1,70 @@
+"""Pictures: render writes a real PNG with the overlays where they belong."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from cprpn.errors import CprpnError
+from cprpn.viz import GOAL_RGB, START_RGB, compose_rgb, render
+
+
+def _hex(c: str) -> np.ndarray:
+    return np.array([int(c[i:i + 2], 16) for i in (1, 3, 5)])
+
+
+def _near(img: np.ndarray, rgb: np.ndarray, tol: int = 30) -> np.ndarray:
+    return (np.abs(img[..., :3].astype(int) - rgb).max(axis=-1) <= tol)
+
+
+def test_compose_colours():
+    free = np.ones((10, 12), dtype=bool)
+    free[2:4, 2:4] = False
+    region = np.zeros_like(free)
+    region[6:8, 6:10] = True
+    img = compose_rgb(free, region=region)
+    assert img.shape == (10, 12, 3)
+    assert img[2, 2].sum() < 1.0 and img[0, 0].sum() > 2.5          # obstacles dark, free light
+    assert img[6, 6, 2] > img[6, 6, 0] and not np.allclose(img[6, 6], img[0, 0])  # region tinted
+    prob = np.zeros(free.shape)
+    prob[:, 6:] = 1.0
+    shaded = compose_rgb(free, prob=prob)
+    assert not np.allclose(shaded[0, 0], shaded[0, 11]) and np.allclose(shaded[2, 2], img[2, 2])
+
+
+@pytest.mark.parametrize("shape", [(480, 480), (40, 90)])
+def test_render_png(tmp_path, shape):
+    h, w = shape
+    free = np.ones(shape, dtype=bool)
+    free[h // 4: h // 2, w // 3: w // 2] = False
+    start, goal = (w * 0.1, h * 0.8), (w * 0.9, h * 0.2)
+    path = np.array([start, (w * 0.5, h * 0.9), goal])
+    out = render(tmp_path / "a.png", free, path=path, start=start, goal=goal, title="test",
+                 region=np.roll(free, 3, axis=0) & free)
+    img = np.asarray(Image.open(out).convert("RGB"))
+    assert out.exists() and not list(tmp_path.glob("*.tmp*"))
+    assert max(img.shape[:2]) >= 600  # small maps are enlarged
+    # the start marker is green, the goal marker red, each on its side of the picture
+    g = np.argwhere(_near(img, _hex(START_RGB)))
+    r = np.argwhere(_near(img, _hex(GOAL_RGB)))
+    assert len(g) > 20 and len(r) > 20
+    assert g[:, 1].mean() < img.shape[1] * 0.3 < img.shape[1] * 0.7 < r[:, 1].mean()
+    assert g[:, 0].mean() > r[:, 0].mean()
+    assert len(np.unique(img.reshape(-1, 3), axis=0)) > 20
+
+
+def test_render_prob_and_several_paths(tmp_path):
+    free = np.ones((64, 64), dtype=bool)
+    prob = np.linspace(0, 1, 64)[None, :].repeat(64, axis=0)
+    out = render(tmp_path / "b.png", free, prob=prob, start=(5, 5), goal=(60, 60),
+                 paths={"a": np.array([[5, 5], [60, 60]]), "b": np.array([[5, 5], [5, 60], [60, 60]])})
+    with Image.open(out) as im:
+        w, h = im.size
+    assert w > h  # the colour bar widens the picture
+    with pytest.raises(CprpnError, match="shape"):
+        render(tmp_path / "c.png", free, region=np.ones((3, 3), bool))
+    with pytest.raises(CprpnError):
+        render(tmp_path / "c.png", free, path=np.zeros((3, 3)))
+    with pytest.raises(CprpnError):
+        render(tmp_path / "c.xyz", free)
+    assert not (tmp_path / "c.png").exists()
