@@ -128,13 +128,15 @@ def test_check_point():
     free[1, 2] = False
     assert check_point(free, (0, 0)) == (0.0, 0.0)
     assert check_point(free, np.array([5.4, 3.4]), "goal") == (5.4, 3.4)
-    assert check_point(free, (-0.5, -0.5)) == (-0.5, -0.5)  # corner of pixel (0, 0)
-    for p in [(-0.51, 0), (0, -0.6), (5.5, 0), (0, 3.5), (100, 100)]:
+    assert check_point(free, (-0.49, -0.49)) == (-0.49, -0.49)  # just inside pixel (0, 0)
+    # a point on the map edge touches the off-map pixel beside it (DESIGN §2 closed squares)
+    for p in [(-0.5, -0.5), (-0.51, 0), (0, -0.6), (5.5, 0), (0, 3.5), (100, 100)]:
         with pytest.raises(InvalidPointError, match="outside the 6x4 map") as e:
             check_point(free, p, "start")
         assert e.value.name == "start" and e.value.point == (float(p[0]), float(p[1]))
-    for p in [(2, 1), (2.4, 0.6), (1.6, 1.4)]:
-        with pytest.raises(InvalidPointError, match="inside an obstacle") as e:
+    # inside the blocked pixel (2, 1), or on its border (touching it)
+    for p in [(2, 1), (2.4, 0.6), (1.6, 1.4), (1.5, 1.0), (2.0, 0.5), (2.5, 1.5)]:
+        with pytest.raises(InvalidPointError, match="inside or touching an obstacle") as e:
             check_point(free, p, "goal")
         assert e.value.name == "goal" and "goal" in str(e.value)
     with pytest.raises(InvalidPointError, match="not finite"):

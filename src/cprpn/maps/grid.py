@@ -105,9 +105,12 @@ def check_point(free: np.ndarray, p, name: str = "point") -> Point:
     if not (np.isfinite(x) and np.isfinite(y)):
         raise InvalidPointError(name, (x, y), "not finite")
     h, w = free.shape
-    r, c = point_cell((x, y))
-    if not (0 <= r < h and 0 <= c < w):
+    # A point touches every pixel whose closed square contains it (DESIGN §2): one pixel, or two or
+    # four when it lies exactly on a pixel border (e.g. round metre values on a 0.05 m grid).
+    rows = {int(np.floor(y + 0.5)), int(np.ceil(y - 0.5))}
+    cols = {int(np.floor(x + 0.5)), int(np.ceil(x - 0.5))}
+    if not all(0 <= r < h for r in rows) or not all(0 <= c < w for c in cols):
         raise InvalidPointError(name, (x, y), f"outside the {w}x{h} map")
-    if not free[r, c]:
-        raise InvalidPointError(name, (x, y), "inside an obstacle (after inflation)")
+    if not all(free[r, c] for r in rows for c in cols):
+        raise InvalidPointError(name, (x, y), "inside or touching an obstacle (after inflation)")
     return x, y

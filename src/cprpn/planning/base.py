@@ -58,14 +58,14 @@ class PlanResult:
             "length_px": self.length_px if self.success else None,
             "rung": self.rung, "region_px": self.region_px,
             "timings_s": {k: float(v) for k, v in self.timings.items()},
-            "path_px": np.asarray(self.path, dtype=float).round(4).tolist(),
+            "path_px": np.asarray(self.path, dtype=float).tolist(),
             "info": _jsonable(self.info),
         }
         if grid is not None:
             d["resolution_m"] = grid.resolution
             d["origin_m"] = list(grid.origin)
             d["length_m"] = self.length_px * grid.resolution if self.success else None
-            d["path_m"] = grid.pixel_to_world(self.path).round(6).tolist() if self.success else []
+            d["path_m"] = grid.pixel_to_world(self.path).tolist() if self.success else []
         return d
 
 

@@ -1,0 +1,319 @@
+"""Benchmark problems: which maps, which start/goal pairs, and their exact reference lengths.
+
+A :class:`Problem` is everything a planner needs to be judged on one query, in plain JSON: where
+the map comes from (a forest seed or a file), how much it is inflated, start, goal, and the exact
+references (any-angle optimum = the length ratio's denominator; 8-connected optimum). Problems are
+generated once, deterministically, and cached as ``problems.jsonl`` so that every worker, shard and
+method sees exactly the same list.
+
+Suites and their documented rules:
+
+- ``dense`` / ``sparse``: held-out forest maps, environment seeds ``test-dense`` [200_000, ...)
+  and ``test-sparse`` [300_000, ...) of :mod:`cprpn.data.splits` (disjoint from the training
+  range [0, 100_000)). Environment ``k`` has seed ``split.start + k``; its pairs are the first
+  ``pairs_per_map`` of the 25 pairs the dataset builder draws for that seed
+  (:func:`cprpn.data.build.sample_pairs` with ``default_rng([seed, PAIR_SALT])``: free pixel
+  centres, same component, at least a quarter of the longer map side apart), so the bench
+  poses exactly the queries of a test set built with 25 pairs per environment. Robot radius
+  0.1 m (2 px at 0.05 m).
+- ``real`` (every map under the shared maps folder) and any ``--suite-dir`` folder: each ROS
+  ``.yaml`` and Moving AI ``.map`` file, sorted by path. Per map, ``ceil(n / maps)`` seeded pairs
+  (the same sampling rule, generator seeded by ``(bench seed, crc32 of the map's relative
+  path)``: free pixel centres in one connected component, at least a quarter of the longer side
+  of the free cells' bounding box apart; a map with too little room keeps fewer); where a ``.scen``
+  file sits beside the map, also as many of its reachable rows, the centres of equal slices of its rows
+  in file (bucket) order, and every unreachable row as a "no path expected" problem. ROS maps are
+  inflated by 0.1 m (``0.1 / resolution`` px); Moving AI maps are not inflated (their own
+  convention, which reproduces the ``.scen`` optimal lengths).
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import zlib
+from dataclasses import asdict, dataclass, field
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+
+from cprpn.errors import ConfigError
+
+ROBOT_RADIUS_M = 0.1
+DATASET_PAIRS_PER_ENV = 25  # the dataset builder draws this many pairs per environment
+FOREST_SUITES = {"dense": "test-dense", "sparse": "test-sparse"}
+SUITE_NAMES = ("dense", "sparse", "real")
+MAP_SUFFIXES = (".yaml", ".yml", ".map")
+NO_PATH_EXPECTED = "no_path"
+PATH_EXPECTED = "path"
+
+
+@dataclass
+class Problem:
+    """One benchmark query. Points are (x, y) pixels; lengths in pixels (None when unreachable)."""
+
+    suite: str
+    id: str
+    source: dict                  # {"kind": "forest", "seed", "density", "size_px"} or {"kind": "file", "path"}
+    inflation_px: float
+    start: tuple[float, float]
+    goal: tuple[float, float]
+    expected: str = PATH_EXPECTED  # "path" or "no_path"
+    ref_length: float | None = None   # any-angle (Theta*) optimum
+    grid_length: float | None = None  # 8-connected optimum, no corner cutting
+    ref_path: list | None = None      # the any-angle path (for the ground-truth corridor)
+    meta: dict = field(default_factory=dict)
+
+    @property
+    def reachable(self) -> bool:
+        return self.expected == PATH_EXPECTED
+
+    def to_json(self) -> str:
+        d = asdict(self)
+        d["start"], d["goal"] = list(self.start), list(self.goal)
+        return json.dumps(d, sort_keys=True)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "Problem":
+        d = dict(d)
+        d["start"], d["goal"] = tuple(map(float, d["start"])), tuple(map(float, d["goal"]))
+        return cls(**d)
+
+
+@dataclass(frozen=True)
+class SuiteSpec:
+    """How to build one suite; the whole spec is stored in bench.json so a resume can check it."""
+
+    name: str
+    kind: str                  # "forest" or "dir"
+    n: int
+    seed: int = 0
+    density: str | None = None  # forest only
+    size_px: int = 480          # forest only
+    pairs_per_map: int = 1      # forest only
+    directory: str | None = None  # dir only
+    max_side_px: int | None = None  # dir only: skip maps larger than this (quick mode)
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def default_maps_dir() -> Path | None:
+    """The shared real maps: $CPRPN_MAPS_DIR, else ``../shared/maps`` beside the repository."""
+    env = os.environ.get("CPRPN_MAPS_DIR")
+    if env:
+        return Path(env)
+    repo = Path(__file__).resolve().parents[3]
+    for cand in (repo.parent / "shared" / "maps", repo / "maps"):
+        if cand.is_dir():
+            return cand
+    return None
+
+
+def suite_specs(names: list[str], n: int, *, quick: bool = False, seed: int = 0,
+                size_px: int | None = None, pairs_per_map: int = 1,
+                maps_dir: str | Path | None = None,
+                suite_dirs: list[str | Path] = ()) -> list[SuiteSpec]:
+    """Turn suite names (+ user folders) into specs; quick mode uses small forests and small maps."""
+    if n < 1:
+        raise ConfigError(f"--n must be at least 1, got {n}")
+    size = int(size_px) if size_px else (128 if quick else 480)
+    max_side = 200 if quick else None
+    specs: list[SuiteSpec] = []
+    for name in names:
+        if name in FOREST_SUITES:
+            specs.append(SuiteSpec(name, "forest", n, seed, density=name, size_px=size,
+                                   pairs_per_map=max(1, int(pairs_per_map))))
+        elif name == "real":
+            d = Path(maps_dir) if maps_dir else default_maps_dir()
+            if d is None or not d.is_dir():
+                raise ConfigError("the 'real' suite needs the real maps folder: pass --maps-dir DIR "
+                                  "or set CPRPN_MAPS_DIR")
+            specs.append(SuiteSpec("real", "dir", n, seed, directory=str(d.resolve()), max_side_px=max_side))
+        else:
+            raise ConfigError(f"unknown suite {name!r}; choose from {', '.join(SUITE_NAMES)} "
+                              "or add a folder with --suite-dir")
+    for d in suite_dirs:
+        p = Path(d)
+        if not p.is_dir():
+            raise ConfigError(f"--suite-dir {d}: not a folder")
+        name = p.resolve().name or "maps"
+        if any(s.name == name for s in specs):
+            name = f"{name}-{len(specs)}"
+        specs.append(SuiteSpec(name, "dir", n, seed, directory=str(p.resolve()), max_side_px=max_side))
+    return specs
+
+
+# --------------------------------------------------------------------------------------------
+# maps
+
+
+def _forest_grid(seed: int, density: str, size_px: int):
+    from cprpn.maps.forest import random_forest
+
+    return random_forest(int(seed), density, size_px=int(size_px))
+
+
+@lru_cache(maxsize=8)
+def _free_cached(source_json: str, inflation_px: float) -> np.ndarray:
+    from cprpn.maps.grid import inflate_mask
+    from cprpn.maps.io import load_map
+
+    src = json.loads(source_json)
+    if src["kind"] == "forest":
+        grid = _forest_grid(src["seed"], src["density"], src["size_px"])
+    elif src["kind"] == "file":
+        grid = load_map(src["path"])
+    else:
+        raise ConfigError(f"unknown map source kind {src['kind']!r}")
+    free = ~inflate_mask(grid.occupied, float(inflation_px))
+    free.setflags(write=False)
+    return free
+
+
+def problem_free(problem: Problem) -> np.ndarray:
+    """The inflated free mask (read-only, cached) the problem is posed on."""
+    return _free_cached(json.dumps(problem.source, sort_keys=True), float(problem.inflation_px))
+
+
+# --------------------------------------------------------------------------------------------
+# references
+
+
+def _references(free: np.ndarray, start, goal) -> tuple[str, float | None, float | None, list | None]:
+    from cprpn.search.anyangle import theta_star
+    from cprpn.search.astar import astar
+
+    grid = astar(free, start, goal)
+    if not grid.found:
+        return NO_PATH_EXPECTED, None, None, None
+    aa = theta_star(free, start, goal)
+    if not aa.found:  # cannot happen when A* found one; keep the problem honest anyway
+        raise ConfigError(f"any-angle search found no path where A* did: {start} -> {goal}")
+    path = np.asarray(aa.path, dtype=float).round(4).tolist()
+    return PATH_EXPECTED, float(aa.length), float(grid.length), path
+
+
+def _problem(suite, pid, source, inflation_px, free, start, goal, meta) -> Problem:
+    s = (float(start[0]), float(start[1]))
+    g = (float(goal[0]), float(goal[1]))
+    expected, ref, glen, path = _references(free, s, g)
+    return Problem(suite, pid, source, float(inflation_px), s, g, expected, ref, glen, path, meta)
+
+
+def _pairs(free: np.ndarray, rng: np.random.Generator, n: int, draw: int | None = None,
+           min_dist_px: float | None = None) -> list:
+    """The first ``n`` of the ``draw`` (default n) pairs the dataset builder's rule gives."""
+    from cprpn.data.build import sample_pairs
+
+    out = sample_pairs(free, rng, max(n, draw or n), min_dist_px)[:n]
+    return [(tuple(map(float, s)), tuple(map(float, g))) for s, g in out]
+
+
+def _forest_problems(spec: SuiteSpec) -> list[Problem]:
+    from cprpn.data.splits import PAIR_SALT, check_split_capacity, get_split
+
+    split = get_split(FOREST_SUITES[spec.density])
+    n_maps = math.ceil(spec.n / spec.pairs_per_map)
+    check_split_capacity(split.name, n_maps)
+    inflation_px = None
+    problems: list[Problem] = []
+    for k in range(n_maps):
+        seed = split.start + k
+        grid = _forest_grid(seed, split.density, spec.size_px)
+        inflation_px = ROBOT_RADIUS_M / grid.resolution
+        source = {"kind": "forest", "seed": seed, "density": split.density, "size_px": spec.size_px}
+        free = _free_cached(json.dumps(source, sort_keys=True), float(inflation_px))
+        rng = np.random.default_rng([seed, PAIR_SALT])
+        want = min(spec.pairs_per_map, spec.n - len(problems))
+        for j, (s, g) in enumerate(_pairs(free, rng, want, DATASET_PAIRS_PER_ENV)):
+            problems.append(_problem(spec.name, f"{spec.name}/{seed}/{j}", source, inflation_px,
+                                     free, s, g, {"env_seed": seed, "pair": j, "split": split.name}))
+    return problems
+
+
+def _free_extent_quarter(free: np.ndarray) -> float:
+    """A quarter of the longer side of the free cells' bounding box (real maps often hold a small
+    mapped area inside a large unknown border, where a quarter of the map side cannot fit)."""
+    rows, cols = np.nonzero(free)
+    if len(rows) == 0:
+        return 0.0
+    return 0.25 * max(rows.max() - rows.min() + 1, cols.max() - cols.min() + 1)
+
+
+def discover_maps(directory: str | Path, max_side_px: int | None = None) -> list[Path]:
+    """Map files (ROS .yaml, Moving AI .map) under ``directory``, sorted; optionally small ones only."""
+    root = Path(directory)
+    files = sorted(p for p in root.rglob("*") if p.is_file() and p.suffix.lower() in MAP_SUFFIXES)
+    if max_side_px is None:
+        return files
+    from cprpn.maps.io import load_map
+
+    return [p for p in files if max(load_map(p).shape) <= max_side_px]
+
+
+def _dir_problems(spec: SuiteSpec) -> list[Problem]:
+    from cprpn.maps.io import load_map, load_scen
+
+    root = Path(spec.directory)
+    files = discover_maps(root, spec.max_side_px)
+    if not files:
+        raise ConfigError(f"suite {spec.name!r}: no .yaml or .map files under {root}"
+                          + (f" at most {spec.max_side_px} px on a side" if spec.max_side_px else ""))
+    per_map = max(1, math.ceil(spec.n / len(files)))
+    problems: list[Problem] = []
+    for path in files:
+        rel = path.relative_to(root).as_posix()
+        stem = rel.rsplit(".", 1)[0]
+        grid = load_map(path)
+        movingai = path.suffix.lower() == ".map"
+        inflation_px = 0.0 if movingai else ROBOT_RADIUS_M / grid.resolution
+        source = {"kind": "file", "path": str(path.resolve())}
+        free = _free_cached(json.dumps(source, sort_keys=True), float(inflation_px))
+        base = {"map": rel, "resolution_m": grid.resolution}
+        rng = np.random.default_rng([spec.seed, zlib.crc32(rel.encode())])
+        for j, (s, g) in enumerate(_pairs(free, rng, per_map, min_dist_px=_free_extent_quarter(free))):
+            problems.append(_problem(spec.name, f"{spec.name}/{stem}/p{j}", source, inflation_px,
+                                     free, s, g, {**base, "rule": "seeded"}))
+        scen = path.with_name(path.name + ".scen")
+        if scen.is_file():
+            rows = list(load_scen(scen))
+            reach = [i for i, r in enumerate(rows) if r.reachable]
+            unreach = [i for i, r in enumerate(rows) if not r.reachable]
+            k = min(per_map, len(reach))  # the centres of k equal slices of the file's rows
+            take = sorted(set(((np.arange(k) + 0.5) * len(reach) / k).astype(int)))
+            for i in [reach[t] for t in take] + unreach:
+                r = rows[i]
+                p = _problem(spec.name, f"{spec.name}/{stem}/scen{i}", source, inflation_px, free,
+                             r.start, r.goal, {**base, "rule": "scen", "scen_row": i,
+                                               "scen_length": None if not r.reachable else float(r.optimal_length)})
+                if p.reachable != bool(r.reachable):
+                    raise ConfigError(f"{scen}: row {i} says reachable={r.reachable} but A* disagrees")
+                problems.append(p)
+    return problems
+
+
+def build_problems(specs: list[SuiteSpec]) -> list[Problem]:
+    """Every problem of every suite, in a fixed order (deterministic for a given spec list)."""
+    out: list[Problem] = []
+    for spec in specs:
+        out.extend(_forest_problems(spec) if spec.kind == "forest" else _dir_problems(spec))
+    ids = [p.id for p in out]
+    if len(set(ids)) != len(ids):
+        raise ConfigError("two suites produced the same problem id; rename one --suite-dir folder")
+    return out
+
+
+def write_problems(path: Path, problems: list[Problem]) -> None:
+    """Write problems.jsonl atomically."""
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "w") as f:
+        for p in problems:
+            f.write(p.to_json() + "\n")
+    os.replace(tmp, path)
+
+
+def read_problems(path: Path) -> list[Problem]:
+    with open(path) as f:
+        return [Problem.from_dict(json.loads(line)) for line in f if line.strip()]

@@ -1,0 +1,131 @@
+"""``cprpn bench``: regenerate the paper's evaluation (Table I/II, figures) on the same problems.
+
+    cprpn bench --quick                                   # seconds: tiny maps, CI
+    cprpn bench --suite dense sparse --n 500 --workers 2  # the README numbers
+    cprpn bench --shard 0/4 --out runs/b0 ...             # one of 4 machines
+    cprpn bench merge runs/b0 runs/b1 runs/b2 runs/b3 --out runs/bench
+    cprpn bench report runs/bench                         # re-render the report only
+"""
+from __future__ import annotations
+
+import argparse
+
+from cprpn.errors import ConfigError
+
+
+def _ablation(text: str) -> tuple[str, str]:
+    name, sep, ckpt = text.partition("=")
+    if not sep or not name.strip() or not ckpt.strip():
+        raise argparse.ArgumentTypeError(f"expected NAME=CHECKPOINT, got {text!r}")
+    return name.strip(), ckpt.strip()
+
+
+def register(subparsers) -> None:
+    from cprpn.bench.methods import method_names
+    from cprpn.bench.suites import SUITE_NAMES
+
+    p = subparsers.add_parser(
+        "bench", help="benchmark every planner on the same problems; writes a report",
+        description="Run methods on held-out forest suites and real maps, then write a report "
+                    "folder (Markdown + PNG + CSV/JSONL) with Table I beside the paper's numbers. "
+                    "Subcommands: 'merge DIR... --out DIR' joins shard folders, 'report DIR' "
+                    "re-renders a report.")
+    p.add_argument("--suite", nargs="+", default=None, choices=list(SUITE_NAMES), metavar="SUITE",
+                   help=f"suites to run ({', '.join(SUITE_NAMES)}; default: all, real only where its "
+                        "maps are found)")
+    p.add_argument("--suite-dir", nargs="+", default=[], metavar="DIR",
+                   help="extra suites: every .yaml/.map map in each folder")
+    p.add_argument("--maps-dir", default=None, metavar="DIR",
+                   help="folder of the 'real' suite (default: $CPRPN_MAPS_DIR or ../shared/maps)")
+    p.add_argument("--methods", nargs="+", default=None, metavar="METHOD",
+                   help=f"methods to run (default: all; --quick: the fast ones). Known: "
+                        f"{', '.join(method_names())}")
+    p.add_argument("--n", type=int, default=None,
+                   help="problems per suite (forest: maps x pairs; folders: spread over maps); "
+                        "default 100, --quick 2")
+    p.add_argument("--quick", action="store_true",
+                   help="CI mode: 128 px forests, maps <= 200 px, n=2, 0.5 s sampling limit")
+    p.add_argument("--workers", type=int, default=1, help="parallel worker processes")
+    p.add_argument("--shard", default="0/1", metavar="I/N", help="run shard I of N of the problems")
+    p.add_argument("--out", default=None, metavar="DIR",
+                   help="output folder (default runs/bench, --quick runs/bench-quick)")
+    p.add_argument("--resume", action="store_true", help="continue the results already in --out")
+    p.add_argument("--fresh", action="store_true", help="delete the results already in --out first")
+    p.add_argument("--time-limit", type=float, default=None, metavar="S",
+                   help="time limit per problem of the sampling planners (default 90 s, --quick 0.5)")
+    p.add_argument("--weights", default=None, metavar="CKPT",
+                   help="checkpoint of the learned methods (default: the shipped weights)")
+    p.add_argument("--backend", default=None,
+                   help="inference backend of the learned methods (default: the planner's 'auto')")
+    p.add_argument("--ablation", nargs="+", type=_ablation, default=[], metavar="NAME=CKPT",
+                   help="Table II variants: CP-RPN with another checkpoint (names no-dat-no-aux, "
+                        "no-aux, no-deconv line up with the paper's rows)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the real-map pair sampling")
+    p.add_argument("--size", type=int, default=None, metavar="PX",
+                   help="forest map size (default 480, --quick 128)")
+    p.add_argument("--pairs-per-map", type=int, default=1,
+                   help="start/goal pairs per forest environment (default 1: n environments)")
+    p.add_argument("--halfwidth", type=float, default=10.0,
+                   help="half-width (px) of the ground-truth corridor of the oracle methods")
+    p.add_argument("--examples", type=int, default=2, help="example problems drawn per suite")
+    p.add_argument("--warmup", type=int, default=1,
+                   help="least untimed warm-up solves per planner build (0: none; learned "
+                        "methods do at least 3 and more while still speeding up)")
+    p.add_argument("--no-report", action="store_true", help="skip rendering the report")
+    p.add_argument("-q", "--quiet", action="store_true", help="print only the report path")
+    p.set_defaults(func=run)
+
+    sub = p.add_subparsers(dest="bench_command", metavar="{merge,report}")
+    m = sub.add_parser("merge", help="join shard folders of one bench into one folder + report")
+    m.add_argument("dirs", nargs="+", metavar="DIR")
+    m.add_argument("--out", required=True, metavar="DIR")
+    m.add_argument("--no-report", action="store_true")
+    m.set_defaults(func=merge)
+    r = sub.add_parser("report", help="re-render the report of a bench folder")
+    r.add_argument("dir", metavar="DIR")
+    r.set_defaults(func=report)
+
+
+def run(args) -> int:
+    from cprpn.bench.runner import BenchConfig, parse_shard, run_bench
+
+    names = [n for n, _ in args.ablation]
+    if len(set(names)) != len(names):
+        raise ConfigError("an --ablation name is given twice")
+    cfg = BenchConfig(
+        out=args.out or ("runs/bench-quick" if args.quick else "runs/bench"),
+        suites=args.suite, suite_dirs=args.suite_dir,
+        maps_dir=args.maps_dir, methods=args.methods, n=args.n, quick=args.quick,
+        workers=args.workers, shard=parse_shard(args.shard), resume=args.resume, fresh=args.fresh,
+        time_limit_s=args.time_limit, weights=args.weights, backend=args.backend,
+        ablations=dict(args.ablation),
+        seed=args.seed, size_px=args.size, pairs_per_map=args.pairs_per_map,
+        halfwidth_px=args.halfwidth, n_examples=args.examples, warmup=args.warmup,
+        report=not args.no_report,
+        verbose=not args.quiet)
+    res = run_bench(cfg)
+    if res["report"]:
+        print(f"report: {res['report']}/README.md")
+    else:
+        print(f"results: {res['out']}/results")
+    return 0
+
+
+def merge(args) -> int:
+    from cprpn.bench.runner import merge_dirs
+
+    res = merge_dirs(args.dirs, args.out, report=not args.no_report)
+    print(f"merged {res['records']} results into {res['out']}" +
+          (f"; report: {res['report']}/README.md" if res["report"] else ""))
+    return 0
+
+
+def report(args) -> int:
+    from pathlib import Path
+
+    from cprpn.bench.report import write_report
+
+    if not (Path(args.dir) / "problems.jsonl").is_file():
+        raise ConfigError(f"{args.dir} is not a bench folder (no problems.jsonl)")
+    print(f"report: {write_report(args.dir)}/README.md")
+    return 0

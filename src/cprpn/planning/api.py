@@ -1,0 +1,90 @@
+"""The one planning entry point: validate the query, pick a planner, plan, and report.
+
+``plan`` is what library users call; ``plan_report`` turns a result into the JSON-ready record
+the CLI writes (result + metrics + independent validation). The default planner is decided in
+``default_planner`` only.
+"""
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+
+import numpy as np
+
+from cprpn.errors import ConfigError, CprpnError
+from cprpn.maps.grid import OccupancyGrid
+from cprpn.planning.base import PlanResult, Planner
+from cprpn.planning.exact import check_query
+from cprpn.planning.metrics import path_metrics
+from cprpn.planning.registry import get_planner
+from cprpn.planning.validate import validate_path
+from cprpn.search.geometry import as_free_mask
+
+FALLBACK_PLANNER = "anyangle"  # used while no trained CP-RPN weights ship with the package
+
+
+def default_planner() -> str:
+    """"cprpn" when the learned planner and its shipped weights are installed, else "anyangle".
+
+    Looks at the package's weights folder first, so that without weights torch is not imported.
+    """
+    if importlib.util.find_spec("cprpn.planning.learned") is None:
+        return FALLBACK_PLANNER
+    weights_dir = Path(__file__).resolve().parents[1] / "weights"
+    if not any(weights_dir.glob("*.pt")):
+        return FALLBACK_PLANNER
+    try:
+        from cprpn.models.checkpoint import default_weights_path
+        return "cprpn" if Path(default_weights_path()).is_file() else FALLBACK_PLANNER
+    except (ImportError, CprpnError, OSError):
+        return FALLBACK_PLANNER
+
+
+def free_mask(free_or_grid) -> np.ndarray:
+    """The bool free mask of an OccupancyGrid (as given: inflate first) or of a mask array."""
+    if isinstance(free_or_grid, OccupancyGrid):
+        return free_or_grid.free
+    return as_free_mask(free_or_grid)
+
+
+def plan(free_or_grid, start, goal, planner: str | Planner = "region", region: np.ndarray | None = None,
+         **planner_kwargs) -> PlanResult:
+    """Plan a path from ``start`` to ``goal`` ((x, y) pixels) on an inflated grid or free mask.
+
+    ``planner`` is a registry name (see cprpn.planning.registry) built with ``planner_kwargs``, or
+    a ready Planner instance. Raises InvalidPointError naming "start" or "goal" when a point is
+    outside the map or blocked, ConfigError for a bad planner or region.
+    """
+    free = free_mask(free_or_grid)
+    start, goal = check_query(free, start, goal)
+    if region is not None:
+        region = np.asarray(region)
+        if region.shape != free.shape:
+            raise ConfigError(f"region mask shape {region.shape} does not match the map {free.shape}")
+    if isinstance(planner, str):
+        planner = get_planner(planner, **planner_kwargs)
+    elif planner_kwargs:
+        raise ConfigError("planner options can only be given together with a planner name")
+    if not callable(getattr(planner, "plan", None)):
+        raise ConfigError(f"{planner!r} is not a planner (it has no plan method)")
+    return planner.plan(free, start, goal, region)
+
+
+def plan_report(free_or_grid, result: PlanResult, start, goal, *,
+                reference_length: float | None = None) -> dict:
+    """JSON-ready record of a plan: ``result.to_dict`` (metres too when given a grid) plus
+    ``metrics`` (planning.metrics) and ``validation`` (the independent validator)."""
+    grid = free_or_grid if isinstance(free_or_grid, OccupancyGrid) else None
+    free = free_mask(free_or_grid)
+    d = result.to_dict(grid)
+    d["start_px"] = [float(start[0]), float(start[1])]
+    d["goal_px"] = [float(goal[0]), float(goal[1])]
+    if result.success:
+        d["metrics"] = path_metrics(free, result.path, reference_length=reference_length,
+                                    resolution=grid.resolution if grid is not None else None)
+        rep = validate_path(free, result.path, start, goal)
+        d["validation"] = {"ok": rep.ok, "reason": rep.reason, "first_bad_segment": rep.first_bad_segment}
+    else:
+        d["metrics"] = None
+        d["validation"] = None
+    return d

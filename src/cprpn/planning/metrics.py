@@ -1,0 +1,92 @@
+"""Path quality numbers the CLI and the benchmarks report: length, ratio, clearance, turns.
+
+Clearance is the Euclidean distance from a point of the path to the nearest obstacle pixel centre
+(the convention robot-radius inflation uses, maps.grid.inflate_mask), measured on the mask the
+path was planned on; the map border is not an obstacle. The path is sampled every
+``CLEARANCE_STEP_PX`` px so that the minimum between vertices is seen.
+
+A turn is a vertex where the heading changes by more than ``turn_threshold_deg`` (default 10°,
+so the 45° steps of a grid path count and the tiny bends smoothing leaves do not); zero-length
+segments are ignored.
+"""
+from __future__ import annotations
+
+import numpy as np
+from scipy.ndimage import binary_erosion
+from scipy.spatial import cKDTree
+
+CLEARANCE_STEP_PX = 0.25
+
+
+def path_metrics(free: np.ndarray, path, *, reference_length: float | None = None,
+                 resolution: float | None = None, turn_threshold_deg: float = 10.0) -> dict:
+    """Metrics of an (N, 2) pixel path on the ``free`` mask.
+
+    Keys: ``length_px``, ``length_m`` (None without ``resolution``), ``ratio`` (length over
+    ``reference_length``, e.g. the any-angle optimum; None without it), ``min_clearance_px``,
+    ``min_clearance_m``, ``turns``, ``max_turn_deg``, ``vertices``.
+    """
+    p = np.asarray(path, dtype=float).reshape(-1, 2)
+    d = np.sqrt((np.diff(p, axis=0) ** 2).sum(axis=1)) if len(p) > 1 else np.zeros(0)
+    length = float(d.sum())
+    clearance = min_clearance(free, p)
+    turns, max_turn = turning(p, turn_threshold_deg)
+    ratio = None
+    if reference_length is not None and reference_length > 0:
+        ratio = length / float(reference_length)
+    return {
+        "length_px": length,
+        "length_m": length * resolution if resolution is not None else None,
+        "ratio": ratio,
+        "min_clearance_px": clearance,
+        "min_clearance_m": clearance * resolution if resolution is not None and np.isfinite(clearance) else None,
+        "turns": turns,
+        "max_turn_deg": max_turn,
+        "vertices": int(len(p)),
+    }
+
+
+def min_clearance(free: np.ndarray, path) -> float:
+    """Smallest distance (px) from the finely sampled path to an obstacle pixel centre; inf when
+    the map has no obstacles."""
+    free = np.asarray(free, dtype=bool)
+    occ = ~free
+    if not occ.any():
+        return float("inf")
+    p = np.asarray(path, dtype=float).reshape(-1, 2)
+    if len(p) == 0:
+        return float("nan")
+    # the nearest obstacle centre to any free point is always an obstacle pixel with a
+    # non-obstacle 4-neighbour, so only the obstacles' boundary pixels are needed
+    edge = occ & ~binary_erosion(occ, border_value=1)
+    rows, cols = np.nonzero(edge)
+    tree = cKDTree(np.stack([cols, rows], axis=1).astype(float))
+    dist, _ = tree.query(_sample(p, CLEARANCE_STEP_PX))
+    return float(dist.min())
+
+
+def turning(path, threshold_deg: float = 10.0) -> tuple[int, float]:
+    """(number of turns sharper than ``threshold_deg``, largest turning angle in degrees)."""
+    p = np.asarray(path, dtype=float).reshape(-1, 2)
+    if len(p) < 3:
+        return 0, 0.0
+    v = np.diff(p, axis=0)
+    v = v[np.hypot(v[:, 0], v[:, 1]) > 1e-12]
+    if len(v) < 2:
+        return 0, 0.0
+    heading = np.arctan2(v[:, 1], v[:, 0])
+    turn = np.abs((np.diff(heading) + np.pi) % (2 * np.pi) - np.pi)
+    deg = np.degrees(turn)
+    return int((deg > threshold_deg).sum()), float(deg.max())
+
+
+def _sample(p: np.ndarray, step: float) -> np.ndarray:
+    """Points along the polyline at most ``step`` px apart, vertices included."""
+    if len(p) < 2:
+        return p
+    out = [p[:1]]
+    for a, b in zip(p[:-1], p[1:]):
+        n = max(int(np.ceil(np.hypot(*(b - a)) / step)), 1)
+        t = np.arange(1, n + 1)[:, None] / n
+        out.append(a + t * (b - a))
+    return np.concatenate(out)
