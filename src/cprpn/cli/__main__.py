@@ -1,0 +1,3 @@
+from cprpn.cli import main
+import sys
+sys.exit(main())
