@@ -15,9 +15,9 @@ from cprpn.errors import ConfigError, MapFormatError
 from cprpn.maps import OccupancyGrid, ScenarioRow, load_map, load_scen, save_map
 from cprpn.maps.forest import random_forest
 
-MAPS = Path(__file__).resolve().parents[2] / "shared" / "maps"
-if not MAPS.is_dir():  # repo checked out elsewhere: the shared folder of this workspace
-    MAPS = Path("/work/shared/maps")
+from conftest import SHARED_MAPS
+
+MAPS = SHARED_MAPS if SHARED_MAPS is not None else Path("/nonexistent/shared/maps")
 ROS = ["depot", "tb3_sandbox", "lse_arena", "willow-full"]
 MOVINGAI = ["rmtst01", "random-32-32-20", "random-64-64-20"]
 

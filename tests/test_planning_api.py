@@ -21,7 +21,9 @@ from cprpn.planning.metrics import path_metrics
 from cprpn.planning.validate import assert_valid
 from cprpn.search.astar import free_components
 
-MAPS = "/work/shared/maps"
+from conftest import SHARED_MAPS
+
+MAPS = str(SHARED_MAPS)
 TB3 = f"{MAPS}/ros/tb3_sandbox.yaml"
 
 

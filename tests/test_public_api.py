@@ -4,7 +4,7 @@ import pytest
 
 import cprpn
 
-SHARED = __import__("pathlib").Path(__file__).resolve().parents[2] / "shared" / "maps"
+from conftest import SHARED_MAPS as SHARED
 
 
 @pytest.mark.parametrize("name", [n for n in cprpn.__all__ if n != "__version__"])

@@ -10,7 +10,9 @@ from cprpn.errors import InvalidPointError
 from cprpn.search.astar import astar, distance_field, free_components, reachable
 from cprpn.search.geometry import path_collision_free, polyline_length
 
-MOVINGAI = Path("/work/shared/maps/movingai")
+from conftest import SHARED_MAPS
+
+MOVINGAI = Path(str(SHARED_MAPS)) / "movingai"
 
 
 def _grid_graph(free: np.ndarray):

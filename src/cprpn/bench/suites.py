@@ -100,12 +100,13 @@ class SuiteSpec:
 
 
 def default_maps_dir() -> Path | None:
-    """The shared real maps: $CPRPN_MAPS_DIR, else ``../shared/maps`` beside the repository."""
+    """The shared real maps: $CPRPN_MAPS_DIR, else ``../shared/maps`` beside the repository,
+    else the workspace's ``/work/shared/maps``."""
     env = os.environ.get("CPRPN_MAPS_DIR")
     if env:
         return Path(env)
     repo = Path(__file__).resolve().parents[3]
-    for cand in (repo.parent / "shared" / "maps", repo / "maps"):
+    for cand in (repo.parent / "shared" / "maps", repo / "maps", Path("/work/shared/maps")):
         if cand.is_dir():
             return cand
     return None

@@ -1,0 +1,156 @@
+"""Checkpoints that rebuild exactly the model they came from.
+
+A checkpoint is a ``torch.save`` of a plain dict, loadable with ``torch.load(weights_only=True)``::
+
+    {"format": "cprpn-checkpoint", "version": 1,
+     "config": ModelConfig.to_dict(),      # plain ints/floats/strings/lists
+     "state_dict": {name: tensor},
+     "extra": {...}}                        # caller's metadata: epoch, metrics, optimizer state
+
+Every failure to read one (missing, truncated, not a checkpoint, config or weights that do not
+match) raises ``cprpn.errors.WeightsError`` naming the file and the reason.
+"""
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from cprpn.errors import ConfigError, WeightsError
+
+from .cprpn import CPRPN, ModelConfig
+
+__all__ = [
+    "CHECKPOINT_FORMAT",
+    "CHECKPOINT_VERSION",
+    "default_weights_path",
+    "load_checkpoint",
+    "load_default_model",
+    "load_model",
+    "save_checkpoint",
+]
+
+CHECKPOINT_FORMAT = "cprpn-checkpoint"
+CHECKPOINT_VERSION = 1
+_SCALARS = (str, int, float, bool, type(None))
+
+
+def _plain(value, where: str):
+    """Check/convert ``extra`` content to what torch.load(weights_only=True) accepts."""
+    if isinstance(value, np.generic):  # before the scalars: np.float64 subclasses float
+        return value.item()
+    if isinstance(value, _SCALARS) or isinstance(value, torch.Tensor):
+        return value
+    if isinstance(value, np.ndarray):
+        return torch.from_numpy(np.ascontiguousarray(value))
+    if isinstance(value, Path):
+        return str(value)
+    if isinstance(value, dict):
+        out = {}
+        for k, v in value.items():
+            if not isinstance(k, (str, int)):
+                raise WeightsError(f"checkpoint extra{where}: key {k!r} must be a str or int")
+            out[k] = _plain(v, f"{where}[{k!r}]")
+        return out
+    if isinstance(value, (list, tuple)):
+        items = [_plain(v, f"{where}[{i}]") for i, v in enumerate(value)]
+        return items if isinstance(value, list) else tuple(items)
+    raise WeightsError(f"checkpoint extra{where} has type {type(value).__name__}; only dicts, "
+                       "lists, tuples, tensors, arrays, strings and numbers can be stored")
+
+
+def save_checkpoint(path: str | os.PathLike, model: CPRPN, *, extra: dict | None = None) -> Path:
+    """Write config + weights (+ ``extra`` metadata) to ``path`` atomically; returns the path."""
+    if not isinstance(model, CPRPN):
+        raise WeightsError(f"save_checkpoint needs a CPRPN model, got {type(model).__name__}")
+    path = Path(path)
+    payload = {
+        "format": CHECKPOINT_FORMAT,
+        "version": CHECKPOINT_VERSION,
+        "config": model.config.to_dict(),
+        "state_dict": {k: v.detach().cpu().clone() for k, v in model.state_dict().items()},
+        "extra": _plain(dict(extra or {}), ""),
+    }
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            torch.save(payload, fh)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return path
+
+
+def load_checkpoint(path: str | os.PathLike, map_location: str | torch.device = "cpu") -> dict:
+    """Read and validate a checkpoint dict (format, version, config, state_dict, extra)."""
+    path = Path(path)
+    if not path.is_file():
+        raise WeightsError(f"checkpoint {path} does not exist" if not path.exists()
+                           else f"checkpoint {path} is not a file")
+    try:
+        ck = torch.load(path, map_location=map_location, weights_only=True)
+    except Exception as exc:  # torch raises RuntimeError, pickle/zip errors, EOFError, ...
+        raise WeightsError(f"checkpoint {path} is corrupt, truncated or not a torch file "
+                           f"({type(exc).__name__}: {str(exc).splitlines()[0][:200]})") from exc
+    if not isinstance(ck, dict) or ck.get("format") != CHECKPOINT_FORMAT:
+        raise WeightsError(f"{path} is not a cprpn checkpoint (expected a dict with format="
+                           f"{CHECKPOINT_FORMAT!r}; save one with cprpn.models.save_checkpoint)")
+    version = ck.get("version")
+    if not isinstance(version, int) or not 1 <= version <= CHECKPOINT_VERSION:
+        raise WeightsError(f"checkpoint {path} has format version {version!r}; this cprpn reads "
+                           f"versions 1..{CHECKPOINT_VERSION}")
+    for key, kind in (("config", dict), ("state_dict", dict), ("extra", dict)):
+        if not isinstance(ck.get(key), kind):
+            raise WeightsError(f"checkpoint {path} has no valid {key!r} entry")
+    return ck
+
+
+def load_model(path: str | os.PathLike, map_location: str | torch.device = "cpu") -> CPRPN:
+    """Rebuild the model stored in a checkpoint, in eval mode."""
+    ck = load_checkpoint(path, map_location)
+    try:
+        config = ModelConfig.from_dict(ck["config"])
+    except ConfigError as exc:
+        raise WeightsError(f"checkpoint {path}: stored config is invalid: {exc}") from exc
+    model = CPRPN(config)
+    state = ck["state_dict"]
+    own = model.state_dict()
+    missing = sorted(set(own) - set(state))
+    unexpected = sorted(set(state) - set(own))
+    shapes = [f"{k}: file {tuple(state[k].shape)} vs model {tuple(own[k].shape)}"
+              for k in own if k in state and (not isinstance(state[k], torch.Tensor)
+                                              or state[k].shape != own[k].shape)]
+    if missing or unexpected or shapes:
+        parts = []
+        if missing:
+            parts.append(f"{len(missing)} missing (e.g. {', '.join(missing[:3])})")
+        if unexpected:
+            parts.append(f"{len(unexpected)} unexpected (e.g. {', '.join(unexpected[:3])})")
+        if shapes:
+            parts.append(f"{len(shapes)} of another shape (e.g. {'; '.join(shapes[:3])})")
+        raise WeightsError(f"checkpoint {path}: weights do not match its config: "
+                           + ", ".join(parts))
+    model.load_state_dict(state, strict=True)
+    return model.eval()
+
+
+def default_weights_path() -> Path:
+    """Where the shipped "cpu" weights live inside the package."""
+    return Path(__file__).resolve().parents[1] / "weights" / "cprpn_cpu.pt"
+
+
+def load_default_model(map_location: str | torch.device = "cpu") -> CPRPN:
+    """The shipped trained model (WeightsError if the package has no weights file)."""
+    path = default_weights_path()
+    if not path.is_file():
+        raise WeightsError(f"no shipped CP-RPN weights at {path}; train a model and save it "
+                           "there (or pass a checkpoint path explicitly)")
+    return load_model(path, map_location)

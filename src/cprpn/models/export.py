@@ -1,0 +1,265 @@
+"""Fast inference for a trained CP-RPN: pick a backend, feed numpy, get corridor probabilities.
+
+Backends (all compute the same function; benchmarks/bench_inference.py times them):
+
+- ``eager``: the module under ``torch.no_grad``.
+- ``inference_mode``: the module under ``torch.inference_mode``.
+- ``channels_last``: a copy of the module and the input in channels-last memory format.
+- ``torchscript``: ``torch.jit.trace`` + ``torch.jit.freeze`` (folds BatchNorm into convs),
+  one trace per padded input shape.
+- ``compile``: ``torch.compile`` (inductor; needs a C++ compiler, slow first call).
+- ``onnx``: legacy ``torch.onnx.export`` (opset 17) run by onnxruntime's CPU provider, one export
+  per padded input shape, cached on disk under a key made of the weights' hash and the shape.
+
+Traced/exported graphs have the padded input size baked in (the neighbourhood-attention masks
+depend on it), which is why they are built lazily per shape; maps of one size reuse one graph.
+"""
+from __future__ import annotations
+
+import copy
+import hashlib
+import json
+import logging
+import os
+import tempfile
+import warnings
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import torch
+from torch import nn
+
+from cprpn.errors import ConfigError
+
+from .cprpn import CPRPN, PAD_MULTIPLE
+
+__all__ = ["AUTO_BACKEND", "BACKENDS", "InferenceSession", "onnx_cache_dir"]
+
+log = logging.getLogger(__name__)
+
+BACKENDS = ("eager", "inference_mode", "channels_last", "torchscript", "compile", "onnx")
+# The fastest backend measured by benchmarks/bench_inference.py (see AUTO_BACKEND_NOTE).
+AUTO_BACKEND = "onnx"
+AUTO_BACKEND_NOTE = "placeholder until the benchmark runs"
+
+
+def onnx_cache_dir() -> Path:
+    """Where exported ONNX graphs are cached ($CPRPN_CACHE or ~/.cache/cprpn, else a temp dir)."""
+    root = os.environ.get("CPRPN_CACHE")
+    if root:
+        return Path(root) / "onnx"
+    home = Path.home() / ".cache" / "cprpn"
+    try:
+        home.mkdir(parents=True, exist_ok=True)
+        if os.access(home, os.W_OK):
+            return home / "onnx"
+    except OSError:
+        pass
+    return Path(tempfile.gettempdir()) / "cprpn-cache" / "onnx"
+
+
+def weights_hash(model: CPRPN) -> str:
+    """sha256 over the config and every tensor of the state_dict (names, shapes, bytes)."""
+    h = hashlib.sha256(json.dumps(model.config.to_dict(), sort_keys=True).encode())
+    for name, t in model.state_dict().items():
+        t = t.detach().cpu().contiguous()
+        h.update(f"{name}:{tuple(t.shape)}:{t.dtype}".encode())
+        h.update(t.numpy().tobytes() if t.dtype != torch.bfloat16 else t.float().numpy().tobytes())
+    return h.hexdigest()[:24]
+
+
+class _Padded(nn.Module):
+    """What gets traced/exported: the network on an input already padded to multiples of 32."""
+
+    def __init__(self, model: CPRPN) -> None:
+        super().__init__()
+        self.model = model
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.model.forward_padded(x)
+
+
+class InferenceSession:
+    """Corridor probabilities from numpy inputs with the chosen (or the fastest) backend.
+
+    ``backend="auto"`` uses ``AUTO_BACKEND`` and falls back to ``inference_mode`` if that backend
+    cannot be built here (``fallback_reason`` then says why). ``threads`` sets torch's (and
+    onnxruntime's) intra-op threads; None keeps torch's current setting.
+    """
+
+    def __init__(self, model: CPRPN, backend: str = "auto", *, threads: int | None = None,
+                 cache_dir: str | os.PathLike | None = None) -> None:
+        if not isinstance(model, CPRPN):
+            raise ConfigError(f"InferenceSession needs a CPRPN model, got {type(model).__name__}")
+        if backend != "auto" and backend not in BACKENDS:
+            raise ConfigError(f"unknown inference backend {backend!r}; choose auto or one of "
+                              f"{', '.join(BACKENDS)}")
+        if threads is not None:
+            torch.set_num_threads(int(threads))
+        self.threads = torch.get_num_threads()
+        self.model = model.eval()
+        self.cache_dir = Path(cache_dir) if cache_dir is not None else onnx_cache_dir()
+        self.requested = backend
+        self.fallback_reason: str | None = None
+        self._runners: dict[tuple[int, ...], Callable[[torch.Tensor], torch.Tensor]] = {}
+        self._hash: str | None = None
+        self._cl_model: CPRPN | None = None
+        self._compiled: Callable | None = None
+        self.backend = AUTO_BACKEND if backend == "auto" else backend
+        if backend == "auto":
+            try:
+                self._check_available(self.backend)
+            except Exception as exc:  # missing onnxruntime, no compiler, ...
+                self._fall_back(exc)
+
+    # ------------------------------------------------------------------ public API
+    def predict_proba(self, x: np.ndarray) -> np.ndarray:
+        """(2, H, W) or (B, 2, H, W) input -> (H, W) or (B, H, W) corridor-class probability."""
+        arr = np.asarray(x)
+        single = arr.ndim == 3
+        if arr.ndim not in (3, 4) or arr.shape[-3] != self.model.config.in_chans:
+            raise ConfigError(f"predict_proba expects ({self.model.config.in_chans}, H, W) or "
+                              f"(B, {self.model.config.in_chans}, H, W), got {arr.shape}")
+        if arr.shape[-1] < 1 or arr.shape[-2] < 1:
+            raise ConfigError(f"predict_proba: empty input of shape {arr.shape}")
+        if not np.issubdtype(arr.dtype, np.number) and arr.dtype != np.bool_:
+            raise ConfigError(f"predict_proba expects a numeric array, got dtype {arr.dtype}")
+        t = torch.from_numpy(np.ascontiguousarray(arr, dtype=np.float32))
+        if single:
+            t = t[None]
+        h, w = t.shape[-2:]
+        t = CPRPN.pad(t)
+        logits = self.logits_padded(t)[..., :h, :w]
+        prob = torch.sigmoid(logits[:, 1] - logits[:, 0])  # = softmax(logits)[:, 1]
+        out = prob.numpy()
+        return out[0] if single else out
+
+    def logits_padded(self, x: torch.Tensor) -> torch.Tensor:
+        """Logits (B, C, H, W) of an input whose sides are multiples of 32."""
+        if x.shape[-1] % PAD_MULTIPLE or x.shape[-2] % PAD_MULTIPLE:
+            raise ConfigError(f"logits_padded needs sides that are multiples of {PAD_MULTIPLE}, "
+                              f"got {tuple(x.shape)}")
+        key = tuple(x.shape)
+        runner = self._runners.get(key)
+        if runner is None:
+            try:
+                runner = self._build(self.backend, x)
+            except Exception as exc:
+                if self.requested != "auto":
+                    raise
+                self._fall_back(exc)
+                runner = self._build(self.backend, x)
+            self._runners[key] = runner
+        return runner(x)
+
+    # ------------------------------------------------------------------ backends
+    def _fall_back(self, exc: BaseException) -> None:
+        self.fallback_reason = f"{self.backend}: {type(exc).__name__}: {exc}"[:500]
+        log.info("inference backend %s unavailable, using inference_mode (%s)",
+                 self.backend, self.fallback_reason)
+        self.backend = "inference_mode"
+        self._runners.clear()
+
+    @staticmethod
+    def _check_available(backend: str) -> None:
+        if backend == "onnx":
+            import onnx  # noqa: F401
+            import onnxruntime  # noqa: F401
+
+    def _build(self, backend: str, x: torch.Tensor) -> Callable[[torch.Tensor], torch.Tensor]:
+        model = self.model
+        if backend == "eager":
+            def run(t: torch.Tensor) -> torch.Tensor:
+                with torch.no_grad():
+                    return model.forward_padded(t)
+            return run
+        if backend == "inference_mode":
+            def run(t: torch.Tensor) -> torch.Tensor:
+                with torch.inference_mode():
+                    return model.forward_padded(t).clone()
+            return run
+        if backend == "channels_last":
+            if self._cl_model is None:
+                self._cl_model = copy.deepcopy(model).to(memory_format=torch.channels_last)
+            cl = self._cl_model
+
+            def run(t: torch.Tensor) -> torch.Tensor:
+                with torch.inference_mode():
+                    out = cl.forward_padded(t.contiguous(memory_format=torch.channels_last))
+                    return out.contiguous().clone()
+            return run
+        if backend == "torchscript":
+            with torch.no_grad(), warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                traced = torch.jit.trace(_Padded(copy.deepcopy(model)).eval(), x,
+                                         check_trace=False)
+                frozen = torch.jit.freeze(traced)
+
+            def run(t: torch.Tensor) -> torch.Tensor:
+                with torch.no_grad():
+                    return frozen(t)
+            run(x)  # the first calls of a frozen graph optimise it; pay that here
+            return run
+        if backend == "compile":
+            with torch.no_grad():
+                model.forward_padded(x)  # fill the size-keyed mask/grid caches outside dynamo
+            if self._compiled is None:
+                self._compiled = torch.compile(_Padded(model).eval(), dynamic=False)
+            compiled = self._compiled
+
+            def run(t: torch.Tensor) -> torch.Tensor:
+                with torch.no_grad():
+                    return compiled(t).clone()
+            return run
+        if backend == "onnx":
+            return self._build_onnx(x)
+        raise ConfigError(f"unknown inference backend {backend!r}")
+
+    def onnx_path(self, shape: tuple[int, ...]) -> Path:
+        """The cache file of the ONNX graph for one padded input shape."""
+        if self._hash is None:
+            self._hash = weights_hash(self.model)
+        dims = "x".join(str(s) for s in shape)
+        return self.cache_dir / f"cprpn-{self._hash}-{dims}.onnx"
+
+    def _build_onnx(self, x: torch.Tensor) -> Callable[[torch.Tensor], torch.Tensor]:
+        import onnxruntime as ort
+
+        path = self.onnx_path(tuple(x.shape))
+        if not path.is_file():
+            export_onnx(self.model, path, tuple(x.shape))
+        opts = ort.SessionOptions()
+        opts.intra_op_num_threads = self.threads
+        opts.inter_op_num_threads = 1
+        opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+        sess = ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
+        name = sess.get_inputs()[0].name
+
+        def run(t: torch.Tensor) -> torch.Tensor:
+            out = sess.run(None, {name: t.detach().cpu().numpy().astype(np.float32, copy=False)})
+            return torch.from_numpy(out[0])
+        return run
+
+
+def export_onnx(model: CPRPN, path: str | os.PathLike, shape: tuple[int, ...]) -> Path:
+    """Export the network for one padded input ``shape`` (B, C, H, W) to ``path`` atomically."""
+    path = Path(path)
+    if len(shape) != 4 or shape[-1] % PAD_MULTIPLE or shape[-2] % PAD_MULTIPLE:
+        raise ConfigError(f"export_onnx needs a (B, C, H, W) shape with sides multiple of "
+                          f"{PAD_MULTIPLE}, got {shape}")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    os.close(fd)
+    wrapper = _Padded(copy.deepcopy(model)).eval()
+    try:
+        with torch.no_grad(), warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            torch.onnx.export(wrapper, (torch.zeros(shape),), tmp, dynamo=False,
+                              input_names=["input"], output_names=["logits"], opset_version=17,
+                              do_constant_folding=True)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    return path

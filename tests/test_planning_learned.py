@@ -1,0 +1,90 @@
+"""The network-backed planner end to end, on a tiny randomly initialised checkpoint (fast)."""
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from cprpn.cli import main
+from cprpn.data.build import sample_pairs
+from cprpn.maps.forest import random_forest
+from cprpn.models.checkpoint import save_checkpoint
+from cprpn.models.cprpn import build_model
+from cprpn.planning.base import INVALID
+from cprpn.planning.learned import LearnedPlanner
+from cprpn.planning.registry import get_planner
+from cprpn.planning.validate import validate_path
+from cprpn.search.anyangle import theta_star
+
+
+@pytest.fixture(scope="module")
+def tiny_ckpt(tmp_path_factory):
+    torch.manual_seed(0)
+    path = tmp_path_factory.mktemp("w") / "tiny.pt"
+    save_checkpoint(path, build_model("tiny"), extra={"note": "random init for tests"})
+    return path
+
+
+@pytest.fixture(scope="module")
+def problems():
+    out = []
+    for seed in (200_000, 200_001, 300_000):
+        free = random_forest(seed, "dense" if seed < 300_000 else "sparse", size_px=96).inflate(0.1).free
+        for s, g in sample_pairs(free, np.random.default_rng(seed), 2, min_dist_px=30):
+            out.append((free, s, g))
+    return out
+
+
+def test_learned_planner_always_returns_a_valid_path(tiny_ckpt, problems):
+    planner = get_planner("cprpn", weights=tiny_ckpt, backend="inference_mode")
+    assert isinstance(planner, LearnedPlanner)
+    for free, s, g in problems:
+        res = planner.plan(free, s, g)
+        assert res.success, res.status
+        assert validate_path(free, res.path, s, g).ok
+        assert res.rung in (0, 1, 2, 3)
+        t = res.timings
+        assert t["inference"] > 0 and t["total"] >= t["inference"] + t["planner"] - 1e-9
+        ref = theta_star(free, s, g)
+        assert res.length_px >= ref.length * 0.97  # cannot beat the any-angle optimum by much
+
+
+def test_probability_map_and_threshold(tiny_ckpt, problems):
+    planner = LearnedPlanner(weights=tiny_ckpt, backend="inference_mode", threshold=0.5)
+    free, s, g = problems[0]
+    prob = planner.propose(free, s, g)
+    assert prob.shape == free.shape and prob.dtype == np.float32
+    assert 0.0 <= prob.min() and prob.max() <= 1.0
+    # threshold 0 -> the region is the whole free map, so the planner stays in region (rung 0)
+    res = LearnedPlanner(weights=tiny_ckpt, backend="inference_mode", threshold=0.0).plan(free, s, g)
+    assert res.rung == 0 and res.region_px == int(free.sum())
+
+
+def test_invalid_start_is_a_status_not_a_crash(tiny_ckpt, problems):
+    free, s, g = problems[0]
+    blocked = np.argwhere(~free)[0]
+    res = LearnedPlanner(weights=tiny_ckpt, backend="inference_mode").plan(free, (blocked[1], blocked[0]), g)
+    assert res.status == INVALID and "start" in res.info["error"]
+
+
+def test_demo_cli_writes_png_and_reports(tiny_ckpt, tmp_path, capsys):
+    out = tmp_path / "demo.png"
+    rc = main(["demo", "--weights", str(tiny_ckpt), "--size", "96", "--backend", "inference_mode",
+               "--out", str(out)])
+    text = capsys.readouterr().out
+    assert rc == 0, text
+    assert out.stat().st_size > 5000
+    assert "validator: ok" in text and "ratio" in text
+
+
+def test_plan_cli_with_cprpn_planner(tiny_ckpt, tmp_path):
+    free = random_forest(5, size_px=96).inflate(0.1)
+    from cprpn.maps.io import save_map
+    save_map(free, tmp_path / "m.npy")
+    (s, g), = sample_pairs(free.free, np.random.default_rng(1), 1, min_dist_px=30)
+    out = tmp_path / "p.json"
+    rc = main(["plan", "--map", str(tmp_path / "m.npy"), "--start", f"{s[0]},{s[1]}", "--goal", f"{g[0]},{g[1]}",
+               "--planner", "cprpn", "--robot-radius-m", "0", "--out", str(out)])
+    assert rc == 0
+    d = json.loads(out.read_text())
+    assert d["success"] and d["planner"] == "cprpn" and "inference" in d["timings_s"]
