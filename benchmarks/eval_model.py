@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import json
 import time
+from dataclasses import dataclass
 
 import numpy as np
 import torch
@@ -26,11 +27,35 @@ from cprpn.planning.validate import validate_path
 from cprpn.search.geometry import path_cells
 
 
+@dataclass
+class _ValProblem:
+    suite: str
+    free: np.ndarray
+    start: tuple
+    goal: tuple
+    ref_path: list
+    ref_length: float
+
+
+def val_problems(root: str, n: int) -> list[_ValProblem]:
+    """The first n samples of a dataset folder as problems (map, start, goal, any-angle path)."""
+    from cprpn.data.store import CorridorDataset
+    ds = CorridorDataset(root)
+    out = []
+    for i in range(min(n, len(ds))):
+        s = ds.get_sample(i, augmented=False)
+        out.append(_ValProblem("val", s.free, tuple(map(float, s.start)), tuple(map(float, s.goal)),
+                               np.asarray(s.path).tolist(), float(s.length_anyangle)))
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--weights", default=None, help="checkpoint (default: shipped weights)")
     ap.add_argument("--n", type=int, default=100, help="problems per suite (one pair per env)")
     ap.add_argument("--suites", nargs="+", default=["dense", "sparse"])
+    ap.add_argument("--val-data", help="instead of the test suites, evaluate on the first --n samples of "
+                                       "this dataset folder (validation seeds: use it to choose the threshold)")
     ap.add_argument("--thresholds", nargs="+", type=float, default=[0.5, 0.4, 0.3, 0.2])
     ap.add_argument("--backend", default="auto")
     ap.add_argument("--threads", type=int, default=2)
@@ -39,15 +64,19 @@ def main() -> None:
     torch.set_num_threads(args.threads)
 
     planner = LearnedPlanner(weights=args.weights, backend=args.backend)
-    problems = build_problems(suite_specs(args.suites, args.n))
+    if args.val_data:
+        problems = val_problems(args.val_data, args.n)
+        args.suites = ["val"]
+    else:
+        problems = build_problems(suite_specs(args.suites, args.n))
     out: dict = {"weights": str(planner.weights), "backend": planner.session.backend, "n": args.n, "suites": {}}
     warm = problems[0]
     for _ in range(3):  # warm-up: allocator, ONNX session, numba caches
-        planner.plan(problem_free(warm), warm.start, warm.goal)
+        planner.plan(warm.free if hasattr(warm, "free") else problem_free(warm), warm.start, warm.goal)
     for suite in args.suites:
         rows = {t: [] for t in args.thresholds}
         for pb in [p for p in problems if p.suite == suite]:
-            free = problem_free(pb)
+            free = pb.free if hasattr(pb, "free") else problem_free(pb)
             t0 = time.perf_counter()
             prob = planner.propose(free, pb.start, pb.goal)
             t_inf = time.perf_counter() - t0

@@ -84,7 +84,7 @@ def test_plan_cli_with_cprpn_planner(tiny_ckpt, tmp_path):
     (s, g), = sample_pairs(free.free, np.random.default_rng(1), 1, min_dist_px=30)
     out = tmp_path / "p.json"
     rc = main(["plan", "--map", str(tmp_path / "m.npy"), "--start", f"{s[0]},{s[1]}", "--goal", f"{g[0]},{g[1]}",
-               "--planner", "cprpn", "--robot-radius-m", "0", "--out", str(out)])
+               "--planner", "cprpn", "--weights", str(tiny_ckpt), "--robot-radius-m", "0", "--out", str(out)])
     assert rc == 0
     d = json.loads(out.read_text())
     assert d["success"] and d["planner"] == "cprpn" and "inference" in d["timings_s"]

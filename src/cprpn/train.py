@@ -573,6 +573,9 @@ def train(cfg: TrainConfig | dict[str, Any]) -> dict[str, Any]:
         torch.backends.cudnn.allow_tf32 = True
     else:
         device = torch.device("cpu")
+        # Denormal floats (tiny activations/gradients late in training) are ~100x slower on x86
+        # CPUs; flushing them to zero costs no accuracy that matters here.
+        torch.set_flush_denormal(True)
     prev_threads = torch.get_num_threads()
     if cfg.threads:
         torch.set_num_threads(cfg.threads)

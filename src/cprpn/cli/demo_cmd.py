@@ -22,7 +22,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--goal", help="X,Y in pixels (default: sampled)")
     p.add_argument("--robot-radius-m", type=float, default=0.1, help="inflation radius in metres (default 0.1)")
     p.add_argument("--weights", help="checkpoint to use instead of the shipped weights")
-    p.add_argument("--threshold", type=float, default=0.5, help="corridor probability threshold")
+    p.add_argument("--threshold", type=float, default=None,
+                   help="corridor probability threshold (default: the value tuned on validation, stored with the weights)")
     p.add_argument("--out", default="cprpn_demo.png", help="PNG to write (default cprpn_demo.png)")
     p.set_defaults(func=run)
 
@@ -67,7 +68,8 @@ def run(args: argparse.Namespace) -> int:
 
     src = args.map or f"forest seed {args.seed} ({args.density})"
     print(f"map: {src}, {free.shape[1]}x{free.shape[0]} px; start {start}, goal {goal}")
-    print(f"model: {planner.weights} (loaded in {load_s:.2f} s)")
+    print(f"model: {planner.weights} (loaded in {load_s:.2f} s), threshold {planner.threshold:g}, "
+          f"backend {planner.session.backend}")
     if not result.success:
         print(f"no path: {result.status}")
         return 1
@@ -81,7 +83,7 @@ def run(args: argparse.Namespace) -> int:
           f"region {result.region_px} px; validator: {'ok' if report.ok else report.reason}")
     if ref.found:
         print(f"any-angle optimum: {ref.length:.1f} px -> ratio {result.length_px / ref.length:.3f}")
-    render(args.out, free, prob=prob, region=prob >= args.threshold, path=result.path, start=start, goal=goal,
+    render(args.out, free, prob=prob, region=prob >= planner.threshold, path=result.path, start=start, goal=goal,
            title=f"CP-RPN: {result.length_px:.0f} px, {1000 * t['total']:.0f} ms, region {result.region_px} px")
     print(f"wrote {args.out}")
     return 0

@@ -115,7 +115,11 @@ def load_checkpoint(path: str | os.PathLike, map_location: str | torch.device = 
 
 def load_model(path: str | os.PathLike, map_location: str | torch.device = "cpu") -> CPRPN:
     """Rebuild the model stored in a checkpoint, in eval mode."""
-    ck = load_checkpoint(path, map_location)
+    return model_from_checkpoint(load_checkpoint(path, map_location), path)
+
+
+def model_from_checkpoint(ck: dict, path: str | os.PathLike = "<checkpoint>") -> CPRPN:
+    """Rebuild the model of an already loaded checkpoint dict (see load_checkpoint), eval mode."""
     try:
         config = ModelConfig.from_dict(ck["config"])
     except ConfigError as exc:

@@ -171,6 +171,10 @@ CONFIGS: dict[str, ModelConfig] = {
                         offset_kernels=(5, 3, 3, 3), offset_strides=(4, 2, 1, 1),
                         rpb_extents=(16, 8, 4, 2), drop_path=0.0,
                         decoder_dims=(16, 8, 8, 8, 8)),
+    # "cpu" with half the blocks where they cost most: one N block at stride 4 (each stride-4
+    # block costs about as much as the four stride-16 ones together), ND / ND / DD after it.
+    # For the <= 80 ms inference target; see benchmarks/bench_inference.py for its numbers.
+    "cpu-fast": _CPU.replace(depths=(1, 2, 2, 2), stage_types=("N", "ND", "ND", "DD")),
     # Ablations of the paper's Table III, each one switch away from "cpu".
     "cpu-global": _CPU.replace(attention="global"),  # standard transformer instead of DAT
     "cpu-bilinear": _CPU.replace(decoder="bilinear"),  # no transposed convolutions
@@ -243,5 +247,6 @@ class CPRPN(nn.Module):
 
 
 def build_model(config: str | ModelConfig | dict = "cpu") -> CPRPN:
-    """Build a freshly initialised CP-RPN from a config name, ModelConfig or dict of fields."""
+    """Build a freshly initialised CP-RPN from a config name, ModelConfig or dict of fields
+    (fields a dict leaves out take the ModelConfig defaults, which are the "cpu" config)."""
     return CPRPN(resolve_config(config))

@@ -4,7 +4,8 @@ Backends (all compute the same function; benchmarks/bench_inference.py times the
 
 - ``eager``: the module under ``torch.no_grad``.
 - ``inference_mode``: the module under ``torch.inference_mode``.
-- ``channels_last``: a copy of the module and the input in channels-last memory format.
+- ``channels_last``: inference mode on a copy of the module whose weights are in channels-last
+  memory too (the activations always are, see ``CPRPN.forward_padded``).
 - ``torchscript``: ``torch.jit.trace`` + ``torch.jit.freeze`` (folds BatchNorm into convs),
   one trace per padded input shape.
 - ``compile``: ``torch.compile`` (inductor; needs a C++ compiler, slow first call).
@@ -39,9 +40,9 @@ __all__ = ["AUTO_BACKEND", "BACKENDS", "InferenceSession", "onnx_cache_dir"]
 log = logging.getLogger(__name__)
 
 BACKENDS = ("eager", "inference_mode", "channels_last", "torchscript", "compile", "onnx")
-# The fastest backend measured by benchmarks/bench_inference.py (see AUTO_BACKEND_NOTE).
-AUTO_BACKEND = "onnx"
-AUTO_BACKEND_NOTE = "placeholder until the benchmark runs"
+# The fastest backend measured by benchmarks/bench_inference.py ("cpu" config, 1x2x480x480,
+# 2 threads; see the module docstring for the table).
+AUTO_BACKEND = "inference_mode"
 
 
 def onnx_cache_dir() -> Path:
@@ -99,7 +100,7 @@ class InferenceSession:
             torch.set_num_threads(int(threads))
         self.threads = torch.get_num_threads()
         self.model = model.eval()
-        self.cache_dir = Path(cache_dir) if cache_dir is not None else onnx_cache_dir()
+        self.cache_dir = Path(cache_dir) if cache_dir is not None else None  # onnx only
         self.requested = backend
         self.fallback_reason: str | None = None
         self._runners: dict[tuple[int, ...], Callable[[torch.Tensor], torch.Tensor]] = {}
@@ -221,7 +222,8 @@ class InferenceSession:
         if self._hash is None:
             self._hash = weights_hash(self.model)
         dims = "x".join(str(s) for s in shape)
-        return self.cache_dir / f"cprpn-{self._hash}-{dims}.onnx"
+        root = self.cache_dir if self.cache_dir is not None else onnx_cache_dir()
+        return root / f"cprpn-{self._hash}-{dims}.onnx"
 
     def _build_onnx(self, x: torch.Tensor) -> Callable[[torch.Tensor], torch.Tensor]:
         import onnxruntime as ort

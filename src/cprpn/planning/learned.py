@@ -21,25 +21,28 @@ class LearnedPlanner:
     """CP-RPN + Voronoi/skeleton planning inside the predicted region.
 
     ``weights``: a checkpoint path (default: the weights shipped in the package).
-    ``threshold``: corridor-probability cut-off for the region (the paper thresholds at 0.5).
+    ``threshold``: corridor-probability cut-off for the region; None takes the value tuned on
+    validation seeds and stored in the checkpoint (``extra["threshold"]``), else 0.5.
     ``backend``: inference backend for :class:`cprpn.models.export.InferenceSession`.
     Remaining keyword arguments go to the :class:`RegionPlanner` (e.g. ``allow_full_map``).
     """
 
     name = "cprpn"
 
-    def __init__(self, weights: str | Path | None = None, threshold: float = 0.5,
+    def __init__(self, weights: str | Path | None = None, threshold: float | None = None,
                  backend: str = "auto", threads: int | None = None, **region_kwargs) -> None:
-        from cprpn.models.checkpoint import default_weights_path, load_model
+        from cprpn.models.checkpoint import default_weights_path, load_checkpoint, model_from_checkpoint
         from cprpn.models.export import InferenceSession
 
         if threads is not None:
             import torch
             torch.set_num_threads(int(threads))
         self.weights = Path(weights) if weights is not None else default_weights_path()
-        self.model = load_model(self.weights)
+        ckpt = load_checkpoint(self.weights)
+        self.model = model_from_checkpoint(ckpt, self.weights)
         self.session = InferenceSession(self.model, backend=backend)
-        self.threshold = float(threshold)
+        tuned = (ckpt.get("extra") or {}).get("threshold", 0.5)
+        self.threshold = float(tuned if threshold is None else threshold)
         self.region_planner = RegionPlanner(**region_kwargs)
 
     def propose(self, free: np.ndarray, start, goal) -> np.ndarray:
