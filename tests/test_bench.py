@@ -193,7 +193,10 @@ def test_learned_methods_time_inference_and_fill_table2(tmp_path: Path) -> None:
     assert {r["method"] for r in recs} == {"cprpn", "cprpn-rrtstar", "ablation:no-aux"}
     for r in recs:
         assert r["inference_s"] > 0 and r["e2e_s"] >= r["inference_s"]
-        assert r["correct"] and r["valid"] is True  # the ladder reaches the goal whatever the net says
+        if r["method"] == "cprpn-rrtstar":  # RRT* confined to the net's region: may find none
+            assert r["status"] in ("ok", "no_path", "timeout") and r["valid"] in (True, None)
+        else:
+            assert r["correct"] and r["valid"] is True  # the ladder reaches the goal whatever the net says
         assert r["region_px"] is not None and r["in_region"] is not None
     t2 = (out / "report" / "table2.md").read_text()
     assert "no-aux (w/o L_conn & L_topo)" in t2 and "95.83" in t2 and "full (full model)" in t2
