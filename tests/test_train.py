@@ -225,3 +225,21 @@ def test_worker_processes_load_the_same_batches(data, tmp_path):
     b = train(_cfg(data, tmp_path / "w2", max_steps=3, num_workers=2))
     assert a["step"] == b["step"] == 3
     _assert_identical(_weights(tmp_path / "w0" / "last.pt"), _weights(tmp_path / "w2" / "last.pt"))
+
+
+def test_init_weights_starts_a_new_run_from_a_checkpoint(data, tmp_path):
+    from cprpn.models.checkpoint import save_checkpoint
+    from cprpn.models.cprpn import build_model
+
+    torch.manual_seed(123)
+    src = save_checkpoint(tmp_path / "src.pt", build_model(MODEL))
+    # max_steps=1 with lr ~0: the run's weights are the initial ones, i.e. the given checkpoint's
+    out = tmp_path / "ft"
+    train(_cfg(data, out, init_weights=str(src), max_steps=1, lr=1e-30, schedule="constant",
+               warmup_steps=1, weight_decay=0.0))
+    got, want = _weights(out / "last.pt"), _weights(src)
+    params = [n for n, _ in build_model(MODEL).named_parameters()]  # BatchNorm buffers do move
+    assert all(torch.allclose(got[k], want[k], atol=1e-6) for k in params)
+    assert not torch.allclose(_weights(src)[params[0]], build_model(MODEL).state_dict()[params[0]])
+    with pytest.raises(ConfigError, match="different model config"):
+        train(_cfg(data, tmp_path / "bad", init_weights=str(src), model="tiny-bilinear", max_steps=1))

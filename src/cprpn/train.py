@@ -82,6 +82,8 @@ class TrainConfig:
     val_data: list[str] | None = None  # held-out dataset folder(s); None = no validation/best.pt
     out: str = "runs/cprpn"  # run folder: checkpoints, logs, curves
     model: str | dict = "cpu"  # model config name (cprpn.models.CONFIGS) or a dict of fields
+    init_weights: str | None = None  # start a NEW run from these weights (e.g. the shipped
+    # checkpoint; its model config is used and must match ``model`` when both are given)
     # --- optimisation (paper: Adam b=(0.9, 0.98), 3,200 warm-up steps, wd 1e-5, batch 4, 14 ep)
     batch_size: int = 4  # samples per step per process (world size W: W * batch_size per step)
     epochs: int = 14  # passes over the training set; sets the LR schedule's length
@@ -628,6 +630,14 @@ def _train(cfg: TrainConfig, d: _Dist, device: torch.device, run_dir: Path, t_st
     # Model, optimiser, schedule. Same seed on every rank: identical initial weights.
     _seed_all(cfg.seed)
     model = build_model(cfg.model).to(device)
+    if cfg.init_weights and ckpt is None:  # fine-tune: weights only, fresh optimiser and schedule
+        from cprpn.models.checkpoint import load_model
+        init = load_model(cfg.init_weights)
+        if init.config != model.config:
+            raise ConfigError(f"--init-weights {cfg.init_weights} holds a different model config "
+                              f"than --model {cfg.model!r}; pass the matching --model")
+        model.load_state_dict(init.state_dict())
+        say(f"initialised from {cfg.init_weights}")
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, betas=cfg.betas, eps=cfg.eps,
                             weight_decay=cfg.weight_decay)
     sched = torch.optim.lr_scheduler.LambdaLR(

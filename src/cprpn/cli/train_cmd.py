@@ -10,6 +10,7 @@ from cprpn.errors import ConfigError
 # flag dest -> TrainConfig field, for flags whose value maps one to one
 _FIELDS = {
     "data": "data", "val_data": "val_data", "out": "out", "model": "model",
+    "init_weights": "init_weights",
     "batch_size": "batch_size", "epochs": "epochs", "lr": "lr", "warmup": "warmup_steps",
     "schedule": "schedule", "max_steps": "max_steps", "max_minutes": "max_minutes",
     "workers": "num_workers", "seed": "seed", "threads": "threads", "device": "device",
@@ -49,6 +50,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     g.add_argument("--out", metavar="RUN_DIR", required=True, help="run folder")
     g.add_argument("--model", metavar="NAME",
                    help="model config name (tiny, cpu, paper, ablations; default cpu)")
+    g.add_argument("--init-weights", metavar="CKPT",
+                   help="start a new run from these weights (fine-tune, e.g. the shipped cprpn_cpu.pt)")
     g.add_argument("--config", metavar="JSON", help="TrainConfig fields from a JSON file "
                    "(flags given on the command line override it)")
     g.add_argument("--resume", action="store_true",
