@@ -61,7 +61,9 @@ def run(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     planner = LearnedPlanner(weights=args.weights, threshold=args.threshold, backend=args.backend)
     load_s = time.perf_counter() - t0
-    planner.plan(free, start, goal)  # warm-up (first-call compilation / allocation)
+    # warm-up: torch's CPU kernels (oneDNN primitives) take 3-4 calls to settle, numba loads caches
+    for _ in range(4):
+        planner.plan(free, start, goal)
     prob = planner.propose(free, start, goal)
     result = planner.plan(free, start, goal)
     ref = theta_star(free, start, goal)
