@@ -28,16 +28,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def _parse_xy(text: str) -> tuple[float, float]:
-    from cprpn.errors import ConfigError
-    try:
-        x, y = (float(v) for v in text.split(","))
-    except ValueError:
-        raise ConfigError(f"expected X,Y, got {text!r}") from None
-    return x, y
-
-
 def run(args: argparse.Namespace) -> int:
+    from cprpn.cli.plan_cmd import parse_xy
     from cprpn.data.build import sample_pairs
     from cprpn.maps.forest import random_forest
     from cprpn.maps.io import load_map
@@ -49,7 +41,8 @@ def run(args: argparse.Namespace) -> int:
     grid = load_map(args.map) if args.map else random_forest(args.seed, args.density, size_px=args.size)
     free = grid.inflate(args.robot_radius_m).free
     if args.start and args.goal:
-        start, goal = _parse_xy(args.start), _parse_xy(args.goal)
+        from cprpn.planning.exact import check_query
+        start, goal = check_query(free, parse_xy(args.start, "start"), parse_xy(args.goal, "goal"))
     else:
         rng = np.random.default_rng(args.seed)
         pairs = sample_pairs(free, rng, 1, min_dist_px=0.25 * max(free.shape))
