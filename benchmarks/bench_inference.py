@@ -27,6 +27,23 @@ from cprpn.models import InferenceSession, build_model
 from cprpn.models.export import BACKENDS
 
 
+def cpu_ticks() -> tuple[int, int] | None:
+    """(steal, total) jiffies from /proc/stat: on a VM, stolen time inflates every timing."""
+    try:
+        with open("/proc/stat") as fh:
+            vals = [int(v) for v in fh.readline().split()[1:]]
+    except (OSError, ValueError):
+        return None
+    return (vals[7] if len(vals) > 7 else 0), sum(vals[:8])
+
+
+def steal_since(t0: tuple[int, int] | None) -> str:
+    t1 = cpu_ticks()
+    if t0 is None or t1 is None or t1[1] == t0[1]:
+        return "steal n/a"
+    return f"hypervisor steal {100.0 * (t1[0] - t0[0]) / (t1[1] - t0[1]):.0f} %"
+
+
 def make_input(size: int, batch: int = 1, seed: int = 0) -> np.ndarray:
     """A forest-like input: random discs as obstacles, start/goal squares in the context."""
     rng = np.random.default_rng(seed)
@@ -75,7 +92,8 @@ def time_backends(config: str, size: int, backends: list[str], reps: int,
 
 
 def time_compile(config: str, size: int, reps: int, threads: int, timeout: int) -> dict:
-    """torch.compile in a subprocess so that a slow compile can be cut off."""
+    """torch.compile in a subprocess so that a slow compile can be cut off; returns its result
+    and, under "reference", inference_mode timed interleaved with it in that process."""
     cmd = [sys.executable, __file__, "--only-compile", "--configs", config, "--size", str(size),
            "--reps", str(reps), "--threads", str(threads)]
     t0 = time.perf_counter()
@@ -86,7 +104,9 @@ def time_compile(config: str, size: int, reps: int, threads: int, timeout: int) 
     lines = [ln for ln in res.stdout.splitlines() if ln.startswith("{")]
     if res.returncode != 0 or not lines:
         return {"error": (res.stderr.strip().splitlines() or ["failed"])[-1][:200]}
-    got = json.loads(lines[-1])
+    both = json.loads(lines[-1])
+    got = both.get("compile", {"error": "no result"})
+    got["reference"] = both.get("inference_mode", {})
     got["wall_s"] = time.perf_counter() - t0
     return got
 
@@ -126,20 +146,22 @@ def main() -> int:
     torch.set_num_threads(args.threads)
     os.environ.setdefault("OMP_NUM_THREADS", str(args.threads))
 
-    if args.only_compile:
-        res = time_backends(args.configs[0], args.size, ["compile"], args.reps)["compile"]
+    if args.only_compile:  # compile interleaved with inference_mode, its same-process reference
+        res = time_backends(args.configs[0], args.size, ["inference_mode", "compile"], args.reps)
         print(json.dumps(res))
         return 0
 
     print(f"torch {torch.__version__}, {args.threads} threads, input 1x2x{args.size}x{args.size}, "
           f"{args.reps} interleaved reps; load average {os.getloadavg()[0]:.2f}")
     for config in args.configs:
+        ticks = cpu_ticks()
         res = time_backends(config, args.size, args.backends, args.reps)
         if not args.no_compile:
             res["compile"] = time_compile(config, args.size, args.reps, args.threads,
                                           args.compile_timeout)
         base = res.get("eager", {}).get("median_s")
-        print(f"\n[{config}] inference latency (predict_proba, incl. pad + softmax)")
+        print(f"\n[{config}] inference latency (predict_proba, incl. pad + softmax; "
+              f"{steal_since(ticks)})")
         print(f"  {'backend':15s} {'median ms':>10s} {'min ms':>8s} {'vs eager':>9s} "
               f"{'setup s':>8s} {'max |dp|':>9s}")
         for b, r in res.items():
@@ -150,12 +172,18 @@ def main() -> int:
             diff = f"{r['max_abs_diff']:9.1e}" if "max_abs_diff" in r else "        -"
             print(f"  {b:15s} {r['median_s'] * 1e3:10.1f} {r['min_s'] * 1e3:8.1f} {ratio} "
                   f"{r.get('setup_s', float('nan')):8.1f} {diff}")
+            ref = r.get("reference", {})
+            if "median_s" in ref:
+                print(f"  {'':15s} (its subprocess: inference_mode median "
+                      f"{ref['median_s'] * 1e3:.1f} ms, min {ref['min_s'] * 1e3:.1f} ms; "
+                      f"compile is {r['median_s'] / ref['median_s']:.2f}x that)")
     print(f"\ntraining cost: forward + backward, batch 2 at {args.size} x {args.size}, "
           f"{args.train_reps} reps")
     for config in args.train_configs or list(dict.fromkeys(args.configs + ["tiny"])):
+        ticks = cpu_ticks()
         params, med, best = train_cost(config, args.size, args.train_reps)
         print(f"  {config:14s} params {params / 1e6:6.3f} M   median {med:6.3f} s   "
-              f"min {best:6.3f} s")
+              f"min {best:6.3f} s   ({steal_since(ticks)})")
     print(f"load average at end {os.getloadavg()[0]:.2f}")
     return 0
 

@@ -7,8 +7,9 @@ nothing in the context) and the logits are cropped back.
 
 Block kinds per stage (``ModelConfig.stage_types``): each stage has a string of letters repeated
 over its depth; "N" neighbourhood attention, "D" deformable attention, "W" windowed MHSA,
-"G" global MHSA. The DAT++ pattern, used by every named DAT config here, alternates "ND" in
-stages 1-3 and uses "DD" in stage 4 (DAT-T++'s stage spec). ``attention="global"`` (the paper's
+"G" global MHSA. The DAT++ pattern, which "cpu" and "paper" use, alternates "ND" in stages 1-3
+and uses "DD" in stage 4 (DAT-T++'s stage spec; "cpu-fast" and "tiny" keep it where their
+depths allow). ``attention="global"`` (the paper's
 "w/o DAT" ablation: a standard transformer) ignores ``stage_types``: stages before
 ``global_from`` use "W" (non-overlapping ``window`` x ``window`` windows, because global attention
 over 120 x 120 tokens at a 480 input needs a 14,400^2 attention matrix per head), stages from
@@ -42,7 +43,8 @@ def _tuple4(name: str, value, kind: type) -> tuple:
         raise ConfigError(f"model config: {name} must be 4 values of type {kind.__name__}, "
                           f"got {value!r}") from exc
     if len(out) != 4:
-        raise ConfigError(f"model config: {name} must have 4 entries (one per stage), got {value!r}")
+        raise ConfigError(f"model config: {name} must have 4 entries (one per stage), "
+                          f"got {value!r}")
     return out
 
 

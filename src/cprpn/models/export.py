@@ -14,6 +14,22 @@ Backends (all compute the same function; benchmarks/bench_inference.py times the
 
 Traced/exported graphs have the padded input size baked in (the neighbourhood-attention masks
 depend on it), which is why they are built lazily per shape; maps of one size reuse one graph.
+All backends but ``eager`` and ``inference_mode`` snapshot the weights when first used.
+
+Measured by ``benchmarks/bench_inference.py --configs cpu cpu-fast`` ("cpu" config, 1x2x480x480,
+2 threads, 20 interleaved runs, median ms; this 2-core VM's speed drifts by up to 2x with
+hypervisor steal, so compare rows of one run only):
+
+    backend          run A (steal 4 %)   run B (quiet, 07:46)
+    eager            117.1               (135.1, inflated by ORT spinning, since fixed)
+    inference_mode   107.7                93.8
+    channels_last    106.4                90.2
+    torchscript      111.0                97.4
+    onnx             346.2               283.4   (ORT: GridSample 80 ms, Transpose 79 ms)
+    compile          1.37x inference_mode in its own process (graph compiled in 11-60 s)
+
+channels_last was the fastest in every run (1-5 % ahead of inference_mode, within noise, but
+consistently), so it is ``AUTO_BACKEND``; inference_mode is the fallback.
 """
 from __future__ import annotations
 
@@ -41,8 +57,9 @@ log = logging.getLogger(__name__)
 
 BACKENDS = ("eager", "inference_mode", "channels_last", "torchscript", "compile", "onnx")
 # The fastest backend measured by benchmarks/bench_inference.py ("cpu" config, 1x2x480x480,
-# 2 threads; see the module docstring for the table).
-AUTO_BACKEND = "inference_mode"
+# 2 threads: channels_last 106.4 / 90.2 ms median vs inference_mode 107.7 / 93.8 ms in two runs;
+# the module docstring has the whole table).
+AUTO_BACKEND = "channels_last"
 
 
 def onnx_cache_dir() -> Path:
@@ -86,7 +103,8 @@ class InferenceSession:
 
     ``backend="auto"`` uses ``AUTO_BACKEND`` and falls back to ``inference_mode`` if that backend
     cannot be built here (``fallback_reason`` then says why). ``threads`` sets torch's (and
-    onnxruntime's) intra-op threads; None keeps torch's current setting.
+    onnxruntime's) intra-op threads; None keeps torch's current setting. The model is put in
+    eval mode; build a new session after changing its weights (most backends snapshot them).
     """
 
     def __init__(self, model: CPRPN, backend: str = "auto", *, threads: int | None = None,
@@ -178,7 +196,7 @@ class InferenceSession:
         if backend == "inference_mode":
             def run(t: torch.Tensor) -> torch.Tensor:
                 with torch.inference_mode():
-                    return model.forward_padded(t).clone()
+                    return model.forward_padded(t)
             return run
         if backend == "channels_last":
             if self._cl_model is None:
@@ -187,8 +205,7 @@ class InferenceSession:
 
             def run(t: torch.Tensor) -> torch.Tensor:
                 with torch.inference_mode():
-                    out = cl.forward_padded(t.contiguous(memory_format=torch.channels_last))
-                    return out.contiguous().clone()
+                    return cl.forward_padded(t.contiguous(memory_format=torch.channels_last))
             return run
         if backend == "torchscript":
             with torch.no_grad(), warnings.catch_warnings():
@@ -211,7 +228,7 @@ class InferenceSession:
 
             def run(t: torch.Tensor) -> torch.Tensor:
                 with torch.no_grad():
-                    return compiled(t).clone()
+                    return compiled(t)
             return run
         if backend == "onnx":
             return self._build_onnx(x)
@@ -235,6 +252,9 @@ class InferenceSession:
         opts.intra_op_num_threads = self.threads
         opts.inter_op_num_threads = 1
         opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+        # no busy-waiting between runs: spinning pool threads would steal the CPU from whatever
+        # runs next (the region planner, or torch); measured to slow the next torch call ~35 %
+        opts.add_session_config_entry("session.intra_op.allow_spinning", "0")
         sess = ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
         name = sess.get_inputs()[0].name
 

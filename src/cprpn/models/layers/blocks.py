@@ -43,7 +43,8 @@ def constant_mode() -> contextlib.ExitStack:
 
 
 def last_dim_contiguous(t: torch.Tensor) -> torch.Tensor:
-    """``t`` itself if its last dim has stride 1 (all SDPA's fused CPU kernel needs), else a copy."""
+    """``t`` itself if its last dim has stride 1 (what SDPA's fused CPU kernel needs), else a
+    copy."""
     return t if t.stride(-1) == 1 else t.contiguous()
 
 
