@@ -6,9 +6,11 @@ without the full-map rung (rungs 0-2: region + local repairs), overall success, 
 region px, corridor IoU-free recall proxy (share of the any-angle path's pixels inside the region),
 path length ratio to the any-angle reference, and median inference / planner / end-to-end times.
 One inference per problem; every threshold re-uses it. Every returned path is validated.
+``--ranges LO:HI`` adds connecting-threshold rules (per problem, the highest cut-off in [LO, HI]
+that joins start and goal; see cprpn.planning.learned); ``--thresholds`` are fixed cut-offs.
 
     python benchmarks/eval_model.py --weights src/cprpn/weights/cprpn_cpu.pt --n 100 \
-        --suites dense sparse --thresholds 0.5 0.4 0.3 0.2 --json out/eval.json
+        --suites dense sparse --thresholds 0.5 0.4 --ranges 0.3:0.9 --json out/eval.json
 """
 from __future__ import annotations
 
@@ -56,12 +58,20 @@ def main() -> None:
     ap.add_argument("--suites", nargs="+", default=["dense", "sparse"])
     ap.add_argument("--val-data", help="instead of the test suites, evaluate on the first --n samples of "
                                        "this dataset folder (validation seeds: use it to choose the threshold)")
-    ap.add_argument("--thresholds", nargs="+", type=float, default=[0.5, 0.4, 0.3, 0.2])
+    ap.add_argument("--thresholds", nargs="*", type=float, default=[0.5, 0.4, 0.3, 0.2])
+    ap.add_argument("--ranges", nargs="*", default=[], metavar="LO:HI",
+                    help="connecting-threshold rules to evaluate too")
     ap.add_argument("--backend", default="auto")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--json", help="write all numbers here")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
+    rules = [(f"{t:g}", t, None) for t in args.thresholds]
+    for r in args.ranges:
+        lo, hi = (float(v) for v in r.split(":"))
+        rules.append((f"{lo:g}-{hi:g}", None, (lo, hi)))
+    if not rules:
+        ap.error("give at least one --thresholds value or --ranges rule")
 
     planner = LearnedPlanner(weights=args.weights, backend=args.backend)
     if args.val_data:
@@ -74,33 +84,33 @@ def main() -> None:
     for _ in range(3):  # warm-up: allocator, ONNX session, numba caches
         planner.plan(warm.free if hasattr(warm, "free") else problem_free(warm), warm.start, warm.goal)
     for suite in args.suites:
-        rows = {t: [] for t in args.thresholds}
+        rows = {label: [] for label, _, _ in rules}
         for pb in [p for p in problems if p.suite == suite]:
             free = pb.free if hasattr(pb, "free") else problem_free(pb)
             t0 = time.perf_counter()
             prob = planner.propose(free, pb.start, pb.goal)
             t_inf = time.perf_counter() - t0
             cells = path_cells(np.asarray(pb.ref_path)) if pb.ref_path is not None else None
-            for t in args.thresholds:
-                planner.threshold = t
-                region = prob >= t
+            for label, t, rng in rules:
+                planner.threshold, planner.threshold_range = (t if t is not None else 0.5), rng
                 t1 = time.perf_counter()
                 res = planner.plan_from_probability(free, pb.start, pb.goal, prob)
                 t_plan = time.perf_counter() - t1
+                region, used = planner.region_from_probability(free, pb.start, pb.goal, prob)  # untimed copy
                 ok = res.success and validate_path(free, res.path, pb.start, pb.goal).ok
                 recall = float(region[cells[:, 0], cells[:, 1]].mean()) if cells is not None else float("nan")
-                rows[t].append({
-                    "conn": connectivity_ok(region, free, pb.start, pb.goal),
+                rows[label].append({
+                    "conn": connectivity_ok(region, free, pb.start, pb.goal), "threshold": used,
                     "rung": res.rung if res.success else None, "valid": ok,
                     "region_px": int((region & free).sum()), "recall": recall,
                     "ratio": res.length_px / pb.ref_length if ok and pb.ref_length else float("nan"),
                     "inference_s": t_inf, "planner_s": t_plan, "e2e_s": t_inf + t_plan})
         out["suites"][suite] = {}
-        print(f"\n{suite}: {len(rows[args.thresholds[0]])} problems, backend {planner.session.backend}")
-        print("thr   conn%  rung0%  no-full-map%  overall%  region(mean/med)  path-recall  ratio(med)  "
+        print(f"\n{suite}: {len(rows[rules[0][0]])} problems, backend {planner.session.backend}")
+        print("rule      thr(med) conn%  rung0%  no-full-map%  overall%  region(mean/med)  path-recall  ratio(med)  "
               "inf/plan/e2e med (ms)")
-        for t in args.thresholds:
-            r = rows[t]
+        for label, _, _ in rules:
+            r = rows[label]
             a = lambda k: np.array([x[k] for x in r], dtype=float)  # noqa: E731
             rung = [x["rung"] for x in r]
             s = {
@@ -115,9 +125,11 @@ def main() -> None:
                 "planner_median_ms": 1e3 * float(np.median(a("planner_s"))),
                 "e2e_median_ms": 1e3 * float(np.median(a("e2e_s"))),
                 "rungs": {str(k): int(sum(g == k for g in rung)) for k in (0, 1, 2, 3, None)},
+                "threshold_median": float(np.median(a("threshold"))),
             }
-            out["suites"][suite][str(t)] = s
-            print(f"{t:<5} {s['connectivity_pct']:5.1f}  {s['in_region_pct']:6.1f}  {s['no_full_map_pct']:12.1f}  "
+            out["suites"][suite][label] = s
+            print(f"{label:<9} {s['threshold_median']:8.3f} {s['connectivity_pct']:5.1f}  "
+                  f"{s['in_region_pct']:6.1f}  {s['no_full_map_pct']:12.1f}  "
                   f"{s['overall_pct']:8.1f}  {s['region_mean_px']:7.0f}/{s['region_median_px']:<7.0f}  "
                   f"{s['path_recall']:11.3f}  {s['ratio_median']:10.4f}  "
                   f"{s['inference_median_ms']:.0f}/{s['planner_median_ms']:.1f}/{s['e2e_median_ms']:.0f}")

@@ -6,12 +6,14 @@ import pytest
 import torch
 
 from cprpn.cli import main
+from cprpn.errors import ConfigError
 from cprpn.data.build import sample_pairs
 from cprpn.maps.forest import random_forest
+from cprpn.metrics_seg import connectivity_ok
 from cprpn.models.checkpoint import save_checkpoint
 from cprpn.models.cprpn import build_model
 from cprpn.planning.base import INVALID
-from cprpn.planning.learned import LearnedPlanner
+from cprpn.planning.learned import LearnedPlanner, connecting_threshold
 from cprpn.planning.registry import get_planner
 from cprpn.planning.validate import validate_path
 from cprpn.search.anyangle import theta_star
@@ -88,3 +90,59 @@ def test_plan_cli_with_cprpn_planner(tiny_ckpt, tmp_path):
     assert rc == 0
     d = json.loads(out.read_text())
     assert d["success"] and d["planner"] == "cprpn" and "inference" in d["timings_s"]
+
+
+def _two_lane_prob():
+    """64 px open map; two lanes join start and goal: a confident but longer upper lane (0.9, with
+    one 0.6 pixel), a direct lower one at 0.4, background 0.1."""
+    free = np.ones((64, 64), bool)
+    prob = np.full(free.shape, 0.1, np.float32)
+    prob[10:13, 4:60] = 0.9
+    prob[10:50, 4:7] = 0.9
+    prob[10:50, 57:60] = 0.9
+    prob[10:13, 30] = 0.6       # a full-width weak column: the upper route's bottleneck is 0.6
+    prob[47:50, 7:57] = 0.4
+    return free, prob, (5.0, 48.0), (58.0, 48.0)
+
+
+def test_connecting_threshold_is_the_route_bottleneck():
+    free, prob, s, g = _two_lane_prob()
+    t = connecting_threshold(free, prob, s, g, 0.2, 0.95)
+    assert 0.6 - 1 / 128 <= t <= 0.6                         # the upper route's weakest pixel
+    assert connectivity_ok(prob >= t, free, s, g)
+    assert not connectivity_ok(prob >= t + 1 / 64, free, s, g)
+    assert connecting_threshold(free, prob, s, g, 0.2, 0.5) == 0.5  # hi already connects
+    assert connecting_threshold(free, prob, s, g, 0.65, 0.9) is None  # nothing in range does
+    blocked = free.copy()
+    blocked[:, 31] = False                                   # a wall: no cut-off connects
+    assert connecting_threshold(blocked, prob, s, g, 0.05, 0.9) is None
+
+
+def test_planner_with_threshold_range_uses_the_connecting_cut_off(tiny_ckpt, problems):
+    free, prob, s, g = _two_lane_prob()
+    planner = LearnedPlanner(weights=tiny_ckpt, backend="inference_mode", threshold_range=(0.3, 0.95))
+    region, used = planner.region_from_probability(free, s, g, prob)
+    res = planner.plan_from_probability(free, s, g, prob)
+    assert res.success and res.rung == 0 and res.info["threshold"] == used
+    assert res.region_px == int((region & free).sum()) < int((prob >= 0.3).sum())
+    fixed = LearnedPlanner(weights=tiny_ckpt, backend="inference_mode", threshold=0.7)
+    assert fixed.threshold_range is None and fixed.region_from_probability(free, s, g, prob)[1] == 0.7
+    # nothing in [0.65, 0.9] connects -> the low end, the widest region, for the repairs
+    low = LearnedPlanner(weights=tiny_ckpt, backend="inference_mode", threshold_range=(0.65, 0.9))
+    assert low.region_from_probability(free, s, g, prob)[1] == 0.65
+    # a real problem end to end, stored-in-checkpoint rule
+    f2, s2, g2 = problems[0]
+    res2 = planner.plan(f2, s2, g2)
+    assert res2.success and validate_path(f2, res2.path, s2, g2).ok
+    assert 0.3 <= res2.info["threshold"] <= 0.95
+
+
+def test_threshold_range_stored_in_checkpoint_and_checked(tmp_path):
+    path = tmp_path / "r.pt"
+    save_checkpoint(path, build_model("tiny"), extra={"threshold": 0.6, "threshold_range": [0.3, 0.9]})
+    assert LearnedPlanner(weights=path, backend="inference_mode").threshold_range == (0.3, 0.9)
+    # an explicit fixed threshold overrides the stored rule
+    assert LearnedPlanner(weights=path, backend="inference_mode", threshold=0.6).threshold_range is None
+    for bad in ((0.9, 0.3), (0.0, 0.5), ("a", 0.5), (0.5,)):
+        with pytest.raises(ConfigError, match="threshold_range"):
+            LearnedPlanner(weights=path, backend="inference_mode", threshold_range=bad)

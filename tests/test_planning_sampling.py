@@ -12,7 +12,7 @@ from cprpn.errors import ConfigError
 from cprpn.maps.forest import random_forest
 from cprpn.planning.base import INVALID, NO_PATH, OK, TIMEOUT
 from cprpn.planning.registry import get_planner
-from cprpn.planning.sampling import OMPLPlanner
+from cprpn.planning.sampling import OMPLPlanner, _close_to_goal
 from cprpn.search.anyangle import theta_star
 from cprpn.search.geometry import los, path_collision_free
 
@@ -104,6 +104,33 @@ def test_masked_planner_stays_in_an_l_shaped_mask(name):
     # the unmasked planner cuts straight across
     free_res = get_planner(name.replace("-masked", ""), protocol="budget", budget_s=0.3).plan(free, start, goal)
     assert free_res.length_px < res.length_px - 10
+
+
+def test_masked_region_px_counts_mask_and_free_like_the_region_planner():
+    free = np.ones((64, 64), bool)
+    free[20:30, 20:30] = False                          # an obstacle inside the mask
+    mask = np.zeros_like(free)
+    mask[4:60, 4:60] = True
+    res = get_planner("rrtstar-masked", time_limit_s=LIMIT_S).plan(free, (6.0, 6.0), (56.0, 56.0),
+                                                                   region=mask)
+    region_res = get_planner("region").plan(free, (6.0, 6.0), (56.0, 56.0), region=mask)
+    assert res.region_px == int((mask & free).sum()) == region_res.region_px
+
+
+def test_goal_reached_round_a_corner_when_no_vertex_sees_it():
+    # OMPL stops within 2 px of the goal; here the last vertex is 1.8 px away but behind a
+    # blocked pixel, so the exact goal must be joined by local A* (once a false TIMEOUT)
+    allowed = np.ones((12, 12), bool)
+    allowed[4:7, 5] = False
+    pts = np.array([[1.0, 5.0], [4.2, 5.0]])
+    goal = (6.0, 5.0)
+    assert not los(allowed, 4.2, 5.0, *goal)
+    path = _close_to_goal(allowed, pts, (1.0, 5.0), goal)
+    assert path is not None and np.array_equal(path[0], [1.0, 5.0]) and np.array_equal(path[-1], goal)
+    assert path_collision_free(allowed, path)
+    walled = allowed.copy()
+    walled[:, 5] = False                                # now nothing joins it: still None
+    assert _close_to_goal(walled, pts, (1.0, 5.0), goal) is None
 
 
 def test_masked_planner_patches_start_and_goal_into_the_mask(forest):

@@ -157,7 +157,7 @@ class BuiltMethod:
             kw[spec.time_limit_kw] = float(time_limit_s)
         try:
             if spec.region == "cprpn":
-                # the predictor is the learned planner itself (its propose() and threshold); the
+                # the predictor is the learned planner itself (propose() + its region rule); the
                 # network options go to it, the rest to the masked planner
                 self.predictor = get_planner("cprpn", **{**{k: v for k, v in kw.items()
                                                             if k in ("weights", "backend", "threads")},
@@ -190,10 +190,10 @@ class BuiltMethod:
         """The region to draw in the examples figure (recomputed untimed for learned planners)."""
         if attempt.region is not None:
             return attempt.region
-        propose = getattr(self.planner, "propose", None)
-        if propose is None:
+        if not hasattr(self.planner, "region_from_probability"):
             return None
-        return np.asarray(propose(free, problem.start, problem.goal)) >= getattr(self.planner, "threshold", 0.5)
+        prob = self.planner.propose(free, problem.start, problem.goal)
+        return self.planner.region_from_probability(free, problem.start, problem.goal, prob)[0]
 
     def run(self, free: np.ndarray, problem) -> Attempt:
         """Solve one problem and time it (see the module docstring for what is timed)."""
@@ -205,7 +205,7 @@ class BuiltMethod:
         t0 = time.perf_counter()
         if self.predictor is not None:
             prob = self.predictor.propose(free, problem.start, problem.goal)
-            region = np.asarray(prob) >= self.predictor.threshold
+            region = self.predictor.region_from_probability(free, problem.start, problem.goal, prob)[0]
             inference = time.perf_counter() - t0
         result = self.planner.plan(free, problem.start, problem.goal, region=region, **kw)
         e2e = time.perf_counter() - t0

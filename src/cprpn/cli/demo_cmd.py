@@ -23,7 +23,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--robot-radius-m", type=float, default=0.1, help="inflation radius in metres (default 0.1)")
     p.add_argument("--weights", help="checkpoint to use instead of the shipped weights")
     p.add_argument("--threshold", type=float, default=None,
-                   help="corridor probability threshold (default: the value tuned on validation, stored with the weights)")
+                   help="fixed corridor probability threshold (default: the rule tuned on validation, stored with the weights)")
+    p.add_argument("--threshold-range", type=float, nargs=2, metavar=("LO", "HI"),
+                   help="connecting threshold: the highest cut-off in [LO, HI] that joins start and goal")
     p.add_argument("--out", default="cprpn_demo.png", help="PNG to write (default cprpn_demo.png)")
     p.set_defaults(func=run)
 
@@ -52,7 +54,8 @@ def run(args: argparse.Namespace) -> int:
         start, goal = pairs[0]
 
     t0 = time.perf_counter()
-    planner = LearnedPlanner(weights=args.weights, threshold=args.threshold, backend=args.backend)
+    planner = LearnedPlanner(weights=args.weights, threshold=args.threshold,
+                             threshold_range=args.threshold_range, backend=args.backend)
     load_s = time.perf_counter() - t0
     # warm-up: torch's CPU kernels (oneDNN primitives) take 3-4 calls to settle, numba loads caches
     for _ in range(4):
@@ -63,7 +66,10 @@ def run(args: argparse.Namespace) -> int:
 
     src = args.map or f"forest seed {args.seed} ({args.density})"
     print(f"map: {src}, {free.shape[1]}x{free.shape[0]} px; start {start}, goal {goal}")
-    print(f"model: {planner.weights} (loaded in {load_s:.2f} s), threshold {planner.threshold:g}, "
+    region, used = planner.region_from_probability(free, start, goal, prob)
+    rule = (f"connecting threshold {used:.3f} (range {planner.threshold_range[0]:g}-"
+            f"{planner.threshold_range[1]:g})" if planner.threshold_range else f"threshold {used:g}")
+    print(f"model: {planner.weights} (loaded in {load_s:.2f} s), {rule}, "
           f"backend {planner.session.backend}")
     if not result.success:
         print(f"no path: {result.status}")
@@ -78,7 +84,7 @@ def run(args: argparse.Namespace) -> int:
           f"region {result.region_px} px; validator: {'ok' if report.ok else report.reason}")
     if ref.found:
         print(f"any-angle optimum: {ref.length:.1f} px -> ratio {result.length_px / ref.length:.3f}")
-    render(args.out, free, prob=prob, region=prob >= planner.threshold, path=result.path, start=start, goal=goal,
+    render(args.out, free, prob=prob, region=region, path=result.path, start=start, goal=goal,
            title=f"CP-RPN: {result.length_px:.0f} px, {1000 * t['total']:.0f} ms, region {result.region_px} px")
     print(f"wrote {args.out}")
     return 0

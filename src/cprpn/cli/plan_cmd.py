@@ -33,7 +33,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--units", choices=["px", "m"], default="px",
                    help="units of --start/--goal: pixels (x = column, y = row) or map metres")
     p.add_argument("--weights", help="CP-RPN checkpoint for --planner cprpn (default: the shipped weights)")
-    p.add_argument("--threshold", type=float, help="corridor probability threshold for --planner cprpn")
+    p.add_argument("--threshold", type=float, help="fixed corridor probability threshold for --planner cprpn")
+    p.add_argument("--threshold-range", type=float, nargs=2, metavar=("LO", "HI"),
+                   help="connecting threshold for --planner cprpn: the highest cut-off in [LO, HI] that "
+                        "joins start and goal (default: what the weights store)")
     p.add_argument("--smooth", action="store_true", help="smooth the path (collision-checked corner cutting)")
     p.add_argument("--out", help="write the plan as JSON here")
     p.add_argument("--png", help="write a picture of map, region and path here")
@@ -83,11 +86,11 @@ def run(args: argparse.Namespace) -> int:
         start, goal = (tuple(float(v) for v in grid.world_to_pixel(np.array(p))[0]) for p in (start, goal))
     region = load_region(args.region, grid.shape) if args.region else None
     name = args.planner or default_planner()
-    kwargs = {}
-    if args.weights or args.threshold is not None:
-        if name != "cprpn":
-            raise ConfigError("--weights/--threshold apply to --planner cprpn only")
-        kwargs = {k: v for k, v in (("weights", args.weights), ("threshold", args.threshold)) if v is not None}
+    net = (("weights", args.weights), ("threshold", args.threshold),
+           ("threshold_range", args.threshold_range))
+    kwargs = {k: v for k, v in net if v is not None}
+    if kwargs and name != "cprpn":
+        raise ConfigError("--weights/--threshold/--threshold-range apply to --planner cprpn only")
     result = plan(grid, start, goal, planner=name, region=region, **kwargs)
     if args.smooth and result.success:
         raw = result.length_px

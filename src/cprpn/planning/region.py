@@ -250,7 +250,7 @@ class RegionPlanner:
         k = int(np.argmin(d2))
         if d2[k] > self.hookup_max_px ** 2:
             return "failed"
-        chain = _local_astar(free, (pc, pr), (cols[k], rows[k]), 2 * _REFINE_MARGIN_PX)
+        chain = local_astar(free, (pc, pr), (cols[k], rows[k]), 2 * _REFINE_MARGIN_PX)
         if chain is None:
             return "failed"
         _paint_chain(r, chain)
@@ -269,7 +269,7 @@ class RegionPlanner:
         i = int(np.argmin(dist))
         a, b = ps_rc[i], pg_rc[int(j[i])]
         info["bridge_gap_px"] = float(dist[i])
-        chain = _local_astar(free, (a[1], a[0]), (b[1], b[0]), self.bridge_margin_px)
+        chain = local_astar(free, (a[1], a[0]), (b[1], b[0]), self.bridge_margin_px)
         if chain is None:  # the gap is walled off locally: search around both components
             both = np.concatenate([ps_rc, pg_rc])
             m = self.bridge_margin_px
@@ -554,7 +554,7 @@ def _refine(free: np.ndarray, path: np.ndarray, box) -> tuple[np.ndarray | None,
         if fixed >= _MAX_REFINEMENTS:
             return None, fixed
         a, b = path[i], path[i + 1]
-        chain = _local_astar(free, a, b, _REFINE_MARGIN_PX)
+        chain = local_astar(free, a, b, _REFINE_MARGIN_PX)
         if chain is None:
             chain = _astar_in_window(free, a, b, box)
         if chain is None:
@@ -640,7 +640,7 @@ def _astar_in_window(free: np.ndarray, a, b, window) -> np.ndarray | None:
     return res.path + off if res.found else None
 
 
-def _local_astar(free: np.ndarray, a, b, margin: int) -> np.ndarray | None:
+def local_astar(free: np.ndarray, a, b, margin: int) -> np.ndarray | None:
     """A* chain between two points in the bounding box of their pixels grown by ``margin``."""
     (ar, ac), (br, bc) = point_cell(a), point_cell(b)
     window = (max(min(ar, br) - margin, 0), min(max(ar, br) + margin + 1, free.shape[0]),

@@ -50,6 +50,7 @@ ou.setLogLevel(ou.LOG_WARN)
 ALGORITHMS = {"rrtstar": og.RRTstar, "informed-rrtstar": og.InformedRRTstar}
 PROTOCOLS = ("first", "target", "budget")
 _START_GOAL_DISK_PX = 2.0  # radius of the free disk added to a mask around start and goal
+_GOAL_JOIN_MARGIN_PX = 8  # window margin of the local A* that joins the last vertex to the goal
 
 
 class _SegmentValidator(ob.MotionValidator):
@@ -206,7 +207,7 @@ class OMPLPlanner:
         if mask.shape != free.shape:
             raise ConfigError(f"region shape {mask.shape} differs from the map shape {free.shape}")
         mask = mask.astype(bool, copy=False)
-        region_px = int(mask.sum())
+        region_px = int(np.count_nonzero(mask & free))  # same count as RegionPlanner: region ∩ free
         patched = False
         for p in (start, goal):
             if not mask[point_cell(p)]:
@@ -324,7 +325,8 @@ def _close_to_goal(allowed: np.ndarray, pts: np.ndarray, start, goal) -> np.ndar
     """Path from exactly ``start`` to exactly ``goal``.
 
     OMPL stops within the goal tolerance; the exact goal is appended after the latest vertex that
-    sees it (normally the last one; going back only shortens the path).
+    sees it (normally the last one; going back only shortens the path), or reached from the last
+    vertex by local A* when none sees it.
     """
     pts = pts.copy()
     pts[0] = start
@@ -334,7 +336,16 @@ def _close_to_goal(allowed: np.ndarray, pts: np.ndarray, start, goal) -> np.ndar
     for k in range(len(pts) - 1, -1, -1):
         if line_of_sight(allowed, tuple(pts[k]), tuple(g)):
             return np.vstack([pts[: k + 1], g[None]])
-    return None
+    # No vertex sees the goal: OMPL's goal region is a disc, and near an obstacle corner the
+    # disc can reach round it. Join the last vertex to the goal by a short local A* instead.
+    from cprpn.planning.region import local_astar
+
+    chain = local_astar(allowed, pts[-1], g, margin=_GOAL_JOIN_MARGIN_PX)
+    if chain is None:
+        return None
+    out = np.vstack([pts, chain, g[None]])  # chain runs between pixel centres
+    keep = np.r_[True, np.any(np.diff(out, axis=0) != 0, axis=1)]
+    return out[keep]
 
 
 def _reference_length(free: np.ndarray, start, goal) -> float:
