@@ -89,8 +89,12 @@ class LearnedPlanner:
 
     def plan_from_probability(self, free: np.ndarray, start, goal, prob: np.ndarray) -> PlanResult:
         """Threshold a probability map and run the region planner with its fallback ladder."""
+        t0 = time.perf_counter()
         region, t = self.region_from_probability(free, start, goal, prob)
+        t_rule = time.perf_counter() - t0
         result = self.region_planner.plan(free, start, goal, region)
+        result.timings = {"threshold": t_rule, **result.timings,
+                          "total": result.timings.get("total", 0.0) + t_rule}
         result.planner = self.name
         result.info = {**result.info, "threshold": t, "weights": self.weights.name}
         if self.threshold_range is not None:
