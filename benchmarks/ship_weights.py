@@ -63,9 +63,10 @@ def main() -> None:
         },
     }
     if "-" in label:
-        lo, hi = (float(x) for x in label.split("-"))
-        extra["threshold_range"] = [lo, hi]
-        extra["threshold"] = lo  # the fixed cut-off users get with threshold_range switched off
+        extra["threshold_range"] = [float(x) for x in label.split("-")]
+        # also the best fixed cut-off of the sweep, for callers that want one (threshold=...)
+        fixed = {k: v for k, v in sweep.items() if "-" not in k}
+        extra["threshold"] = float(pick_rule(fixed, args.min_success)) if fixed else extra["threshold_range"][0]
     else:
         extra["threshold"] = float(label)
     save_checkpoint(args.out, model, extra=extra)
