@@ -66,10 +66,12 @@ def main() -> None:
     ap.add_argument("--json", help="write all numbers here")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
-    rules = [(f"{t:g}", t, None) for t in args.thresholds]
+    rules = [(f"{t:g}", t, None) for t in args.thresholds]  # (label, fixed cut-off, range)
     for r in args.ranges:
         lo, hi = (float(v) for v in r.split(":"))
         rules.append((f"{lo:g}-{hi:g}", None, (lo, hi)))
+    rule_of = {label: ({"threshold": t} if rng is None else {"threshold_range": list(rng)})
+               for label, t, rng in rules}
     if not rules:
         ap.error("give at least one --thresholds value or --ranges rule")
 
@@ -96,7 +98,8 @@ def main() -> None:
                 t1 = time.perf_counter()
                 res = planner.plan_from_probability(free, pb.start, pb.goal, prob)
                 t_plan = time.perf_counter() - t1
-                region, used = planner.region_from_probability(free, pb.start, pb.goal, prob)  # untimed copy
+                used = res.info["threshold"]  # the cut-off the plan used
+                region = prob >= used
                 ok = res.success and validate_path(free, res.path, pb.start, pb.goal).ok
                 recall = float(region[cells[:, 0], cells[:, 1]].mean()) if cells is not None else float("nan")
                 rows[label].append({
@@ -126,6 +129,7 @@ def main() -> None:
                 "e2e_median_ms": 1e3 * float(np.median(a("e2e_s"))),
                 "rungs": {str(k): int(sum(g == k for g in rung)) for k in (0, 1, 2, 3, None)},
                 "threshold_median": float(np.median(a("threshold"))),
+                "rule": rule_of[label],  # what ship_weights.py stores in the checkpoint
             }
             out["suites"][suite][label] = s
             print(f"{label:<9} {s['threshold_median']:8.3f} {s['connectivity_pct']:5.1f}  "

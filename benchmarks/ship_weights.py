@@ -62,13 +62,12 @@ def main() -> None:
             "sweep": {k: {m: v[m] for m in _SWEEP_KEYS if m in v} for k, v in sweep.items()},
         },
     }
-    if "-" in label:
-        extra["threshold_range"] = [float(x) for x in label.split("-")]
+    extra.update(sweep[label]["rule"])
+    if "threshold" not in extra:
         # also the best fixed cut-off of the sweep, for callers that want one (threshold=...)
-        fixed = {k: v for k, v in sweep.items() if "-" not in k}
-        extra["threshold"] = float(pick_rule(fixed, args.min_success)) if fixed else extra["threshold_range"][0]
-    else:
-        extra["threshold"] = float(label)
+        fixed = {k: v for k, v in sweep.items() if "threshold" in v["rule"]}
+        extra["threshold"] = (sweep[pick_rule(fixed, args.min_success)]["rule"]["threshold"] if fixed
+                              else extra["threshold_range"][0])
     save_checkpoint(args.out, model, extra=extra)
     s = sweep[label]
     print(f"wrote {args.out}: rule {label}; validation conn {s['connectivity_pct']:.1f} %, "

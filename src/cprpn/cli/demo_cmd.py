@@ -66,7 +66,8 @@ def run(args: argparse.Namespace) -> int:
 
     src = args.map or f"forest seed {args.seed} ({args.density})"
     print(f"map: {src}, {free.shape[1]}x{free.shape[0]} px; start {start}, goal {goal}")
-    region, used = planner.region_from_probability(free, start, goal, prob)
+    used = result.info["threshold"]  # the cut-off this plan used
+    region = prob >= used
     rule = (f"connecting threshold {used:.3f} (range {planner.threshold_range[0]:g}-"
             f"{planner.threshold_range[1]:g})" if planner.threshold_range else f"threshold {used:g}")
     print(f"model: {planner.weights} (loaded in {load_s:.2f} s), {rule}, "

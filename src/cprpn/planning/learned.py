@@ -15,7 +15,7 @@ from cprpn.errors import ConfigError, InvalidPointError
 from cprpn.maps.grid import check_point, point_cell
 from cprpn.planning.base import INVALID, PlanResult
 from cprpn.planning.region import RegionPlanner
-from cprpn.search.astar import cells_connected
+from cprpn.search.astar import reachable
 
 _THRESHOLD_TOL = 1.0 / 128  # bisection resolution of the connecting threshold
 
@@ -113,11 +113,12 @@ def connecting_threshold(free: np.ndarray, prob: np.ndarray, start, goal, lo: fl
     """
     free = np.asarray(free, dtype=bool)
     s, g = point_cell(start), point_cell(goal)
+    centres = (float(s[1]), float(s[0])), (float(g[1]), float(g[0]))  # (x, y) of those pixels
 
     def joins(t: float) -> bool:
         m = (prob >= t) & free
         m[s] = m[g] = True
-        return cells_connected(m, s, g)
+        return reachable(m, *centres)
 
     if joins(hi):
         return float(hi)

@@ -42,6 +42,7 @@ from ompl import util as ou
 from cprpn.errors import ConfigError, InvalidPointError
 from cprpn.maps.grid import check_point, point_cell
 from cprpn.planning.base import INVALID, NO_PATH, OK, TIMEOUT, PlanResult, path_length
+from cprpn.planning.region import local_astar
 from cprpn.search.astar import reachable
 from cprpn.search.geometry import as_free_mask, line_of_sight, los, path_collision_free
 
@@ -338,8 +339,6 @@ def _close_to_goal(allowed: np.ndarray, pts: np.ndarray, start, goal) -> np.ndar
             return np.vstack([pts[: k + 1], g[None]])
     # No vertex sees the goal: OMPL's goal region is a disc, and near an obstacle corner the
     # disc can reach round it. Join the last vertex to the goal by a short local A* instead.
-    from cprpn.planning.region import local_astar
-
     chain = local_astar(allowed, pts[-1], g, margin=_GOAL_JOIN_MARGIN_PX)
     if chain is None:
         return None

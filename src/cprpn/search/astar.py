@@ -275,20 +275,6 @@ def reachable(free: np.ndarray, start, goal) -> bool:
     return bool(_reachable_core(f, _cell_index(f, start, "start"), _cell_index(f, goal, "goal")))
 
 
-def cells_connected(mask: np.ndarray, a: tuple[int, int], b: tuple[int, int]) -> bool:
-    """True iff pixels ``a`` and ``b`` ((row, col), both True in ``mask``) share a component.
-
-    Cell-level twin of :func:`reachable` for masks that are not maps (thresholded regions), where
-    the start/goal point checks do not apply.
-    """
-    m = as_free_mask(mask)
-    (ar, ac), (br, bc) = a, b
-    if not (m[ar, ac] and m[br, bc]):
-        return False
-    w = m.shape[1]
-    return bool(_reachable_core(m, ar * w + ac, br * w + bc))
-
-
 def free_components(free: np.ndarray) -> tuple[np.ndarray, int]:
     """Label the connected components of free space: ((H, W) int32 labels, count), 0 = blocked.
 
