@@ -42,6 +42,7 @@ def run_problem(task: tuple) -> list[dict]:
 
     from cprpn.data.build import make_env_samples
     from cprpn.planning.registry import get_planner
+    from cprpn.planning.stop import protocol as make_stop
     from cprpn.search.geometry import path_collision_free
 
     env_seed, density, time_limit, budget, delta = task
@@ -55,9 +56,10 @@ def run_problem(task: tuple) -> list[dict]:
     for name in PLANNERS:
         masked = name.endswith("-masked")
         for protocol in ("first", "target", "budget"):
-            planner = get_planner(name, protocol=protocol, time_limit_s=time_limit, budget_s=budget,
-                                  delta=delta, seed=env_seed)
-            res = planner.plan(s.free, start, goal, region=mask, reference_length=ref)
+            planner = get_planner(name, seed=env_seed)
+            stop = make_stop(protocol, time_limit_s=time_limit, budget_s=budget, reference_length=ref,
+                             delta=delta)
+            res = planner.plan(s.free, start, goal, region=mask, stop=stop)
             ok = res.success
             clear = bool(ok and path_collision_free(s.free, res.path)
                          and (not masked or path_collision_free(s.free & mask, res.path)))

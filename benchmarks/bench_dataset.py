@@ -27,7 +27,8 @@ def stage_costs(seeds: list[int], pairs: int, size: int) -> dict[str, float]:
     from cprpn.data.splits import PAIR_SALT
     from cprpn.maps.forest import random_forest
     from cprpn.search.anyangle import theta_star
-    from cprpn.search.astar import astar, free_components
+    from cprpn.search.astar import astar
+    from cprpn.search.connectivity import free_components
 
     t: dict[str, list[float]] = {k: [] for k in ("map", "inflate+labels", "theta_star", "astar", "corridor")}
     for seed in seeds:

@@ -20,7 +20,7 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 import numpy as np  # noqa: E402
 
 from cprpn.data.build import sample_pairs  # noqa: E402
-from cprpn.data.encoding import corridor_mask  # noqa: E402
+from cprpn.data.encoding import CORRIDOR_HALFWIDTH_PX, corridor_mask  # noqa: E402
 from cprpn.maps.forest import random_forest  # noqa: E402
 from cprpn.planning.region import RegionPlanner  # noqa: E402
 from cprpn.planning.validate import validate_path  # noqa: E402
@@ -94,7 +94,7 @@ def main() -> None:
     ap.add_argument("--pairs", type=int, default=5)
     ap.add_argument("--seed0", type=int, default=200_000, help="first map seed (test-dense split)")
     ap.add_argument("--density", choices=["dense", "sparse"], default="dense")
-    ap.add_argument("--halfwidth", type=float, default=10.0)
+    ap.add_argument("--halfwidth", type=float, default=CORRIDOR_HALFWIDTH_PX)
     ap.add_argument("--repeats", type=int, default=3, help="timed runs per query")
     ap.add_argument("--skeleton", default="thin")
     ap.add_argument("--kinds", default=",".join(KINDS))
@@ -106,7 +106,7 @@ def main() -> None:
     t0 = time.perf_counter()
     for m in range(args.maps):
         seed = args.seed0 + m
-        free = random_forest(seed, args.density).inflate(0.1).free
+        free = random_forest(seed, args.density).inflate().free
         for s, g in sample_pairs(free, np.random.default_rng(seed), args.pairs):
             ref = theta_star(free, s, g)
             cases.append((seed, free, s, g, ref, corridor_mask(free, ref.path, args.halfwidth)))

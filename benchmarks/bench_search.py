@@ -23,7 +23,7 @@ def forest_free(seed: int) -> np.ndarray:
     """Free mask of a dense forest inflated by the robot radius (2 px)."""
     try:
         from cprpn.maps.forest import random_forest
-        return random_forest(seed, density="dense").inflate(0.1).free
+        return random_forest(seed, density="dense").inflate().free
     except ImportError:  # generator not there: the same recipe, drawn inline
         import cv2
 

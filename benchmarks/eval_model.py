@@ -22,9 +22,13 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from cprpn.bench.suites import build_problems, problem_free, suite_specs
+from cprpn.bench.suites import build_problems, problem_free, problem_resolution, suite_specs
+from cprpn.data.rescale import upsample_mask
+from cprpn.maps.forest import RESOLUTION_M
 from cprpn.metrics_seg import connectivity_ok
 from cprpn.planning.learned import LearnedPlanner
+from cprpn.planning.problem import Problem
+from cprpn.planning.region_rule import ConnectingThreshold, FixedThreshold, apply_rule
 from cprpn.planning.validate import validate_path
 from cprpn.search.geometry import path_cells
 
@@ -66,12 +70,10 @@ def main() -> None:
     ap.add_argument("--json", help="write all numbers here")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
-    rules = [(f"{t:g}", t, None) for t in args.thresholds]  # (label, fixed cut-off, range)
+    rules = [(f"{t:g}", FixedThreshold(t)) for t in args.thresholds]  # (label, region rule)
     for r in args.ranges:
         lo, hi = (float(v) for v in r.split(":"))
-        rules.append((f"{lo:g}-{hi:g}", None, (lo, hi)))
-    rule_of = {label: ({"threshold": t} if rng is None else {"threshold_range": list(rng)})
-               for label, t, rng in rules}
+        rules.append((f"{lo:g}-{hi:g}", ConnectingThreshold(lo, hi)))
     if not rules:
         ap.error("give at least one --thresholds value or --ranges rule")
 
@@ -81,25 +83,27 @@ def main() -> None:
         args.suites = ["val"]
     else:
         problems = build_problems(suite_specs(args.suites, args.n))
-    out: dict = {"weights": str(planner.weights), "backend": planner.session.backend, "n": args.n, "suites": {}}
+    out: dict = {"weights": str(planner.predictor.weights), "backend": planner.predictor.session.backend,
+                 "n": args.n, "suites": {}}
     warm = problems[0]
     for _ in range(3):  # warm-up: allocator, ONNX session, numba caches
         planner.plan(warm.free if hasattr(warm, "free") else problem_free(warm), warm.start, warm.goal)
     for suite in args.suites:
-        rows = {label: [] for label, _, _ in rules}
+        rows = {label: [] for label, _ in rules}
         for pb in [p for p in problems if p.suite == suite]:
             free = pb.free if hasattr(pb, "free") else problem_free(pb)
+            res_m = RESOLUTION_M if isinstance(pb, _ValProblem) else problem_resolution(pb)
+            query = Problem(free, pb.start, pb.goal, resolution=res_m)
             t0 = time.perf_counter()
-            prob = planner.propose(free, pb.start, pb.goal)
+            prob, view = planner.predictor.predict(query)  # on the network's view of the map
             t_inf = time.perf_counter() - t0
             cells = path_cells(np.asarray(pb.ref_path)) if pb.ref_path is not None else None
-            for label, t, rng in rules:
-                planner.threshold, planner.threshold_range = (t if t is not None else 0.5), rng
+            for label, rule in rules:
                 t1 = time.perf_counter()
-                res = planner.plan_from_probability(free, pb.start, pb.goal, prob)
+                low, used = apply_rule(rule, view.free, prob, view.start, view.goal)
+                region = upsample_mask(low, free.shape)  # as LearnedPlanner.propose does
+                res = planner.region_planner.solve(query.with_region(region))
                 t_plan = time.perf_counter() - t1
-                used = res.info["threshold"]  # the cut-off the plan used
-                region = prob >= used
                 ok = res.success and validate_path(free, res.path, pb.start, pb.goal).ok
                 recall = float(region[cells[:, 0], cells[:, 1]].mean()) if cells is not None else float("nan")
                 rows[label].append({
@@ -112,7 +116,7 @@ def main() -> None:
         print(f"\n{suite}: {len(rows[rules[0][0]])} problems, backend {planner.session.backend}")
         print("rule      thr(med) conn%  rung0%  no-full-map%  overall%  region(mean/med)  path-recall  ratio(med)  "
               "inf/plan/e2e med (ms)")
-        for label, _, _ in rules:
+        for label, rule in rules:
             r = rows[label]
             a = lambda k: np.array([x[k] for x in r], dtype=float)  # noqa: E731
             rung = [x["rung"] for x in r]
@@ -129,7 +133,7 @@ def main() -> None:
                 "e2e_median_ms": 1e3 * float(np.median(a("e2e_s"))),
                 "rungs": {str(k): int(sum(g == k for g in rung)) for k in (0, 1, 2, 3, None)},
                 "threshold_median": float(np.median(a("threshold"))),
-                "rule": rule_of[label],  # what ship_weights.py stores in the checkpoint
+                "rule": rule.to_dict(),  # what ship_weights.py stores in the checkpoint
             }
             out["suites"][suite][label] = s
             print(f"{label:<9} {s['threshold_median']:8.3f} {s['connectivity_pct']:5.1f}  "

@@ -4,7 +4,8 @@ Reads a run's ``last.pt``/``best.pt`` and the JSON that ``eval_model.py --val-da
 for it, picks the region rule (a fixed threshold or a connecting-threshold range) with the
 smallest mean region among those whose planner success without the full-map rung is at least
 ``--min-success`` on the validation problems, and writes a slim checkpoint (weights, config,
-training summary, the rule and the whole sweep; no optimiser state) atomically.
+training summary; the rule and the whole sweep in the typed ``planning`` field, see
+cprpn.planning.predictor.PlanningMeta; no optimiser state) atomically.
 
     python benchmarks/ship_weights.py --ckpt runs/cpu-v2/last.pt --eval out/eval_val_v2.json \
         --out src/cprpn/weights/cprpn_cpu.pt --min-success 97
@@ -15,6 +16,9 @@ import argparse
 import json
 
 from cprpn.models.checkpoint import load_checkpoint, model_from_checkpoint, save_checkpoint
+from cprpn.maps.forest import RESOLUTION_M
+from cprpn.planning.predictor import DEFAULT_MAX_INPUT_SIDE, PlanningMeta
+from cprpn.planning.region_rule import rule_from_dict
 
 _SWEEP_KEYS = ("connectivity_pct", "in_region_pct", "no_full_map_pct", "region_mean_px",
                "ratio_median", "threshold_median")
@@ -36,6 +40,8 @@ def main() -> None:
     ap.add_argument("--min-success", type=float, default=97.0,
                     help="validation success without the full-map rung the rule must keep (%%)")
     ap.add_argument("--rule", help="use this rule label from the sweep instead of picking one")
+    ap.add_argument("--max-input-side", type=int, default=DEFAULT_MAX_INPUT_SIDE,
+                    help="longest side the network is shown (default %(default)s)")
     args = ap.parse_args()
 
     ck = load_checkpoint(args.ckpt)
@@ -55,20 +61,19 @@ def main() -> None:
             "validation_history": [h for h in history if h.get("kind") == "val"],
         },
         "source_checkpoint": str(args.ckpt),
-        "threshold_selection": {
-            "rule": f"smallest mean region with success without the full-map rung >= {args.min_success:g} % "
-                    f"on {ev['n']} {suite} problems" if not args.rule else f"chosen by hand: {label}",
-            "chosen": label,
-            "sweep": {k: {m: v[m] for m in _SWEEP_KEYS if m in v} for k, v in sweep.items()},
-        },
     }
-    extra.update(sweep[label]["rule"])
-    if "threshold" not in extra:
-        # also the best fixed cut-off of the sweep, for callers that want one (threshold=...)
-        fixed = {k: v for k, v in sweep.items() if "threshold" in v["rule"]}
-        extra["threshold"] = (sweep[pick_rule(fixed, args.min_success)]["rule"]["threshold"] if fixed
-                              else extra["threshold_range"][0])
-    save_checkpoint(args.out, model, extra=extra)
+    selection = {
+        "rule": f"smallest mean region with success without the full-map rung >= {args.min_success:g} % "
+                f"on {ev['n']} {suite} problems" if not args.rule else f"chosen by hand: {label}",
+        "chosen": label,
+        "sweep": {k: {m: v[m] for m in _SWEEP_KEYS if m in v} for k, v in sweep.items()},
+    }
+    # the network's metres per pixel: the training maps' (forests, 0.05 m) times the validation
+    # downsampling factor of the run (train --net-scale LO HI validates at LO)
+    net_scale = (extra_in.get("train_config") or {}).get("net_scale") or [1.0, 1.0]
+    meta = PlanningMeta(resolution_m=RESOLUTION_M * float(net_scale[0]), max_input_side=args.max_input_side,
+                        region_rule=rule_from_dict(sweep[label]["rule"]), rule_selection=selection)
+    save_checkpoint(args.out, model, extra=extra, planning=meta.to_dict())
     s = sweep[label]
     print(f"wrote {args.out}: rule {label}; validation conn {s['connectivity_pct']:.1f} %, "
           f"no-full-map {s['no_full_map_pct']:.1f} %, region {s['region_mean_px']:.0f} px")

@@ -10,8 +10,14 @@ only when a name that needs them is first used)::
 from __future__ import annotations
 
 import importlib
+import os
 
 __version__ = "0.1.0"
+
+# OpenMP threads that spin while waiting stall inference 4-20x beside other busy processes (a
+# robot computer always has some); passive waiting costs nothing measurable when idle. It must be
+# set before torch loads its OpenMP runtime, hence here; an explicit setting is kept.
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 _EXPORTS = {
     # maps
@@ -23,7 +29,10 @@ _EXPORTS = {
     "theta_star": "cprpn.search.anyangle", "visibility_graph_shortest": "cprpn.search.anyangle",
     "line_of_sight": "cprpn.search.geometry", "path_collision_free": "cprpn.search.geometry",
     # planning
-    "plan": "cprpn.planning.api", "PlanResult": "cprpn.planning.base",
+    "plan": "cprpn.planning.api", "PlanResult": "cprpn.planning.base", "Status": "cprpn.planning.base",
+    "Problem": "cprpn.planning.problem", "time_limit": "cprpn.planning.stop",
+    "first_solution": "cprpn.planning.stop", "cost_below": "cprpn.planning.stop",
+    "iterations": "cprpn.planning.stop",
     "get_planner": "cprpn.planning.registry", "planner_names": "cprpn.planning.registry",
     "RegionPlanner": "cprpn.planning.region", "LearnedPlanner": "cprpn.planning.learned",
     "validate_path": "cprpn.planning.validate", "path_metrics": "cprpn.planning.metrics",

@@ -33,3 +33,8 @@ class WeightsError(CprpnError):
 
 class ConfigError(CprpnError, ValueError):
     """An unknown or invalid configuration key/value was given."""
+
+
+class ResourceLimitError(CprpnError):
+    """A job would need more memory than the configured limit, so it is refused before it
+    allocates (rather than ending in an allocation traceback or an OOM kill)."""

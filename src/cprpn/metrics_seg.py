@@ -8,23 +8,20 @@ inside free space, because a planner confined to the region can only use ``regio
 Connectivity rule. The project's grid convention is 8-connected moves with no corner cutting:
 a diagonal move needs both orthogonal neighbours traversable. Under that rule every allowed
 diagonal move can be replaced by two orthogonal moves through traversable cells, so two cells are
-connected exactly when they are 4-connected. ``connectivity_ok`` therefore labels
-``region & free`` with the 4-neighbour (cross) structure, which is the exact rule, not an
-approximation; plain 8-connectivity (a 3 x 3 structure) would wrongly join corridors that touch
-only at a pixel corner.
+connected exactly when they are 4-connected. ``connectivity_ok`` therefore asks the project's
+one 4-neighbour search (:func:`cprpn.search.connectivity.reachable`) on ``region & free``, which
+is the exact rule, not an approximation; plain 8-connectivity would wrongly join corridors that
+touch only at a pixel corner.
 """
 from __future__ import annotations
 
 from collections.abc import Sequence
 
 import numpy as np
-from scipy import ndimage
 
 from cprpn.errors import CprpnError
 from cprpn.maps.grid import point_cell
-
-# 4-neighbour structure: the exact reachability of 8-connected moves without corner cutting.
-_CROSS = ndimage.generate_binary_structure(2, 1)
+from cprpn.search.connectivity import reachable
 
 
 def _mask(a: object, name: str, shape: tuple[int, ...] | None = None) -> np.ndarray:
@@ -85,8 +82,7 @@ def connectivity_ok(region: np.ndarray, free: np.ndarray, start: object, goal: o
     g = _cell(goal, r.shape, "goal")
     if s is None or g is None or not traversable[s] or not traversable[g]:
         return False
-    labels, _ = ndimage.label(traversable, structure=_CROSS)
-    return bool(labels[s] == labels[g])
+    return reachable(traversable, (s[1], s[0]), (g[1], g[0]))  # (x, y) of the (row, col) cells
 
 
 def batch_metrics(

@@ -1,10 +1,12 @@
 """Every picture cprpn draws (algorithms never plot; they return data and this module draws it).
 
-``render`` draws one map with any of: a region (translucent fill), a probability map (colormap
-over free space, with a colour bar), one or several paths (thick polylines, a legend when there
-are several or when they are named), start (green disc) and goal (red disc), and a title.
+``render`` draws one map with any of: a region (an outline, plus a translucent fill when no
+probability is shown), a probability map (free space shaded from the free colour, so improbable
+space looks free, to a deep violet, with a colour bar), one or several paths (thick polylines),
+start (green disc) and goal (red disc), a scale bar in metres (given the resolution) and a title.
+A legend below the map names every mark, so the picture reads without the console output.
 Obstacles are dark, free space light. Matplotlib's Agg canvas is used directly (no pyplot, no
-display, no global state), and the file is written to a temporary name and renamed into place.
+display, no global state), and the file is written through ``cprpn.fsutil.atomic_path``.
 Pixel centres sit at integer coordinates, so a path in (x, y) pixel points lands on its pixels.
 """
 from __future__ import annotations
@@ -21,6 +23,9 @@ FREE_RGB = (0.96, 0.96, 0.94)
 REGION_RGB = (0.16, 0.55, 0.95)
 REGION_ALPHA = 0.45
 PROB_ALPHA = 0.75
+PROB_RGB = (0.37, 0.24, 0.77)  # probability 1; probability 0 is the free colour
+REGION_EDGE_RGB = (0.05, 0.35, 0.85)
+LEGEND_STRIP_IN = 0.36  # inches below the map for the legend
 PATH_COLOURS = ("#e8590c", "#7048e8", "#0ca678", "#d6336c", "#1c7ed6", "#f59f00", "#495057")
 START_RGB = "#2f9e44"
 GOAL_RGB = "#e03131"
@@ -44,11 +49,21 @@ def _as_path(name: str, p) -> np.ndarray:
     return a
 
 
-def compose_rgb(free: np.ndarray, region: np.ndarray | None = None,
-                prob: np.ndarray | None = None, cmap: str = "viridis") -> np.ndarray:
-    """(H, W, 3) float image: obstacles dark, free light, prob shaded over free, region tinted."""
+def prob_colormap(cmap: str | None = None):
+    """The probability colours: ``cmap`` by name, or (None) a ramp from the free colour at 0 to
+    PROB_RGB at 1, so that low probability never looks like something other than free space."""
     from matplotlib import colormaps
+    from matplotlib.colors import LinearSegmentedColormap
 
+    if cmap is not None:
+        return colormaps[cmap]
+    return LinearSegmentedColormap.from_list("cprpn_prob", [FREE_RGB, PROB_RGB])
+
+
+def compose_rgb(free: np.ndarray, region: np.ndarray | None = None,
+                prob: np.ndarray | None = None, cmap: str | None = None) -> np.ndarray:
+    """(H, W, 3) float image: obstacles dark, free light, prob shaded over free, region tinted
+    (the tint only without ``prob``; render outlines the region in either case)."""
     f = np.asarray(free, dtype=bool)
     if f.ndim != 2 or f.size == 0:
         raise CprpnError(f"free map must be a non-empty 2-D array, got shape {f.shape}")
@@ -57,9 +72,9 @@ def compose_rgb(free: np.ndarray, region: np.ndarray | None = None,
     img[f] = FREE_RGB
     if prob is not None:
         p = np.clip(np.nan_to_num(_mask("prob", prob, f.shape).astype(float)), 0.0, 1.0)
-        shade = colormaps[cmap](p)[..., :3]
+        shade = prob_colormap(cmap)(p)[..., :3]
         img[f] = (1 - PROB_ALPHA) * img[f] + PROB_ALPHA * shade[f]
-    if region is not None:
+    if region is not None and prob is None:
         r = _mask("region", region, f.shape).astype(bool)
         img[r] = (1 - REGION_ALPHA) * img[r] + REGION_ALPHA * np.asarray(REGION_RGB)
     return img
@@ -68,12 +83,13 @@ def compose_rgb(free: np.ndarray, region: np.ndarray | None = None,
 def render(out_path: str | os.PathLike, free: np.ndarray, *, region: np.ndarray | None = None,
            prob: np.ndarray | None = None, path: np.ndarray | None = None,
            paths: dict[str, np.ndarray] | None = None, start=None, goal=None,
-           title: str | None = None, scale: float | None = None, cmap: str = "viridis") -> Path:
+           title: str | None = None, scale: float | None = None, cmap: str | None = None,
+           resolution: float | None = None) -> Path:
     """Draw a map and its overlays to ``out_path`` (format from the suffix: .png, .svg, .pdf...).
 
     ``scale`` is output pixels per map pixel; by default the longer side becomes
     ``TARGET_LONG_SIDE_PX`` px (so small maps are enlarged and 480 px maps drawn at 1.5x).
-    Returns the written path.
+    ``resolution`` (metres per pixel) adds a scale bar. Returns the written path.
     """
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
@@ -93,10 +109,11 @@ def render(out_path: str | os.PathLike, free: np.ndarray, *, region: np.ndarray 
 
     top = 0.34 if title else 0.08          # inches for the title
     right = 0.85 if prob is not None else 0.08  # inches for the colour bar
-    fig_w, fig_h = w * scale / DPI + 0.08 + right, h * scale / DPI + 0.08 + top
+    bottom = 0.08 + LEGEND_STRIP_IN         # inches for the legend
+    fig_w, fig_h = w * scale / DPI + 0.08 + right, h * scale / DPI + bottom + top
     fig = Figure(figsize=(fig_w, fig_h), dpi=DPI)
     FigureCanvasAgg(fig)
-    ax = fig.add_axes((0.08 / fig_w, 0.08 / fig_h, w * scale / DPI / fig_w, h * scale / DPI / fig_h))
+    ax = fig.add_axes((0.08 / fig_w, bottom / fig_h, w * scale / DPI / fig_w, h * scale / DPI / fig_h))
     ax.imshow(img, interpolation="nearest", extent=(-0.5, w - 0.5, h - 0.5, -0.5))
     ax.set_xlim(-0.5, w - 0.5)
     ax.set_ylim(h - 0.5, -0.5)
@@ -106,6 +123,13 @@ def render(out_path: str | os.PathLike, free: np.ndarray, *, region: np.ndarray 
     lw = float(np.clip(side_in * 0.5, 1.2, 4.0))
     ms = float(np.clip(side_in * 1.6, 5.0, 14.0))
     handles = []
+    if region is not None:  # outline of region ∩ free, closed along the map border too
+        r = np.asarray(region, dtype=bool) & np.asarray(free, dtype=bool)
+        if r.any():
+            ax.contour(np.arange(-1, w + 1), np.arange(-1, h + 1), np.pad(r, 1).astype(np.float32),
+                       levels=[0.5], colors=[REGION_EDGE_RGB], linewidths=max(1.0, lw * 0.45), zorder=2)
+        handles.append(Line2D([], [], color=REGION_EDGE_RGB, lw=max(1.0, lw * 0.45),
+                              label=f"region ({int(np.count_nonzero(r)):,} px)"))
     for j, (label, p) in enumerate(named):
         if len(p) == 0:
             continue
@@ -121,30 +145,108 @@ def render(out_path: str | os.PathLike, free: np.ndarray, *, region: np.ndarray 
             raise CprpnError(f"{label} must be an (x, y) point, got {pt!r}")
         ax.plot([xy[0]], [xy[1]], "o", color=colour, ms=ms, mec="white", mew=max(1.0, lw * 0.5),
                 zorder=4, clip_on=False)
-    if len(handles) > 1 or any(label for label, _ in named):
-        extra = [Line2D([], [], ls="", marker="o", color=c, mec="white", label=n)
-                 for pt, c, n in ((start, START_RGB, "start"), (goal, GOAL_RGB, "goal")) if pt is not None]
-        ax.legend(handles=handles + extra, loc="upper right", fontsize=8, framealpha=0.85)
+    extra = [Line2D([], [], ls="", marker="o", color=c, mec="white", label=n)
+             for pt, c, n in ((start, START_RGB, "start"), (goal, GOAL_RGB, "goal")) if pt is not None]
+    map_right = (0.08 + w * scale / DPI) / fig_w
+    if handles or extra:  # below the map, right-aligned: it never hides part of the map
+        fig.legend(handles=handles + extra, loc="lower right", ncol=len(handles) + len(extra),
+                   fontsize=8, frameon=False, bbox_to_anchor=(map_right, 0.0),
+                   handletextpad=0.4, columnspacing=1.2, borderaxespad=0.3)
+    if resolution is not None:  # below the map, left
+        _scale_bar(fig, fig_w, fig_h, w, float(resolution), scale)
     if prob is not None:
-        from matplotlib import colormaps
         from matplotlib.cm import ScalarMappable
         from matplotlib.colors import Normalize
 
-        cax = fig.add_axes(((0.08 + w * scale / DPI + 0.12) / fig_w, 0.08 / fig_h + 0.1 * h * scale / DPI / fig_h,
+        cax = fig.add_axes(((0.08 + w * scale / DPI + 0.12) / fig_w, bottom / fig_h + 0.1 * h * scale / DPI / fig_h,
                             0.15 / fig_w, 0.8 * h * scale / DPI / fig_h))
-        fig.colorbar(ScalarMappable(Normalize(0, 1), colormaps[cmap]), cax=cax, label="probability")
+        fig.colorbar(ScalarMappable(Normalize(0, 1), prob_colormap(cmap)), cax=cax,
+                     label="corridor probability")
     if title:
         fig.text(0.5, 1 - 0.06 / fig_h, title, ha="center", va="top", fontsize=10)
 
+    from cprpn.fsutil import atomic_path
+
     out = Path(out_path)
     fmt = out.suffix.lstrip(".").lower() or "png"
-    tmp = out.with_name(f".{out.name}.tmp{os.getpid()}")
     try:
-        with open(tmp, "wb") as f:
-            fig.savefig(f, format=fmt, dpi=DPI)
-        os.replace(tmp, out)
+        with atomic_path(out) as tmp:  # parent folders created; never a half-written picture
+            fig.savefig(tmp, format=fmt, dpi=DPI)
     except ValueError as e:  # unknown format
         raise CprpnError(f"cannot write picture {out}: {e}") from None
-    finally:
-        tmp.unlink(missing_ok=True)
     return out
+
+
+def _nice_length(target: float) -> float:
+    """The largest of 1, 2, 5 x 10^k not above ``target`` (> 0)."""
+    k = 10.0 ** np.floor(np.log10(target))
+    return float(max(m * k for m in (1, 2, 5) if m * k <= target))
+
+
+def _scale_bar(fig, fig_w: float, fig_h: float, w: int, resolution: float, scale: float) -> None:
+    """A bar of a round number of metres (at most a fifth of the map's width) under the map's
+    left edge, labelled, in the legend strip."""
+    from matplotlib.lines import Line2D
+
+    if not np.isfinite(resolution) or resolution <= 0:
+        raise CprpnError(f"resolution must be > 0 metres per pixel, got {resolution}")
+    metres = _nice_length(0.2 * w * resolution)
+    length_in = metres / resolution * scale / DPI
+    x0, y = 0.08 + 0.05, 0.08 + 0.5 * LEGEND_STRIP_IN - 0.06
+    fig.add_artist(Line2D([x0 / fig_w, (x0 + length_in) / fig_w], [y / fig_h, y / fig_h],
+                          color="black", lw=3, solid_capstyle="butt"))
+    fig.text((x0 + length_in + 0.08) / fig_w, y / fig_h, f"{metres:g} m", ha="left", va="center",
+             fontsize=8)
+
+
+def plot_curves(history: list[dict], path: str | os.PathLike) -> Path:
+    """A training run's curves as one PNG: training losses (log-window means) and validation
+    loss, connectivity / IoU and mean region size against the step.
+
+    ``history`` holds the trainer's records (``kind`` "train" or "val", see cprpn.train.metrics).
+    Returns the written path.
+    """
+    from matplotlib.figure import Figure
+
+    from cprpn.fsutil import atomic_path
+
+    tr = [r for r in history if r["kind"] == "train"]
+    va = [r for r in history if r["kind"] == "val"]
+    fig = Figure(figsize=(11, 7), dpi=90)
+    axes = fig.subplots(2, 2)
+    ax = axes[0][0]
+    for key in ("loss", "ce", "conn"):
+        pts = [(r["step"], r[key]) for r in tr if r.get(key) is not None]
+        if pts:
+            ax.plot(*zip(*pts), label=key)
+    pts = [(r["step"], r["topo"]) for r in tr if r.get("topo") is not None]
+    if pts:
+        ax.plot(*zip(*pts), label="topo", alpha=0.7)
+    ax.set_title("training loss (window means)")
+    ax = axes[0][1]
+    for key in ("val_loss", "val_ce"):
+        pts = [(r["step"], r[key]) for r in va]
+        if pts:
+            ax.plot(*zip(*pts), marker="o", label=key)
+    ax.set_title("validation loss")
+    ax = axes[1][0]
+    for key, lab in (("val_conn", "connectivity acc."), ("val_iou", "IoU")):
+        pts = [(r["step"], r[key]) for r in va]
+        if pts:
+            ax.plot(*zip(*pts), marker="o", label=lab)
+    ax.set_ylim(0, 1)
+    ax.set_title("validation connectivity / IoU")
+    ax = axes[1][1]
+    pts = [(r["step"], r["val_region_px"]) for r in va]
+    if pts:
+        ax.plot(*zip(*pts), marker="o")
+    ax.set_title("validation mean region (px)")
+    for ax in axes.flat:
+        ax.set_xlabel("step")
+    for ax in (axes[0][0], axes[0][1], axes[1][0]):
+        if ax.get_legend_handles_labels()[1]:
+            ax.legend(loc="best", fontsize=8)
+    fig.subplots_adjust(left=0.07, right=0.98, bottom=0.08, top=0.95, wspace=0.2, hspace=0.35)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png")
+    return Path(path)

@@ -1,12 +1,13 @@
 """Benchmark methods as plug-ins: a name -> how to build the planner and which region it gets.
 
 A method is a :class:`MethodSpec`: the planner's registry name and constructor arguments, the
-region it receives (none, the ground-truth corridor, or the CP-RPN prediction) and which bench
-options it takes (time limit, reference length, weights). The harness never special-cases a
-method; a new baseline (U-Net, MPT, MPNet) joins with one :func:`register_method` call::
+region it receives (none, the ground-truth corridor, or the CP-RPN prediction), its stop
+condition (the time limit, or MPT's target protocol) and whether it takes network options. The
+harness never special-cases a method; a new baseline (U-Net, MPT, MPNet) joins with one
+:func:`register_method` call::
 
-    register_method(MethodSpec("mpt-rrtstar", planner="mpt-rrtstar", kind="learned",
-                               weights_kw="weights", paper_row="MPT-RRT*"))
+    register_method(MethodSpec("mpt-rrtstar", planner="mpt-rrtstar", kind="learned", stop="target",
+                               network=True, paper_row="MPT-RRT*"))
 
 Timing protocol (DESIGN §6): ``e2e_s`` is the wall time from the problem to the path, including
 network inference and, for "cprpn" regions, the prediction; ``planner_s`` is that minus the
@@ -15,15 +16,15 @@ key) and is not timed; its construction time is recorded as ``region_s`` beside.
 """
 from __future__ import annotations
 
-import inspect
 import time
 from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from cprpn.errors import ConfigError, CprpnError
+from cprpn.errors import ConfigError, CprpnError, InvalidPointError
 
 REGION_KINDS = ("none", "oracle", "cprpn")
+STOP_KINDS = ("limit", "target")
 
 
 @dataclass(frozen=True)
@@ -35,11 +36,9 @@ class MethodSpec:
     kwargs: dict = field(default_factory=dict)
     region: str = "none"              # "none" | "oracle" (GT corridor) | "cprpn" (predicted)
     kind: str = "exact"               # "exact" | "sampling" | "region" | "learned" (for the report)
-    time_limit_kw: str | None = None  # constructor keyword that receives --time-limit
-    reference_kw: str | None = None   # plan() keyword that receives the any-angle reference length
-    weights_kw: str | None = None     # constructor keyword that receives --weights
-    backend_kw: str | None = None     # constructor keyword that receives --backend (inference)
-    threads_kw: str | None = None     # constructor keyword that receives the per-worker threads
+    stop: str = "limit"               # "limit": stop at --time-limit; "target": MPT's protocol,
+                                      # cost <= (1 + delta) x the any-angle reference or the limit
+    network: bool = False             # takes --weights/--backend and the per-worker threads
     warmup: str = "first"             # "first": warm up on a worker's first problem; "shape":
                                       # also on the first problem of every new map shape (a
                                       # network backend may compile per input shape)
@@ -54,6 +53,8 @@ class MethodSpec:
             raise ConfigError(f"method {self.name!r}: warmup must be 'first' or 'shape', got {self.warmup!r}")
         if self.region not in REGION_KINDS:
             raise ConfigError(f"method {self.name!r}: region must be one of {REGION_KINDS}, got {self.region!r}")
+        if self.stop not in STOP_KINDS:
+            raise ConfigError(f"method {self.name!r}: stop must be one of {STOP_KINDS}, got {self.stop!r}")
 
     @property
     def uses_region(self) -> bool:
@@ -61,9 +62,9 @@ class MethodSpec:
         return self.region != "none" or self.kind == "learned"
 
 
-_RRT = {"protocol": "target"}  # MPT's protocol: stop at the reference length (+5 %) or the limit
-_NET = {"weights_kw": "weights", "backend_kw": "backend", "threads_kw": "threads", "warmup": "shape",
-        "warmup_runs": 3}
+_RRT = {"stop": "target", "kind": "sampling"}  # MPT's protocol: stop at the reference (+5 %) or the limit
+_NET = {"network": True, "warmup": "shape", "warmup_runs": 3}
+_NET_KEYS = ("weights", "backend", "threads")  # constructor options of the learned planner
 
 METHODS: dict[str, MethodSpec] = {}
 
@@ -83,17 +84,13 @@ for _spec in (
                description="region planner on the ground-truth corridor (upper bound for CP-RPN)"),
     MethodSpec("astar", "astar", quick=True, description="8-connected A* on the full map"),
     MethodSpec("anyangle", "anyangle", quick=True, description="any-angle (Theta*) on the full map"),
-    MethodSpec("rrtstar", "rrtstar", dict(_RRT), kind="sampling", time_limit_kw="time_limit_s",
-               reference_kw="reference_length", paper_row="RRT*", quick=True,
-               description="OMPL RRT*, full map, stops at 1.05 x the reference length"),
-    MethodSpec("informed-rrtstar", "informed-rrtstar", dict(_RRT), kind="sampling",
-               time_limit_kw="time_limit_s", reference_kw="reference_length", paper_row="IRRT*",
-               quick=True, description="OMPL Informed RRT*, full map, same stopping rule"),
-    MethodSpec("rrtstar-masked", "rrtstar-masked", dict(_RRT), region="oracle", kind="sampling",
-               time_limit_kw="time_limit_s", reference_kw="reference_length", quick=True,
-               description="RRT* inside the ground-truth corridor (oracle region)"),
-    MethodSpec("cprpn-rrtstar", "rrtstar-masked", dict(_RRT), region="cprpn", kind="learned",
-               time_limit_kw="time_limit_s", reference_kw="reference_length",
+    MethodSpec("rrtstar", "rrtstar", paper_row="RRT*", quick=True,
+               description="OMPL RRT*, full map, stops at 1.05 x the reference length", **_RRT),
+    MethodSpec("informed-rrtstar", "informed-rrtstar", paper_row="IRRT*", quick=True,
+               description="OMPL Informed RRT*, full map, same stopping rule", **_RRT),
+    MethodSpec("rrtstar-masked", "rrtstar-masked", region="oracle", quick=True,
+               description="RRT* inside the ground-truth corridor (oracle region)", **_RRT),
+    MethodSpec("cprpn-rrtstar", "rrtstar-masked", region="cprpn", stop="target", kind="learned",
                description="RRT* inside the CP-RPN predicted region (MPT-RRT*'s protocol)", **_NET),
 ):
     register_method(_spec)
@@ -117,7 +114,7 @@ def ablation_method(name: str, checkpoint: str, base: str = "cprpn") -> MethodSp
     """The CP-RPN planner with another checkpoint, for Table II (``--ablation NAME=CKPT``)."""
     base = get_method(base)
     return replace(base, name=f"ablation:{name}", kwargs={**base.kwargs, "weights": str(checkpoint)},
-                   weights_kw=None, paper_row=None, quick=False, suites=None,
+                   paper_row=None, quick=False, suites=None,
                    description=f"CP-RPN ablation {name} ({checkpoint})")
 
 
@@ -141,38 +138,38 @@ class BuiltMethod:
 
     def __init__(self, spec: MethodSpec, *, time_limit_s: float | None = None,
                  weights: str | None = None, backend: str | None = None,
-                 threads: int | None = None, halfwidth_px: float = 10.0) -> None:
+                 threads: int | None = None, halfwidth_px: float | None = None) -> None:
         from cprpn.planning.registry import get_planner
 
         self.spec = spec
-        self.halfwidth_px = float(halfwidth_px)
+        self.time_limit_s = time_limit_s
+        self.halfwidth_px = halfwidth_px
         self.warmed_shapes: set[tuple[int, int]] = set()
-        kw = dict(spec.kwargs)
-        net = {}  # options of the network part
-        for key, val in ((spec.weights_kw, weights), (spec.backend_kw, backend),
-                         (spec.threads_kw, threads)):
-            if key and val is not None:
-                net[key] = val
-        if spec.time_limit_kw and time_limit_s is not None:
-            kw[spec.time_limit_kw] = float(time_limit_s)
+        net = {k: v for k, v in zip(_NET_KEYS, (weights, backend, threads)) if v is not None} \
+            if spec.network else {}
         try:
             if spec.region == "cprpn":
-                # the predictor is the learned planner itself (propose() + its region rule); the
-                # network options go to it, the rest to the masked planner
-                self.predictor = get_planner("cprpn", **{**{k: v for k, v in kw.items()
-                                                            if k in ("weights", "backend", "threads")},
-                                                         **net})
-                kw = {k: v for k, v in kw.items() if k not in ("weights", "backend", "threads")}
-                self.planner = get_planner(spec.planner, **kw)
+                # the learned planner proposes the region (predictor + its rule); the network
+                # options go to it, the rest to the planner that works inside the region
+                own = {k: v for k, v in spec.kwargs.items() if k in _NET_KEYS}
+                self.learned = get_planner("cprpn", **{**own, **net})
+                self.planner = get_planner(spec.planner, **{k: v for k, v in spec.kwargs.items()
+                                                            if k not in _NET_KEYS})
             else:
-                self.predictor = None
-                self.planner = get_planner(spec.planner, **{**kw, **net})
+                self.planner = get_planner(spec.planner, **{**spec.kwargs, **net})
+                self.learned = self.planner if hasattr(self.planner, "propose") else None
         except ModuleNotFoundError as e:
             raise MethodUnavailable(f"planner module {e.name!r} is not available") from e
         except (ImportError, OSError, CprpnError) as e:
             raise MethodUnavailable(f"{type(e).__name__}: {e}") from e
-        self._plan_takes_reference = bool(spec.reference_kw) and \
-            spec.reference_kw in inspect.signature(self.planner.plan).parameters
+
+    def stop_for(self, problem):
+        """The stop condition of this method on ``problem`` (see MethodSpec.stop)."""
+        from cprpn.planning.stop import protocol, time_limit
+
+        if self.spec.stop == "target" and problem.ref_length is not None:
+            return protocol("target", time_limit_s=self.time_limit_s, reference_length=problem.ref_length)
+        return time_limit(self.time_limit_s) if self.time_limit_s is not None else None
 
     def region_for(self, free: np.ndarray, problem) -> tuple[np.ndarray | None, float | None]:
         """The untimed oracle corridor (ground truth) when the method wants one."""
@@ -182,33 +179,46 @@ class BuiltMethod:
             return np.zeros(free.shape, dtype=bool), 0.0
         from cprpn.data.encoding import corridor_mask
 
+        kw = {} if self.halfwidth_px is None else {"halfwidth_px": self.halfwidth_px}
         t0 = time.perf_counter()
-        region = corridor_mask(free, np.asarray(problem.ref_path), halfwidth_px=self.halfwidth_px)
+        region = corridor_mask(free, np.asarray(problem.ref_path), **kw)
         return region, time.perf_counter() - t0
 
     def display_region(self, free: np.ndarray, problem, attempt: Attempt) -> np.ndarray | None:
         """The region to draw in the examples figure (recomputed untimed for learned planners)."""
         if attempt.region is not None:
             return attempt.region
-        if not hasattr(self.planner, "region_from_probability"):
+        if self.learned is None:
             return None
-        prob = self.planner.propose(free, problem.start, problem.goal)
-        return self.planner.region_from_probability(free, problem.start, problem.goal, prob)[0]
+        from cprpn.bench.suites import problem_resolution
+        from cprpn.planning.problem import Problem
+
+        return self.learned.propose(Problem(free, problem.start, problem.goal,
+                                            resolution=problem_resolution(problem))).region
 
     def run(self, free: np.ndarray, problem) -> Attempt:
         """Solve one problem and time it (see the module docstring for what is timed)."""
+        from cprpn.bench.suites import problem_resolution
+        from cprpn.planning.base import INVALID, PlanResult
+        from cprpn.planning.problem import Problem
+
         region, region_s = self.region_for(free, problem)
-        kw = {}
-        if self._plan_takes_reference and problem.ref_length is not None:
-            kw[self.spec.reference_kw] = float(problem.ref_length)
+        stop = self.stop_for(problem)
         inference = 0.0
         t0 = time.perf_counter()
-        if self.predictor is not None:
-            prob = self.predictor.propose(free, problem.start, problem.goal)
-            region = self.predictor.region_from_probability(free, problem.start, problem.goal, prob)[0]
+        try:
+            query = Problem(free, problem.start, problem.goal, region,
+                            resolution=problem_resolution(problem))
+        except InvalidPointError as e:
+            result = PlanResult(INVALID, planner=self.planner.name, info={"reason": str(e)})
+            return Attempt(result, time.perf_counter() - t0, 0.0, region_s, region)
+        if self.spec.region == "cprpn":
+            proposal = self.learned.propose(query)
+            region = proposal.region
+            query = query.with_region(region)
             inference = time.perf_counter() - t0
-        result = self.planner.plan(free, problem.start, problem.goal, region=region, **kw)
+        result = self.planner.solve(query, stop)
         e2e = time.perf_counter() - t0
-        if self.predictor is None:
+        if self.spec.region != "cprpn":
             inference = float(result.timings.get("inference", 0.0))
         return Attempt(result, e2e, inference, region_s, region)

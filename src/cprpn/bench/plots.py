@@ -7,7 +7,8 @@ writes one PNG, returning its path:
   paper's "complexity decoupling" figure;
 - :func:`time_violin`: time distributions per method on a log scale (the paper's stability figure);
 - :func:`sparse_dense_bars`: mean time and mean region size per method, sparse beside dense;
-- :func:`examples_grid`: map, region and path of a few problems, one column per method.
+- :func:`examples_grid`: map, region and path of a few problems, one column per method;
+- :func:`scaling_loglog`: end-to-end time vs map side per method, log-log (the large suite).
 """
 from __future__ import annotations
 
@@ -16,6 +17,8 @@ import os
 from pathlib import Path
 
 import numpy as np
+
+from cprpn.fsutil import atomic_path
 
 DPI = 100
 COLOURS = ("#1c7ed6", "#e8590c", "#2f9e44", "#7048e8", "#d6336c", "#f59f00", "#0ca678",
@@ -33,10 +36,8 @@ def _figure(w_in: float, h_in: float):
 
 def _save(fig, out: str | os.PathLike) -> Path:
     out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(out.stem + ".tmp.png")
-    fig.savefig(tmp, format="png", dpi=DPI)
-    os.replace(tmp, out)
+    with atomic_path(out) as tmp:
+        fig.savefig(tmp, format="png", dpi=DPI)
     return out
 
 
@@ -154,5 +155,40 @@ def examples_grid(rows: list[dict], methods: list[str], out: str | os.PathLike,
                 ax.set_xlabel(cell["note"], fontsize=6)
     if title:
         fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    return _save(fig, out)
+
+
+def scaling_loglog(series: dict[str, list[tuple[int, float, float | None]]],
+                   out: str | os.PathLike, resolution_m: float) -> Path:
+    """``series[method] = [(map side px, median s, p90 s or None), ...]``: log-log, one line per
+    method (median solid, p90 dashed), ticks at the measured sides labelled in px and metres.
+
+    A slope of 2 on this figure is cost proportional to the map area; a flat line is cost
+    independent of the map size.
+    """
+    fig = _figure(5.6, 3.8)
+    ax = fig.add_subplot(1, 1, 1)
+    sides: set[int] = set()
+    for j, (m, pts) in enumerate(series.items()):
+        pts = sorted(pts)
+        x = np.array([p[0] for p in pts], dtype=float)
+        colour = COLOURS[j % len(COLOURS)]
+        ax.plot(x, [p[1] for p in pts], "o-", color=colour, lw=1.6, ms=4, label=m)
+        p90 = [np.nan if p[2] is None else p[2] for p in pts]
+        ax.plot(x, p90, "--", color=colour, lw=0.9, alpha=0.7)
+        sides |= {int(v) for v in x}
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ticks = sorted(sides)
+    ax.set_xticks(ticks, [f"{t}\n{t * resolution_m:g} m" for t in ticks], fontsize=8)
+    from matplotlib.ticker import NullLocator
+
+    ax.xaxis.set_minor_locator(NullLocator())
+    ax.set_xlabel(f"map side (px at {resolution_m:g} m/px)")
+    ax.set_ylabel("time (s), end to end")
+    ax.set_title("time vs map side (median; p90 dashed)", fontsize=10)
+    ax.grid(True, which="both", alpha=0.25)
+    ax.legend(fontsize=8)
     fig.tight_layout()
     return _save(fig, out)

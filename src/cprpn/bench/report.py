@@ -16,151 +16,34 @@ Definitions (per suite and method):
   planner's own count, ``planner_region_px``, where the harness does not see the region);
 - length ratio: path length over the any-angle (Theta*) reference, successful paths only;
 - validator %: successful paths the validator accepts (must be 100);
-- memory: peak resident growth during one solve (``mem_mode`` says how it was measured).
+- memory: peak resident growth during one solve (``mem_mode`` says how it was measured) and the
+  process's whole resident peak during it (``mem_rss_peak_mb``: what a machine must hold);
+- scaling (the ``large-SIZE`` suites): the same per (method, map side), with each method's median
+  over A*'s median on the same problems;
+- contention: the median of each (suite, method) in folders run with ``--contention N`` beside the
+  quiet folder's (``write_report(out, compare=[...])``; the folders must hold the same problems).
 """
 from __future__ import annotations
 
-import csv
-import io
-import json
 import os
 import shutil
 import time
 from pathlib import Path
 
-import numpy as np
-
 from cprpn.bench import paper
 from cprpn.bench import suites as S
-from cprpn.bench.runner import iter_result_lines, read_bench_json, region_file
+from cprpn.bench.record import TABLE_FIELDS
+from cprpn.bench.report_scaling import (SCALING_BASELINE, SCALING_FIGURE_METHODS, contention_table, large_sizes,
+                                        scaling_table)
+from cprpn.bench.summary import method_order, summarize
+from cprpn.bench.tables import _f, _t, csv_text, markdown_table
+from cprpn.bench.store import (contention_level, load_region, load_results,
+                               problems_file, read_bench_json, region_file, report_dir, write_records)
+from cprpn.fsutil import atomic_path, atomic_write
 
 LATENCY_BASELINES = ("mpt-rrtstar", "cprpn-rrtstar", "rrtstar-masked", "informed-rrtstar", "rrtstar",
                      "astar")
-CSV_FIELDS = ("method", "problem", "suite", "expected", "status", "success", "correct", "valid",
-              "valid_reason", "e2e_s", "total_s", "inference_s", "planner_s", "region_s", "rung",
-              "in_region", "region_px", "planner_region_px", "length_px", "ref_length", "grid_length", "length_ratio",
-              "mem_peak_mb", "mem_mode", "mem_build_mb", "shard", "pid")
-
-
-# --------------------------------------------------------------------------------------------
-# loading and summarising
-
-
-def load_results(out: str | os.PathLike) -> list[dict]:
-    """All records of a bench folder, one per (method, problem) (a later duplicate wins)."""
-    seen: dict[tuple[str, str], dict] = {}
-    for rec in iter_result_lines(Path(out)):
-        seen[(rec["method"], rec["problem"])] = rec
-    return list(seen.values())
-
-
-def method_order(names, known: dict) -> list[str]:
-    """Registry order first, then anything else (plug-ins, ablations) in first-seen order."""
-    names = list(dict.fromkeys(names))
-    reg = [n for n in known if n in names]
-    return reg + [n for n in names if n not in reg]
-
-
-def _stats(values) -> dict:
-    v = np.asarray([x for x in values if x is not None], dtype=float)
-    if v.size == 0:
-        return {"mean": None, "median": None, "p90": None, "p99": None, "max": None}
-    return {"mean": float(v.mean()), "median": float(np.median(v)),
-            "p90": float(np.percentile(v, 90)), "p99": float(np.percentile(v, 99)),
-            "max": float(v.max())}
-
-
-def _pct(k: int, n: int) -> float | None:
-    return 100.0 * k / n if n else None
-
-
-def summarize(records: list[dict], methods_info: dict | None = None) -> list[dict]:
-    """One summary row per (suite, method), in suite then method order."""
-    methods_info = methods_info or {}
-    suites = list(dict.fromkeys(r["suite"] for r in records))
-    order = method_order([r["method"] for r in records], methods_info)
-    rows = []
-    for suite in suites:
-        for m in order:
-            rs = [r for r in records if r["suite"] == suite and r["method"] == m]
-            if not rs:
-                continue
-            info = methods_info.get(m, {})
-            reach = [r for r in rs if r["expected"] == S.PATH_EXPECTED]
-            unreach = [r for r in rs if r["expected"] != S.PATH_EXPECTED]
-            ok = [r for r in reach if r["correct"]]
-            succ = [r for r in rs if r["success"]]
-            checked = [r for r in succ if r["valid"] is not None]
-            e2e = [r["e2e_s"] for r in reach if r["e2e_s"] is not None]
-            t = _stats(e2e)
-            tp = _stats([r["planner_s"] for r in reach if r["planner_s"] is not None])
-            rungs: dict = {}
-            for r in reach:
-                if r["success"] and r["rung"] is not None:
-                    rungs[r["rung"]] = rungs.get(r["rung"], 0) + 1
-            uses_region = any(r.get("in_region") is not None for r in rs)
-            in_region = sum(1 for r in reach if r.get("in_region"))
-            regions = [r["region_px"] for r in reach if r["region_px"] is not None]
-            ratios = _stats([r["length_ratio"] for r in reach if r["correct"]])
-            mem = [r["mem_peak_mb"] for r in rs if r.get("mem_peak_mb") is not None]
-            build = [r["mem_build_mb"] for r in rs if r.get("mem_build_mb") is not None]
-            rows.append({
-                "suite": suite, "method": m, "kind": info.get("kind", ""),
-                "paper_row": info.get("paper_row"),
-                "n": len(rs), "reachable": len(reach), "unreachable": len(unreach),
-                "errors": sum(1 for r in rs if r["status"] == "error"),
-                "timeouts": sum(1 for r in reach if r["status"] == "timeout"),
-                "success_pct": _pct(len(ok), len(reach)),
-                "in_region_pct": _pct(in_region, len(reach)) if uses_region else None,
-                "rungs": " ".join(f"{k}:{v}" for k, v in sorted(rungs.items())),
-                "nopath_correct": sum(1 for r in unreach if r["correct"]),
-                "time_mean_s": t["mean"], "time_median_s": t["median"], "time_p90_s": t["p90"],
-                "time_p99_s": t["p99"], "time_max_s": t["max"],
-                "planner_mean_s": tp["mean"], "planner_median_s": tp["median"],
-                "inference_mean_s": _stats([r["inference_s"] for r in reach
-                                            if r["inference_s"] is not None])["mean"],
-                "region_px_mean": float(np.mean(regions)) if regions else None,
-                "ratio_mean": ratios["mean"], "ratio_median": ratios["median"], "ratio_max": ratios["max"],
-                "valid_pct": _pct(sum(1 for r in checked if r["valid"]), len(checked)),
-                "mem_peak_mb_max": max(mem) if mem else None,
-                "mem_peak_mb_median": float(np.median(mem)) if mem else None,
-                "mem_build_mb": max(build) if build else None,
-                "mem_mode": next((r["mem_mode"] for r in rs if r.get("mem_mode")), None),
-            })
-    return rows
-
-
-# --------------------------------------------------------------------------------------------
-# formatting
-
-
-def _f(v, digits: int = 2, dash: str = "–") -> str:
-    if v is None or (isinstance(v, float) and not np.isfinite(v)):
-        return dash
-    if isinstance(v, float):
-        return f"{v:,.{digits}f}"
-    return str(v)
-
-
-def _t(v) -> str:
-    """Seconds with 3 significant digits."""
-    if v is None:
-        return "–"
-    return f"{v:.3g}"
-
-
-def markdown_table(header: list[str], rows: list[list[str]]) -> str:
-    lines = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
-    lines += ["| " + " | ".join(str(c) for c in r) + " |" for r in rows]
-    return "\n".join(lines) + "\n"
-
-
-def csv_text(header: list[str], rows: list[list]) -> str:
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
-    w.writerow(header)
-    w.writerows(rows)
-    return buf.getvalue()
+CSV_FIELDS = TABLE_FIELDS  # results.csv columns: every record field but the path and info
 
 
 TABLE1_HEADER = ["method", "paper row", "success % (ours)", "success % (paper)",
@@ -245,10 +128,6 @@ def table2(rows: list[dict], methods_info: dict) -> tuple[list[str], list[list],
     return TABLE2_HEADER, out, suite
 
 
-# --------------------------------------------------------------------------------------------
-# figures
-
-
 def _figures(out: Path, rdir: Path, records: list[dict], rows: list[dict], problems: dict,
              order: list[str]) -> list[tuple[str, str]]:
     from cprpn.bench import plots
@@ -275,6 +154,21 @@ def _figures(out: Path, rdir: Path, records: list[dict], rows: list[dict], probl
         f = _examples(out, rdir, suite, records, problems, order)
         if f is not None:
             figs.append((f"{suite}: qualitative examples (region tinted, path orange)", f.name))
+    sizes = large_sizes(problems)
+    if sizes:
+        series: dict[str, list[tuple[int, float, float]]] = {}
+        by = {(r["suite"], r["method"]): r for r in rows}
+        for m in [m for m in order if m in SCALING_FIGURE_METHODS]:
+            pts = [(sizes[s], by[(s, m)]["time_median_s"], by[(s, m)]["time_p90_s"])
+                   for s in sorted(sizes, key=sizes.get)
+                   if (s, m) in by and by[(s, m)]["time_median_s"] is not None]
+            if pts:
+                series[m] = pts
+        if series:
+            from cprpn.maps.forest import RESOLUTION_M
+
+            f = plots.scaling_loglog(series, rdir / "fig_scaling.png", RESOLUTION_M)
+            figs.append(("large maps: end-to-end time vs map side (median, p90 dashed; log-log)", f.name))
     if {"dense", "sparse"} <= set(suites):
         vals: dict[str, dict[str, dict]] = {}
         for r in rows:
@@ -300,16 +194,11 @@ def _examples(out: Path, rdir: Path, suite: str, records: list[dict], problems: 
         p = problems[pid]
         cells = {}
         for m in order:
-            f = region_file(out, m, pid)
+            saved = load_region(out, m, pid)
             rec = by_key.get((m, pid))
-            if not f.is_file() or rec is None:
+            if saved is None or rec is None:
                 continue
-            with np.load(f) as z:
-                region = None
-                if "region_bits" in z:
-                    shape = tuple(int(s) for s in z["region_shape"])
-                    region = np.unpackbits(z["region_bits"], count=shape[0] * shape[1]).reshape(shape).astype(bool)
-                path = z["path"]
+            region, path = saved
             ratio = rec.get("length_ratio")
             note = rec["status"] + (f", x{ratio:.3f}" if ratio else "") + \
                 (f", {rec['e2e_s']:.3g} s" if rec.get("e2e_s") is not None else "")
@@ -329,7 +218,8 @@ def _problem_rows(problems: dict) -> list[list]:
     groups: dict[tuple[str, str], list] = {}
     for p in problems.values():
         if p.source["kind"] == "forest":
-            key = (p.suite, f"forest {p.source['density']} {p.source['size_px']} px, seeds "
+            scale = " (training scale)" if p.large else ""
+            key = (p.suite, f"forest {p.source['density']} {p.source['size_px']} px{scale}, seeds "
                             f"{min(q.source['seed'] for q in problems.values() if q.suite == p.suite)}+")
         else:
             key = (p.suite, p.meta.get("map", Path(p.source["path"]).name))
@@ -341,19 +231,17 @@ def _problem_rows(problems: dict) -> list[list]:
     return rows
 
 
-def _write_text(path: Path, text: str) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
+def write_report(out: str | os.PathLike, compare: list[str | os.PathLike] = ()) -> Path:
+    """Render ``OUT/report/``: README.md, tables (md + csv), figures, merged raw results.
 
-
-def write_report(out: str | os.PathLike) -> Path:
-    """Render ``OUT/report/``: README.md, tables (md + csv), figures, merged raw results."""
+    ``compare``: other folders on the same problems run at another contention level (``cprpn
+    bench --contention N``); their medians appear beside this folder's (``contention.md``).
+    """
     out = Path(out)
     meta = read_bench_json(out) or {}
-    problems = {p.id: p for p in S.read_problems(out / "problems.jsonl")}
+    problems = {p.id: p for p in S.read_problems(problems_file(out))}
     records = load_results(out)
-    rdir = out / "report"
+    rdir = report_dir(out)
     rdir.mkdir(parents=True, exist_ok=True)
     methods_info = meta.get("methods", {})
     order = method_order([r["method"] for r in records], methods_info)
@@ -361,27 +249,35 @@ def write_report(out: str | os.PathLike) -> Path:
     skipped = meta.get("skipped", {})
 
     # raw data, self-contained
-    tmp = rdir / "results.jsonl.tmp"
-    with open(tmp, "w") as f:
-        for r in sorted(records, key=lambda r: (r["suite"], r["problem"], r["method"])):
-            f.write(json.dumps(r) + "\n")
-    os.replace(tmp, rdir / "results.jsonl")
-    shutil.copyfile(out / "problems.jsonl", rdir / "problems.jsonl.tmp")
-    os.replace(rdir / "problems.jsonl.tmp", rdir / "problems.jsonl")
-    _write_text(rdir / "results.csv", csv_text(list(CSV_FIELDS), [[r.get(k) for k in CSV_FIELDS]
-                                                                  for r in records]))
+    write_records(rdir / "results.jsonl",
+                  sorted(records, key=lambda r: (r["suite"], r["problem"], r["method"])))
+    with atomic_path(rdir / "problems.jsonl") as tmp:
+        shutil.copyfile(problems_file(out), tmp)
+    atomic_write(rdir / "results.csv", csv_text(list(CSV_FIELDS), [[r.get(k) for k in CSV_FIELDS]
+                                                                   for r in records]))
     sum_fields = list(rows[0]) if rows else ["suite", "method"]
-    _write_text(rdir / "summary.csv", csv_text(sum_fields, [[r[k] for k in sum_fields] for r in rows]))
+    atomic_write(rdir / "summary.csv", csv_text(sum_fields, [[r[k] for k in sum_fields] for r in rows]))
 
     suites = list(dict.fromkeys(p.suite for p in problems.values()))
-    t1_suite = "dense" if "dense" in suites else (suites[0] if suites else "")
-    h1, t1 = table1(rows, t1_suite, skipped, methods_info)
-    _write_text(rdir / "table1.md", markdown_table(h1, t1))
-    _write_text(rdir / "table1.csv", csv_text(h1, t1))
+    sizes = large_sizes(problems)
+    t1_suites = [s for s in suites if s not in sizes]  # Table I is the paper's 480 px protocol
+    t1_suite = "dense" if "dense" in t1_suites else (t1_suites[0] if t1_suites else None)
+    h1, t1 = table1(rows, t1_suite, skipped, methods_info) if t1_suite else (TABLE1_HEADER, [])
+    if t1_suite:
+        atomic_write(rdir / "table1.md", markdown_table(h1, t1))
+        atomic_write(rdir / "table1.csv", csv_text(h1, t1))
+    hs, ts = scaling_table(rows, sizes, order)
+    if ts:
+        atomic_write(rdir / "scaling.md", markdown_table(hs, ts))
+        atomic_write(rdir / "scaling.csv", csv_text(hs, ts))
+    hc, tc = contention_table(out, list(compare)) if compare else ([], [])
+    if tc:
+        atomic_write(rdir / "contention.md", markdown_table(hc, tc))
+        atomic_write(rdir / "contention.csv", csv_text(hc, tc))
     h2, t2, t2_suite = table2(rows, methods_info)
     if t2:
-        _write_text(rdir / "table2.md", markdown_table(h2, t2))
-        _write_text(rdir / "table2.csv", csv_text(h2, t2))
+        atomic_write(rdir / "table2.md", markdown_table(h2, t2))
+        atomic_write(rdir / "table2.csv", csv_text(h2, t2))
 
     figs = _figures(out, rdir, records, rows, problems, order) if records else []
 
@@ -391,6 +287,10 @@ def write_report(out: str | os.PathLike) -> Path:
           ", ".join(f"{s} {sum(1 for p in problems.values() if p.suite == s)}" for s in suites) +
           f"; {len(records)} (method, problem) results.\n"]
     shards = sorted({r["shard"] for r in records})
+    level = contention_level(meta)
+    if level:
+        md.append(f"**Contention**: measured beside {level} busy process(es) started by the bench "
+                  "(`--contention`), one core each.\n")
     if len(shards) == 1 and shards[0] != "0/1":
         md.append(f"**Partial**: these results are shard {shards[0]} only; merge the shards with "
                   "`cprpn bench merge` for the full picture.\n")
@@ -402,12 +302,30 @@ def write_report(out: str | os.PathLike) -> Path:
         md.append("## Skipped methods\n")
         md += [f"- `{k}`: {v}" for k, v in skipped.items()]
         md.append("")
-    md.append(f"## Table I ({t1_suite} suite) beside the paper\n")
-    md.append("Ours: success = validator-checked path on reachable problems; time = end to end "
-              "(inference included), mean over all reachable attempts; planner-only beside it. "
-              "The paper's baseline times are planner-only (MPT's protocol), on other hardware "
-              "(two RTX 3090s for the network).\n")
-    md.append(markdown_table(h1, t1))
+    if t1_suite:
+        md.append(f"## Table I ({t1_suite} suite) beside the paper\n")
+        md.append("Ours: success = validator-checked path on reachable problems; time = end to end "
+                  "(inference included), mean over all reachable attempts; planner-only beside it. "
+                  "The paper's baseline times are planner-only (MPT's protocol), on other hardware "
+                  "(two RTX 3090s for the network).\n")
+        md.append(markdown_table(h1, t1))
+    if ts:
+        md.append("## Scaling: large forests at the training scale\n")
+        md.append("Forest maps with the 480 px maps' obstacles and obstacle density (0.05 m/px), "
+                  "start and goal at least half the side apart; length ratio over the any-angle "
+                  "(Theta*) reference. Times end to end (median and p90 over the problems of a "
+                  f"size); `median / {SCALING_BASELINE} median` < 1 means faster than exact "
+                  "8-connected A* on the same problems. Peak RSS = the worker process's whole "
+                  "resident peak during a solve (each method in its own process); solve growth "
+                  "= the part the solve added.\n")
+        md.append(markdown_table(hs, ts))
+        if "fig_scaling.png" in {name for _, name in figs}:
+            md.append("![end-to-end time vs map side](fig_scaling.png)\n")
+    if tc:
+        md.append("## Quiet vs contention\n")
+        md.append("The same problems run in separate folders beside different numbers of busy "
+                  "processes (`cprpn bench --contention N`), end-to-end time per suite and method.\n")
+        md.append(markdown_table(hc, tc))
     for s in suites:
         h, t = suite_table(rows, s)
         if t:
@@ -418,9 +336,10 @@ def write_report(out: str | os.PathLike) -> Path:
         md.append("Connectivity accuracy = the predicted region joins start and goal (rung 0 of the "
                   "fallback ladder, path found inside the region).\n")
         md.append(markdown_table(h2, t2))
-    if figs:
+    other_figs = [(c, n) for c, n in figs if n != "fig_scaling.png"]  # drawn in its section
+    if other_figs:
         md.append("## Figures\n")
-        for caption, name in figs:
+        for caption, name in other_figs:
             md.append(f"**{caption}**\n\n![{caption}]({name})\n")
     md.append("## Problems\n")
     md.append(markdown_table(["suite", "map", "problems", "no path expected", "rules"],
@@ -430,10 +349,12 @@ def write_report(out: str | os.PathLike) -> Path:
                  r.get("workers", ""), _f(r.get("time_limit_s"), 1), r.get("weights") or "default",
                  _f(r.get("seconds"), 1), f"{r.get('host', {}).get('cpus', '?')} CPUs, "
                  f"{r.get('host', {}).get('machine', '')}",
-                 " → ".join(_f(v) for v in r.get("loadavg_1min", []) or [])]
+                 " → ".join(_f(v) for v in r.get("loadavg_1min", []) or []),
+                 r.get("contention", 0) or "–"]
                 for r in meta.get("runs", [])]
     md.append(markdown_table(["started", "methods", "shard", "workers", "time limit s", "weights",
-                              "seconds", "host", "load avg (start → end)"], run_rows))
+                              "seconds", "host", "load avg (start → end)", "busy processes"],
+                             run_rows))
     md.append("A load average above the CPU count means other processes competed for the CPUs "
               "during the run, which inflates and scatters the times.\n")
     md.append(_PROTOCOL)
@@ -441,7 +362,7 @@ def write_report(out: str | os.PathLike) -> Path:
         md.append(markdown_table(["method", "kind", "region", "description"],
                                  [[k, v.get("kind", ""), v.get("region", ""), v.get("description", "")]
                                   for k, v in methods_info.items() if k in order]))
-    _write_text(rdir / "README.md", "\n".join(md))
+    atomic_write(rdir / "README.md", "\n".join(md))
     return rdir
 
 

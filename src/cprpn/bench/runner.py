@@ -1,12 +1,9 @@
-"""Run methods on suites: same problems for all, parallel, shardable, resumable, mergeable.
+"""Run methods on suites: same problems for all, parallel, shardable, resumable.
 
-Out-folder layout (everything needed to recompute any reported number)::
-
-    OUT/bench.json          the problem spec, the runs made in this folder, skipped methods
-    OUT/problems.jsonl      the problems, one JSON object a line (see suites.Problem)
-    OUT/results/*.jsonl     one line per (method, problem) attempt, appended as it finishes
-    OUT/regions/M/P.npz     region + path of the example problems (for the examples figure)
-    OUT/report/             README.md, tables, figures, merged results (see report.py)
+The output folder's layout and files are :mod:`cprpn.bench.store`'s; one attempt becomes one
+:class:`cprpn.bench.record.ResultRecord`; memory is measured by :mod:`cprpn.bench.memory`. The
+report is a separate step (:func:`cprpn.bench.report.write_report`, called by the CLI after a run
+or a merge), so this module never imports it.
 
 Protocol: each worker builds a method's planner once (the model loads once) and warms it up with
 untimed solves of its first problem (``warmup``, at least ``spec.warmup_runs``, more while still
@@ -14,37 +11,30 @@ getting faster; methods with ``warmup="shape"`` also on each new map shape, sinc
 backend may compile per input shape); then it times every problem. Finished (method, problem)
 pairs found in ``results/`` are skipped, so an interrupted run continues with ``--resume``.
 Shard ``i/n`` takes problems ``k`` with ``k % n == i`` of the common list; ``merge`` joins shard
-folders.
-
-Memory: ``mem_peak_mb`` is the peak resident-set growth during one solve, measured by resetting
-the kernel's high-water mark (``/proc/self/clear_refs`` = 5) before the call and reading
-``VmHWM - VmRSS(before)`` after it; it covers numpy, numba, OMPL and torch alike. Where that
-interface is missing it falls back to the growth of ``getrusage(RUSAGE_SELF).ru_maxrss`` since the
-method was built (a per-method, monotone figure); ``mem_mode`` in each record says which.
-``mem_build_mb`` is the resident growth from building the planner (model weights etc.).
+folders (:func:`cprpn.bench.store.merge_dirs`).
 """
 from __future__ import annotations
 
-import hashlib
 import json
 import math
 import os
 import platform
 import re
-import shutil
-import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field, replace
 from multiprocessing import get_context
 from pathlib import Path
 
-import numpy as np
-
+from cprpn.bench import store
 from cprpn.bench import suites as S
+from cprpn.bench.contention import Contention
+from cprpn.bench.memory import MemoryProbe
 from cprpn.bench.methods import (BuiltMethod, MethodSpec, MethodUnavailable, ablation_method,
                                  get_method, method_names, quick_method_names)
+from cprpn.bench.record import error_record, make_record
 from cprpn.errors import ConfigError
+
 
 BENCH_VERSION = 1
 QUICK_N, FULL_N = 2, 100
@@ -56,11 +46,13 @@ class BenchConfig:
     """Every option of one ``cprpn bench`` run; None means "the mode's default"."""
 
     out: Path
-    suites: list[str] | None = None  # None: dense, sparse and (when its maps are found) real
+    suites: list[str] | None = None  # None: dense, sparse and (when its maps are found) real;
+                                     # "large": one suite per size of ``sizes``
     suite_dirs: list[str] = field(default_factory=list)
     maps_dir: str | None = None
     methods: list[str] | None = None
-    n: int | None = None
+    n: int | None = None             # per suite but large (None: the mode's default)
+    large_n: int | None = None       # per size of the large suite (None: suites.LARGE_N)
     quick: bool = False
     workers: int = 1
     shard: tuple[int, int] = (0, 1)
@@ -73,11 +65,12 @@ class BenchConfig:
     ablation_base: str = "cprpn"
     seed: int = 0
     size_px: int | None = None
+    sizes: list[int] | None = None   # map sides of the large suite (None: suites.LARGE_SIZES_PX)
     pairs_per_map: int = 1
+    contention: int = 0              # busy processes started beside the run (0: quiet)
     warmup: int = 1
     halfwidth_px: float = 10.0
     n_examples: int = 2
-    report: bool = True
     verbose: bool = True
 
     def resolved(self) -> "BenchConfig":
@@ -98,6 +91,8 @@ class BenchConfig:
             raise ConfigError(f"--warmup must be >= 0, got {c.warmup}")
         if c.resume and c.fresh:
             raise ConfigError("--resume and --fresh contradict each other")
+        if isinstance(c.contention, bool) or not isinstance(c.contention, int) or c.contention < 0:
+            raise ConfigError(f"--contention must be a whole number of processes >= 0, got {c.contention!r}")
         return c
 
 
@@ -107,209 +102,6 @@ def parse_shard(text: str) -> tuple[int, int]:
     if not m or not (0 <= int(m.group(1)) < int(m.group(2))):
         raise ConfigError(f"--shard must look like i/n with 0 <= i < n, got {text!r}")
     return int(m.group(1)), int(m.group(2))
-
-
-# --------------------------------------------------------------------------------------------
-# files
-
-
-def _write_json(path: Path, obj) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(obj, indent=1, sort_keys=True, default=str) + "\n")
-    os.replace(tmp, path)
-
-
-def read_bench_json(out: Path) -> dict | None:
-    p = Path(out) / "bench.json"
-    return json.loads(p.read_text()) if p.is_file() else None
-
-
-def file_sha(path: Path) -> str:
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
-
-
-def iter_result_lines(out: Path):
-    """Every complete result record under OUT/results (a torn last line is ignored)."""
-    rdir = Path(out) / "results"
-    if not rdir.is_dir():
-        return
-    for f in sorted(rdir.glob("*.jsonl")):
-        with open(f) as fh:
-            for line in fh:
-                if not line.endswith("\n"):
-                    continue  # interrupted mid-write: this pair will be redone
-                try:
-                    yield json.loads(line)
-                except json.JSONDecodeError:
-                    continue
-
-
-def finished_pairs(out: Path) -> set[tuple[str, str]]:
-    return {(r["method"], r["problem"]) for r in iter_result_lines(out)}
-
-
-def safe_name(text: str) -> str:
-    return re.sub(r"[^A-Za-z0-9._-]+", "_", text)
-
-
-def region_file(out: Path, method: str, problem_id: str) -> Path:
-    return Path(out) / "regions" / safe_name(method) / (safe_name(problem_id) + ".npz")
-
-
-# --------------------------------------------------------------------------------------------
-# memory
-
-
-def _proc_status_kb(*keys: str) -> dict[str, int]:
-    out = {}
-    with open("/proc/self/status") as f:
-        for line in f:
-            k, _, v = line.partition(":")
-            if k in keys:
-                out[k] = int(v.split()[0])
-    return out
-
-
-class MemoryProbe:
-    """Peak resident growth of one call (see the module docstring for the two modes)."""
-
-    def __init__(self) -> None:
-        self.mode = "vmhwm"
-        try:
-            self._reset()
-            _proc_status_kb("VmHWM", "VmRSS")["VmHWM"]
-        except (OSError, KeyError, ValueError):
-            self.mode = "ru_maxrss"
-        self._base_maxrss = self._maxrss_kb()
-
-    @staticmethod
-    def _reset() -> None:
-        with open("/proc/self/clear_refs", "w") as f:
-            f.write("5")
-
-    @staticmethod
-    def _maxrss_kb() -> int:
-        import resource
-
-        r = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-        return r // 1024 if sys.platform == "darwin" else r
-
-    def rss_mb(self) -> float | None:
-        try:
-            return _proc_status_kb("VmRSS")["VmRSS"] / 1024.0
-        except (OSError, KeyError):
-            return None
-
-    def mark_build(self) -> None:
-        self._base_maxrss = self._maxrss_kb()
-
-    def before(self) -> int:
-        if self.mode == "vmhwm":
-            self._reset()
-            return _proc_status_kb("VmRSS")["VmRSS"]
-        return self._base_maxrss
-
-    def after(self, token: int) -> float:
-        if self.mode == "vmhwm":
-            return max(0, _proc_status_kb("VmHWM")["VmHWM"] - token) / 1024.0
-        return max(0, self._maxrss_kb() - token) / 1024.0
-
-
-# --------------------------------------------------------------------------------------------
-# one attempt -> one record
-
-
-def _scalar_info(info: dict) -> dict:
-    keep = {}
-    for k, v in (info or {}).items():
-        if isinstance(v, (bool, int, float, str)) or v is None:
-            keep[str(k)] = v
-        elif isinstance(v, (np.integer, np.floating, np.bool_)):
-            keep[str(k)] = v.item()
-    return keep
-
-
-def _validate(free, path, start, goal) -> tuple[bool | None, str]:
-    try:
-        from cprpn.planning.validate import validate_path
-    except ModuleNotFoundError:
-        return None, "validator unavailable"
-    rep = validate_path(free, path, start, goal)
-    return bool(rep.ok), str(getattr(rep, "reason", "") or "")
-
-
-def make_record(method: str, problem: S.Problem, attempt, free: np.ndarray, mem_peak_mb,
-                mem_mode: str, mem_build_mb, shard: tuple[int, int]) -> dict:
-    """The flat, JSON-ready record of one attempt (the unit every report number comes from)."""
-    r = attempt.result
-    success = bool(r.success)
-    valid, reason = (None, "")
-    length = None
-    if success:
-        valid, reason = _validate(free, r.path, problem.start, problem.goal)
-        length = float(r.length_px)
-    if problem.reachable:
-        correct = success and valid is not False
-    else:
-        correct = r.status == "no_path"
-        if success:
-            valid, reason = False, "returned a path where none exists"
-    total = float(r.timings.get("total", attempt.e2e_s))
-    # one definition of region size for every method: pixels of region & free (what a planner
-    # confined to the region can search; metrics_seg.region_size), whatever the planner counts
-    if attempt.region is not None:
-        region_px = int(np.count_nonzero(np.asarray(attempt.region, dtype=bool) & free))
-    else:
-        region_px = None if r.region_px is None else int(r.region_px)
-    # in-region: solved on rung 0 of a ladder, or (no ladder) solved inside the given region
-    if r.rung is not None:
-        in_region = bool(correct and problem.reachable and r.rung == 0)
-    elif attempt.region is not None:
-        in_region = bool(correct and problem.reachable)
-    else:
-        in_region = None
-    ratio = length / problem.ref_length if (length is not None and problem.ref_length) else None
-    return {
-        "method": method, "problem": problem.id, "suite": problem.suite,
-        "expected": problem.expected, "status": r.status, "success": success,
-        "correct": bool(correct), "valid": valid, "valid_reason": reason,
-        "e2e_s": attempt.e2e_s, "total_s": total, "inference_s": attempt.inference_s,
-        "planner_s": max(attempt.e2e_s - attempt.inference_s, 0.0), "region_s": attempt.region_s,
-        "rung": r.rung, "in_region": in_region, "region_px": region_px,
-        "planner_region_px": None if r.region_px is None else int(r.region_px),
-        "length_px": length, "ref_length": problem.ref_length, "grid_length": problem.grid_length,
-        "length_ratio": ratio, "mem_peak_mb": mem_peak_mb, "mem_mode": mem_mode,
-        "mem_build_mb": mem_build_mb,
-        "path": np.asarray(r.path, dtype=float).round(3).tolist() if success else [],
-        "info": _scalar_info(r.info), "shard": f"{shard[0]}/{shard[1]}", "pid": os.getpid(),
-    }
-
-
-def _error_record(method: str, problem: S.Problem, exc: BaseException, shard) -> dict:
-    return {"method": method, "problem": problem.id, "suite": problem.suite,
-            "expected": problem.expected, "status": "error", "success": False, "correct": False,
-            "valid": None, "valid_reason": f"{type(exc).__name__}: {exc}", "e2e_s": None,
-            "total_s": None, "inference_s": None, "planner_s": None, "region_s": None,
-            "rung": None, "in_region": None, "region_px": None, "planner_region_px": None,
-            "length_px": None,
-            "ref_length": problem.ref_length,
-            "grid_length": problem.grid_length, "length_ratio": None, "mem_peak_mb": None,
-            "mem_mode": None, "mem_build_mb": None, "path": [], "info": {},
-            "shard": f"{shard[0]}/{shard[1]}", "pid": os.getpid()}
-
-
-def _save_region(out: Path, method: str, problem: S.Problem, free: np.ndarray,
-                 region: np.ndarray | None, path: np.ndarray) -> None:
-    f = region_file(out, method, problem.id)
-    f.parent.mkdir(parents=True, exist_ok=True)
-    tmp = f.with_name(f.stem + ".tmp.npz")
-    arrays = {"path": np.asarray(path, dtype=float)}
-    if region is not None:
-        region = np.asarray(region, dtype=bool) & free  # what the planner could search
-        arrays["region_bits"] = np.packbits(region)
-        arrays["region_shape"] = np.asarray(region.shape)
-    np.savez_compressed(tmp, **arrays)
-    os.replace(tmp, f)
 
 
 # --------------------------------------------------------------------------------------------
@@ -335,7 +127,7 @@ def run_task(task: dict) -> dict:
     spec: MethodSpec = task["spec"]
     out = Path(task["out"])
     shard = tuple(task["shard"])
-    probs = _problems_by_id(str(out / "problems.jsonl"))
+    probs = _problems_by_id(str(store.problems_file(out)))
     problems = [probs[i] for i in task["problems"]]
     if _PROBE is None:
         _PROBE = MemoryProbe()
@@ -355,11 +147,8 @@ def run_task(task: dict) -> dict:
         _warm_up(built, problems[0], task["warmup"])
     built, build_mb = _BUILT[key]
     examples = set(task["examples"])
-    rfile = out / "results" / f"shard{shard[0]}of{shard[1]}-{os.getpid()}.jsonl"
-    rfile.parent.mkdir(parents=True, exist_ok=True)
     errors = 0
-    _terminate_torn_line(rfile)
-    with open(rfile, "a") as fh:
+    with store.ResultsAppender(out, shard) as results:
         for p in problems:
             free = S.problem_free(p)
             if built.spec.warmup == "shape" and free.shape not in built.warmed_shapes:
@@ -368,28 +157,20 @@ def run_task(task: dict) -> dict:
             try:
                 attempt = built.run(free, p)
             except Exception as e:  # recorded as a failure of this method, never hidden
-                rec = _error_record(spec.name, p, e, shard)
+                rec = error_record(spec.name, p, e, shard)
                 errors += 1
             else:
                 peak = _PROBE.after(token)
+                rss = _PROBE.peak_rss_mb()
                 rec = make_record(spec.name, p, attempt, free, round(peak, 3), _PROBE.mode,
-                                  None if build_mb is None else round(build_mb, 3), shard)
+                                  None if build_mb is None else round(build_mb, 3), shard,
+                                  mem_rss_peak_mb=round(rss, 3))
                 if p.id in examples:
-                    _save_region(out, spec.name, p, free, built.display_region(free, p, attempt),
-                                 attempt.result.path)
-            fh.write(json.dumps(rec) + "\n")
-            fh.flush()
+                    store.save_region(out, spec.name, p.id, free,
+                                      built.display_region(free, p, attempt), attempt.result.path)
+            results.write(rec)
     return {"method": spec.name, "done": len(problems), "errors": errors, "skipped": None,
             "seconds": time.perf_counter() - t_start}
-
-
-def _terminate_torn_line(path: Path) -> None:
-    """End a line an interrupted run left half-written, so appended records start clean."""
-    if path.is_file() and path.stat().st_size:
-        with open(path, "rb+") as f:
-            f.seek(-1, os.SEEK_END)
-            if f.read(1) != b"\n":
-                f.write(b"\n")
 
 
 MAX_WARMUP_RUNS = 8
@@ -415,9 +196,10 @@ def _warm_up(built: BuiltMethod, problem: S.Problem, times: int) -> None:
     built.warmed_shapes.add(free.shape)
 
 
-def _init_worker(threads: int) -> None:
-    os.environ["OMP_NUM_THREADS"] = str(threads)
-    os.environ["MKL_NUM_THREADS"] = str(threads)
+def _init_worker(threads: int | None) -> None:
+    if threads is not None:  # None: the libraries' defaults, as in a one-worker run
+        os.environ["OMP_NUM_THREADS"] = str(threads)
+        os.environ["MKL_NUM_THREADS"] = str(threads)
 
 
 # --------------------------------------------------------------------------------------------
@@ -426,34 +208,6 @@ def _init_worker(threads: int) -> None:
 
 def problem_spec(cfg: BenchConfig, specs: list[S.SuiteSpec]) -> dict:
     return {"version": BENCH_VERSION, "suites": [s.to_dict() for s in specs]}
-
-
-def _prepare_out(cfg: BenchConfig, spec: dict) -> list[S.Problem]:
-    out = cfg.out
-    out.mkdir(parents=True, exist_ok=True)
-    meta = read_bench_json(out)
-    has_results = any(True for _ in iter_result_lines(out))
-    if cfg.fresh:
-        for sub in ("results", "regions", "report"):
-            shutil.rmtree(out / sub, ignore_errors=True)
-        for name in ("problems.jsonl", "bench.json"):
-            (out / name).unlink(missing_ok=True)
-        meta, has_results = None, False
-    if meta is not None and meta.get("problem_spec") != spec:
-        raise ConfigError(f"{out} holds a bench with different problems (suites, n, seed or mode); "
-                          "use another --out or pass --fresh to start over")
-    if has_results and not cfg.resume:
-        raise ConfigError(f"{out} already holds results; pass --resume to continue them "
-                          "or --fresh to start over")
-    pfile = out / "problems.jsonl"
-    if meta is not None and pfile.is_file() and meta.get("problems_sha") == file_sha(pfile):
-        return S.read_problems(pfile)
-    problems = S.build_problems([S.SuiteSpec(**d) for d in spec["suites"]])
-    S.write_problems(pfile, problems)
-    _write_json(out / "bench.json", {"problem_spec": spec, "problems_sha": file_sha(pfile),
-                                     "runs": (meta or {}).get("runs", []),
-                                     "skipped": (meta or {}).get("skipped", {})})
-    return problems
 
 
 def _method_specs(cfg: BenchConfig, suite_names: list[str]) -> list[MethodSpec]:
@@ -469,7 +223,7 @@ def _method_specs(cfg: BenchConfig, suite_names: list[str]) -> list[MethodSpec]:
 
 def method_info(spec: MethodSpec, cfg: BenchConfig) -> dict:
     """What the report needs to know about a method, stored in bench.json."""
-    weights = spec.kwargs.get("weights") or (cfg.weights if spec.weights_kw else None)
+    weights = spec.kwargs.get("weights") or (cfg.weights if spec.network else None)
     return {"kind": spec.kind, "region": spec.region, "paper_row": spec.paper_row,
             "uses_region": spec.uses_region, "description": spec.description,
             "planner": spec.planner, "weights": None if weights is None else str(weights),
@@ -485,34 +239,44 @@ def _chunks(items: list, k: int) -> list[list]:
 
 
 def example_ids(problems: list[S.Problem], n_examples: int) -> list[str]:
-    """The first ``n_examples`` reachable problems of each suite (drawn in the examples figure)."""
+    """The first ``n_examples`` reachable problems of each suite (drawn in the examples figure);
+    none of the large suite (see ``Problem.large``)."""
     out, count = [], {}
     for p in problems:
-        if p.reachable and count.get(p.suite, 0) < n_examples:
+        if p.reachable and not p.large and count.get(p.suite, 0) < n_examples:
             out.append(p.id)
             count[p.suite] = count.get(p.suite, 0) + 1
     return out
 
 
 def run_bench(config: BenchConfig) -> dict:
-    """Run a benchmark into ``config.out`` and (by default) render its report; returns a summary."""
+    """Run a benchmark into ``config.out``; returns a summary (``out``, counts, skipped methods).
+
+    Render the report afterwards with :func:`cprpn.bench.report.write_report` (the CLI does).
+    """
     cfg = config.resolved()
     if cfg.suites is None:
         cfg.suites = ["dense", "sparse"] + (["real"] if cfg.maps_dir or S.default_maps_dir() else [])
         if "real" not in cfg.suites and cfg.verbose:
             print("bench: no real maps found (set --maps-dir or CPRPN_MAPS_DIR); running dense "
                   "and sparse only", flush=True)
+    if (cfg.sizes or cfg.large_n is not None) and S.LARGE not in cfg.suites:
+        raise ConfigError("--sizes and --large-n set up the large suite; add --suite large")
+    if config.n is not None and not cfg.suite_dirs and set(cfg.suites) == {S.LARGE}:
+        raise ConfigError("--n counts the problems of the other suites; the large suite's "
+                          "problems per size are --large-n")
     specs = S.suite_specs(cfg.suites, cfg.n, quick=cfg.quick, seed=cfg.seed, size_px=cfg.size_px,
                           pairs_per_map=cfg.pairs_per_map, maps_dir=cfg.maps_dir,
-                          suite_dirs=cfg.suite_dirs)
+                          suite_dirs=cfg.suite_dirs, large_sizes=cfg.sizes, large_n=cfg.large_n)
     spec = problem_spec(cfg, specs)
     t0 = time.perf_counter()
-    problems = _prepare_out(cfg, spec)
+    problems = store.prepare_out(cfg.out, spec, fresh=cfg.fresh, resume=cfg.resume,
+                                 contention=cfg.contention)
     t_problems = time.perf_counter() - t0
     i, n = cfg.shard
     mine = [p for k, p in enumerate(problems) if k % n == i]
     methods = _method_specs(cfg, [s.name for s in specs])
-    done = finished_pairs(cfg.out)
+    done = store.finished_pairs(cfg.out)
     examples = example_ids(problems, cfg.n_examples)
     tasks = []
     for m in methods:
@@ -528,29 +292,33 @@ def run_bench(config: BenchConfig) -> dict:
         print(f"bench: {len(problems)} problems ({len(mine)} in shard {i}/{n}), "
               f"{len(methods)} methods, {len(tasks)} tasks, {cfg.workers} worker(s); "
               f"problems ready in {t_problems:.1f} s", flush=True)
+    isolate = any(s.kind == "large" for s in specs)  # per-method peak RSS must be the method's own
     load0 = _loadavg()
-    summaries = _execute(tasks, cfg)
+    with Contention(cfg.contention) as load:  # its processes are gone when this block ends
+        if cfg.contention and cfg.verbose:
+            print(f"bench: {cfg.contention} busy process(es) running beside the run "
+                  f"(pids {' '.join(map(str, load.pids))})", flush=True)
+        summaries = _execute(tasks, cfg, isolate=isolate)
+    if load.ended_early and cfg.verbose:
+        print("bench: warning: a busy process ended before the run did (its deadline); "
+              "the last results were measured with less contention", flush=True)
     skipped = {s["method"]: s["skipped"] for s in summaries if s.get("skipped")}
-    meta = read_bench_json(cfg.out) or {}
+    meta = store.read_bench_json(cfg.out) or {}
     prev_skipped = {k: v for k, v in meta.get("skipped", {}).items() if k not in {m.name for m in methods}}
     run = {"started": time.strftime("%Y-%m-%dT%H:%M:%S"), "methods": [m.name for m in methods],
            "shard": f"{i}/{n}", "workers": cfg.workers, "time_limit_s": cfg.time_limit_s,
            "quick": cfg.quick, "weights": cfg.weights, "backend": cfg.backend,
            "ablations": cfg.ablations,
            "warmup": cfg.warmup, "halfwidth_px": cfg.halfwidth_px,
+           "isolated": isolate, "contention": cfg.contention, "contention_pids": load.pids,
+           "contention_ended_early": load.ended_early,
            "seconds": round(time.perf_counter() - t0, 2), "host": _host_info(cfg.workers),
            "loadavg_1min": [load0, _loadavg()]}  # other processes competing for the CPUs
     meta.update(runs=meta.get("runs", []) + [run], skipped={**prev_skipped, **skipped},
                 methods={**meta.get("methods", {}), **{m.name: method_info(m, cfg) for m in methods}})
-    _write_json(cfg.out / "bench.json", meta)
-    report_dir = None
-    if cfg.report:
-        from cprpn.bench.report import write_report
-
-        report_dir = write_report(cfg.out)
+    store.write_bench_json(cfg.out, meta)
     return {"out": str(cfg.out), "problems": len(problems), "shard_problems": len(mine),
-            "tasks": len(tasks), "skipped": skipped, "report": str(report_dir) if report_dir else None,
-            "seconds": time.perf_counter() - t0}
+            "tasks": len(tasks), "skipped": skipped, "seconds": time.perf_counter() - t0}
 
 
 def _threads_per_worker(workers: int) -> int | None:
@@ -558,17 +326,23 @@ def _threads_per_worker(workers: int) -> int | None:
     return None if workers == 1 else max(1, (os.cpu_count() or 1) // workers)
 
 
-def _execute(tasks: list[dict], cfg: BenchConfig) -> list[dict]:
+def _execute(tasks: list[dict], cfg: BenchConfig, isolate: bool = False) -> list[dict]:
+    """Run the tasks: in this process (one worker), in a pool of worker processes, or with
+    ``isolate`` in a fresh pool per method, so that one method's resident peak never includes
+    another's libraries, model or leftovers (the large suite reports whole-process peak RSS)."""
     results = []
-    if cfg.workers == 1:
+    if cfg.workers == 1 and not isolate:
         for t in tasks:
             results.append(_log(run_task(t), cfg))
         return results
     threads = _threads_per_worker(cfg.workers)
-    with ProcessPoolExecutor(cfg.workers, mp_context=get_context("spawn"),
-                             initializer=_init_worker, initargs=(threads,)) as pool:
-        for res in pool.map(run_task, tasks):
-            results.append(_log(res, cfg))
+    groups = [[t for t in tasks if t["spec"].name == name]
+              for name in dict.fromkeys(t["spec"].name for t in tasks)] if isolate else [tasks]
+    for group in groups:
+        with ProcessPoolExecutor(cfg.workers, mp_context=get_context("spawn"),
+                                 initializer=_init_worker, initargs=(threads,)) as pool:
+            for res in pool.map(run_task, group):
+                results.append(_log(res, cfg))
     return results
 
 
@@ -594,59 +368,3 @@ def _host_info(workers: int) -> dict:
     return {"python": platform.python_version(), "machine": platform.machine(),
             "processor": platform.processor(), "cpus": os.cpu_count(), "workers": workers,
             "system": platform.system()}
-
-
-def merge_dirs(dirs: list[str | Path], out: str | Path, report: bool = True) -> dict:
-    """Join shard folders into ``out``: same problems required; results concatenated, deduplicated."""
-    dirs = [Path(d) for d in dirs]
-    out = Path(out)
-    if not dirs:
-        raise ConfigError("bench merge needs at least one folder")
-    metas = []
-    for d in dirs:
-        m = read_bench_json(d)
-        if m is None or not (d / "problems.jsonl").is_file():
-            raise ConfigError(f"{d} is not a bench folder (no bench.json / problems.jsonl)")
-        metas.append(m)
-    if any(m["problem_spec"] != metas[0]["problem_spec"] or m["problems_sha"] != metas[0]["problems_sha"]
-           for m in metas):
-        raise ConfigError("the folders hold different problem sets; only shards of one bench can be merged")
-    out.mkdir(parents=True, exist_ok=True)
-    if out.resolve() not in {d.resolve() for d in dirs}:
-        if any(True for _ in iter_result_lines(out)):
-            raise ConfigError(f"{out} already holds results; merge into an empty folder")
-        shutil.copyfile(dirs[0] / "problems.jsonl", out / "problems.jsonl")
-    seen: dict[tuple[str, str], dict] = {}
-    for d in dirs:
-        for rec in iter_result_lines(d):
-            seen[(rec["method"], rec["problem"])] = rec
-    (out / "results").mkdir(exist_ok=True)
-    merged = out / "results" / "merged.jsonl"
-    tmp = merged.with_name("merged.jsonl.tmp")
-    with open(tmp, "w") as f:
-        for rec in seen.values():
-            f.write(json.dumps(rec) + "\n")
-    for old in (out / "results").glob("*.jsonl"):
-        if old != merged:
-            old.unlink()
-    os.replace(tmp, merged)
-    for d in dirs:
-        if d.resolve() != out.resolve() and (d / "regions").is_dir():
-            shutil.copytree(d / "regions", out / "regions", dirs_exist_ok=True)
-    skipped, methods = {}, {}
-    for m in metas:
-        skipped.update(m.get("skipped", {}))
-        methods.update(m.get("methods", {}))
-    done_methods = {k[0] for k in seen}
-    skipped = {k: v for k, v in skipped.items() if k not in done_methods}
-    _write_json(out / "bench.json", {"problem_spec": metas[0]["problem_spec"],
-                                     "problems_sha": metas[0]["problems_sha"],
-                                     "runs": [r for m in metas for r in m.get("runs", [])],
-                                     "skipped": skipped, "methods": methods,
-                                     "merged_from": [str(d) for d in dirs]})
-    report_dir = None
-    if report:
-        from cprpn.bench.report import write_report
-
-        report_dir = write_report(out)
-    return {"out": str(out), "records": len(seen), "report": str(report_dir) if report_dir else None}

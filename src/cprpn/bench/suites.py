@@ -16,6 +16,17 @@ Suites and their documented rules:
   centres, same component, at least a quarter of the longer map side apart), so the bench
   poses exactly the queries of a test set built with 25 pairs per environment. Robot radius
   0.1 m (2 px at 0.05 m).
+- ``large``: forest maps at the training scale (``random_forest(..., keep_scale=True)``: the
+  480 px obstacles and obstacle count per area, 0.05 m/px) of several sizes (default 1920, 3840
+  and 7680 px; ``--sizes``), one suite ``large-SIZE`` per size, ``--large-n`` problems each
+  (default :data:`LARGE_N`). Environment seeds start at :data:`LARGE_SEED_START` (in no split of
+  :mod:`cprpn.data.splits`, so disjoint from training), one map per ``pairs_per_map`` problems.
+  Pairs: free pixel centres drawn uniformly by coordinates (generator seeded by
+  ``(env seed, size, PAIR_SALT)``), kept when both lie in one connected component at least half
+  the map side apart (drawing by coordinates, not from a list of the ~40 M free cells, keeps the
+  memory of a 7680 px map to its masks). The reference is any-angle (Theta*) only: a 7680 px map
+  costs ~2 GB and seconds per exact search, the pair rule already guarantees a path, and the
+  8-connected length (``grid_length``) is left empty.
 - ``real`` (every map under the shared maps folder) and any ``--suite-dir`` folder: each ROS
   ``.yaml`` and Moving AI ``.map`` file, sorted by path. Per map, ``ceil(n / maps)`` seeded pairs
   (the same sampling rule, generator seeded by ``(bench seed, crc32 of the map's relative
@@ -28,22 +39,31 @@ Suites and their documented rules:
 """
 from __future__ import annotations
 
+import functools
 import json
 import math
 import os
 import zlib
+from collections import OrderedDict
 from dataclasses import asdict, dataclass, field
-from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
 
 from cprpn.errors import ConfigError
+from cprpn.fsutil import atomic_open
+from cprpn.maps.grid import ROBOT_RADIUS_M  # the one default (0.1 m), owned by maps.grid
 
-ROBOT_RADIUS_M = 0.1
-DATASET_PAIRS_PER_ENV = 25  # the dataset builder draws this many pairs per environment
 FOREST_SUITES = {"dense": "test-dense", "sparse": "test-sparse"}
-SUITE_NAMES = ("dense", "sparse", "real")
+SUITE_NAMES = ("dense", "sparse", "real", "large")
+LARGE = "large"
+LARGE_SIZES_PX = (1920, 3840, 7680)   # default map sides of the large suite
+LARGE_QUICK_SIZES_PX = (256, 512)     # --quick
+LARGE_N, LARGE_QUICK_N = 5, 1          # problems per size (--large-n)
+LARGE_SEED_START = 400_000             # environment seeds of the large suite (no split holds them)
+LARGE_MIN_SIDE_PX = 64
+LARGE_MIN_DIST_FRAC = 0.5              # start and goal at least half the map side apart
+LARGE_PAIR_DRAWS = 200_000             # candidate pairs drawn before giving up on a map
 MAP_SUFFIXES = (".yaml", ".yml", ".map")
 NO_PATH_EXPECTED = "no_path"
 PATH_EXPECTED = "path"
@@ -69,6 +89,12 @@ class Problem:
     def reachable(self) -> bool:
         return self.expected == PATH_EXPECTED
 
+    @property
+    def large(self) -> bool:
+        """A large-suite problem: the bench stores no example region for it (a 7680 px region
+        file, and a figure of it, would dwarf the whole report)."""
+        return bool(self.source.get("keep_scale"))
+
     def to_json(self) -> str:
         d = asdict(self)
         d["start"], d["goal"] = list(self.start), list(self.goal)
@@ -86,12 +112,12 @@ class SuiteSpec:
     """How to build one suite; the whole spec is stored in bench.json so a resume can check it."""
 
     name: str
-    kind: str                  # "forest" or "dir"
+    kind: str                  # "forest", "large" (forest at the training scale) or "dir"
     n: int
     seed: int = 0
-    density: str | None = None  # forest only
-    size_px: int = 480          # forest only
-    pairs_per_map: int = 1      # forest only
+    density: str | None = None  # forest and large only
+    size_px: int = 480          # forest and large only
+    pairs_per_map: int = 1      # forest and large only
     directory: str | None = None  # dir only
     max_side_px: int | None = None  # dir only: skip maps larger than this (quick mode)
 
@@ -115,8 +141,13 @@ def default_maps_dir() -> Path | None:
 def suite_specs(names: list[str], n: int, *, quick: bool = False, seed: int = 0,
                 size_px: int | None = None, pairs_per_map: int = 1,
                 maps_dir: str | Path | None = None,
-                suite_dirs: list[str | Path] = ()) -> list[SuiteSpec]:
-    """Turn suite names (+ user folders) into specs; quick mode uses small forests and small maps."""
+                suite_dirs: list[str | Path] = (), large_sizes: list[int] | None = None,
+                large_n: int | None = None) -> list[SuiteSpec]:
+    """Turn suite names (+ user folders) into specs; quick mode uses small forests and small maps.
+
+    ``large`` becomes one spec per size of ``large_sizes`` (None: LARGE_SIZES_PX, quick
+    LARGE_QUICK_SIZES_PX) with ``large_n`` problems each (None: LARGE_N, quick LARGE_QUICK_N).
+    """
     if n < 1:
         raise ConfigError(f"--n must be at least 1, got {n}")
     size = int(size_px) if size_px else (128 if quick else 480)
@@ -132,6 +163,8 @@ def suite_specs(names: list[str], n: int, *, quick: bool = False, seed: int = 0,
                 raise ConfigError("the 'real' suite needs the real maps folder: pass --maps-dir DIR "
                                   "or set CPRPN_MAPS_DIR")
             specs.append(SuiteSpec("real", "dir", n, seed, directory=str(d.resolve()), max_side_px=max_side))
+        elif name == LARGE:
+            specs += _large_specs(large_sizes, large_n, quick, seed, pairs_per_map)
         else:
             raise ConfigError(f"unknown suite {name!r}; choose from {', '.join(SUITE_NAMES)} "
                               "or add a folder with --suite-dir")
@@ -146,31 +179,100 @@ def suite_specs(names: list[str], n: int, *, quick: bool = False, seed: int = 0,
     return specs
 
 
+def _large_specs(sizes: list[int] | None, n: int | None, quick: bool, seed: int,
+                 pairs_per_map: int) -> list[SuiteSpec]:
+    sizes = list(sizes) if sizes else list(LARGE_QUICK_SIZES_PX if quick else LARGE_SIZES_PX)
+    n = n if n is not None else (LARGE_QUICK_N if quick else LARGE_N)
+    if n < 1:
+        raise ConfigError(f"--large-n must be at least 1, got {n}")
+    bad = [v for v in sizes if isinstance(v, bool) or not isinstance(v, int) or v < LARGE_MIN_SIDE_PX]
+    if bad:
+        raise ConfigError(f"--sizes must be integers of at least {LARGE_MIN_SIDE_PX} px, got {bad[0]!r}")
+    if len(set(sizes)) != len(sizes):
+        raise ConfigError("a size is listed twice in --sizes")
+    return [SuiteSpec(f"{LARGE}-{v}", "large", n, seed, density="dense", size_px=int(v),
+                      pairs_per_map=max(1, int(pairs_per_map))) for v in sizes]
+
+
 # --------------------------------------------------------------------------------------------
 # maps
 
 
-def _forest_grid(seed: int, density: str, size_px: int):
+def _forest_grid(seed: int, density: str, size_px: int, keep_scale: bool = False):
     from cprpn.maps.forest import random_forest
 
-    return random_forest(int(seed), density, size_px=int(size_px))
+    return random_forest(int(seed), density, size_px=int(size_px), keep_scale=keep_scale)
 
 
-@lru_cache(maxsize=8)
-def _free_cached(source_json: str, inflation_px: float) -> np.ndarray:
+FREE_CACHE_ENTRIES = 8
+FREE_CACHE_BYTES = 64 << 20  # a 7680 px mask is 59 MB: large maps are kept one at a time
+
+
+class _FreeCache:
+    """Inflated free masks by source, least recently used out, bounded by count and bytes.
+
+    The newest mask is always kept, so a worker looping over one map's problems builds it once;
+    the byte bound keeps the bench's own memory small beside the planners it measures.
+    """
+
+    def __init__(self) -> None:
+        self._items: OrderedDict[tuple[str, float], np.ndarray] = OrderedDict()
+
+    def get(self, key: tuple[str, float]) -> np.ndarray:
+        if key in self._items:
+            self._items.move_to_end(key)
+            return self._items[key]
+        free = _build_free(*key)
+        self._items[key] = free
+        while len(self._items) > 1 and (len(self._items) > FREE_CACHE_ENTRIES or
+                                        sum(v.nbytes for v in self._items.values()) > FREE_CACHE_BYTES):
+            self._items.popitem(last=False)
+        return free
+
+    def clear(self) -> None:
+        self._items.clear()
+
+
+_FREE = _FreeCache()
+
+
+def _build_free(source_json: str, inflation_px: float) -> np.ndarray:
     from cprpn.maps.grid import inflate_mask
     from cprpn.maps.io import load_map
 
     src = json.loads(source_json)
     if src["kind"] == "forest":
-        grid = _forest_grid(src["seed"], src["density"], src["size_px"])
+        grid = _forest_grid(src["seed"], src["density"], src["size_px"], src.get("keep_scale", False))
     elif src["kind"] == "file":
         grid = load_map(src["path"])
     else:
         raise ConfigError(f"unknown map source kind {src['kind']!r}")
-    free = ~inflate_mask(grid.occupied, float(inflation_px))
+    free = inflate_mask(grid.occupied, float(inflation_px))
+    del grid
+    np.logical_not(free, out=free)
     free.setflags(write=False)
     return free
+
+
+def _free_cached(source_json: str, inflation_px: float) -> np.ndarray:
+    return _FREE.get((source_json, float(inflation_px)))
+
+
+def problem_resolution(problem: Problem) -> float | None:
+    """Metres per pixel of the problem's map: the forests' 0.05 m, or what the map file says."""
+    if problem.source.get("kind") == "forest":
+        from cprpn.maps.forest import RESOLUTION_M
+
+        return RESOLUTION_M
+    path = problem.source.get("path")
+    return _resolution_cached(str(path)) if path else None
+
+
+@functools.lru_cache(maxsize=64)
+def _resolution_cached(path: str) -> float:
+    from cprpn.maps.io import load_map
+
+    return float(load_map(path).resolution)
 
 
 def problem_free(problem: Problem) -> np.ndarray:
@@ -196,10 +298,20 @@ def _references(free: np.ndarray, start, goal) -> tuple[str, float | None, float
     return PATH_EXPECTED, float(aa.length), float(grid.length), path
 
 
-def _problem(suite, pid, source, inflation_px, free, start, goal, meta) -> Problem:
+def _anyangle_reference(free: np.ndarray, start, goal) -> tuple[str, float | None, None, list | None]:
+    """The large suite's reference: Theta* only (see the module docstring)."""
+    from cprpn.search.anyangle import theta_star
+
+    aa = theta_star(free, start, goal)
+    if not aa.found:
+        return NO_PATH_EXPECTED, None, None, None
+    return PATH_EXPECTED, float(aa.length), None, np.asarray(aa.path, dtype=float).round(4).tolist()
+
+
+def _problem(suite, pid, source, inflation_px, free, start, goal, meta, references=_references) -> Problem:
     s = (float(start[0]), float(start[1]))
     g = (float(goal[0]), float(goal[1]))
-    expected, ref, glen, path = _references(free, s, g)
+    expected, ref, glen, path = references(free, s, g)
     return Problem(suite, pid, source, float(inflation_px), s, g, expected, ref, glen, path, meta)
 
 
@@ -213,6 +325,7 @@ def _pairs(free: np.ndarray, rng: np.random.Generator, n: int, draw: int | None 
 
 
 def _forest_problems(spec: SuiteSpec) -> list[Problem]:
+    from cprpn.data.build import PAIRS_PER_ENV
     from cprpn.data.splits import PAIR_SALT, check_split_capacity, get_split
 
     split = get_split(FOREST_SUITES[spec.density])
@@ -228,9 +341,53 @@ def _forest_problems(spec: SuiteSpec) -> list[Problem]:
         free = _free_cached(json.dumps(source, sort_keys=True), float(inflation_px))
         rng = np.random.default_rng([seed, PAIR_SALT])
         want = min(spec.pairs_per_map, spec.n - len(problems))
-        for j, (s, g) in enumerate(_pairs(free, rng, want, DATASET_PAIRS_PER_ENV)):
+        for j, (s, g) in enumerate(_pairs(free, rng, want, PAIRS_PER_ENV)):  # the builder's draw
             problems.append(_problem(spec.name, f"{spec.name}/{seed}/{j}", source, inflation_px,
                                      free, s, g, {"env_seed": seed, "pair": j, "split": split.name}))
+    return problems
+
+
+def _large_pairs(free: np.ndarray, rng: np.random.Generator, n: int, min_dist_px: float) -> list:
+    """Up to ``n`` pairs of free pixel centres in one component, ``min_dist_px`` apart, drawn by
+    coordinates (a batch of candidates at a time, so the result depends only on the generator)."""
+    from cprpn.search.connectivity import free_components
+
+    labels = free_components(free)[0]
+    h, w = free.shape
+    out: list = []
+    drawn = 0
+    while len(out) < n and drawn < LARGE_PAIR_DRAWS:
+        m = 4 * max(n, 16)
+        drawn += m
+        r = rng.integers(0, h, size=(m, 2))
+        c = rng.integers(0, w, size=(m, 2))
+        la, lb = labels[r[:, 0], c[:, 0]], labels[r[:, 1], c[:, 1]]
+        d2 = (r[:, 0] - r[:, 1]) ** 2 + (c[:, 0] - c[:, 1]) ** 2
+        for j in np.nonzero((la > 0) & (la == lb) & (d2 >= min_dist_px ** 2))[0][: n - len(out)]:
+            out.append(((float(c[j, 0]), float(r[j, 0])), (float(c[j, 1]), float(r[j, 1]))))
+    return out
+
+
+def _large_problems(spec: SuiteSpec) -> list[Problem]:
+    from cprpn.data.splits import PAIR_SALT, split_of_seed
+    from cprpn.maps.forest import RESOLUTION_M
+
+    inflation_px = ROBOT_RADIUS_M / RESOLUTION_M
+    problems: list[Problem] = []
+    for k in range(math.ceil(spec.n / spec.pairs_per_map)):
+        seed = LARGE_SEED_START + k
+        if split_of_seed(seed) is not None:  # never a training (or other split's) environment
+            raise ConfigError(f"large suite: seed {seed} lies in split {split_of_seed(seed)!r}; "
+                              "ask for fewer maps")
+        source = {"kind": "forest", "seed": seed, "density": spec.density, "size_px": spec.size_px,
+                  "keep_scale": True}
+        free = _free_cached(json.dumps(source, sort_keys=True), float(inflation_px))
+        rng = np.random.default_rng([seed, spec.size_px, PAIR_SALT])
+        want = min(spec.pairs_per_map, spec.n - len(problems))
+        for j, (s, g) in enumerate(_large_pairs(free, rng, want, LARGE_MIN_DIST_FRAC * spec.size_px)):
+            problems.append(_problem(spec.name, f"{spec.name}/{seed}/{j}", source, inflation_px, free,
+                                     s, g, {"env_seed": seed, "pair": j, "size_px": spec.size_px,
+                                            "rule": "large"}, references=_anyangle_reference))
     return problems
 
 
@@ -299,7 +456,8 @@ def build_problems(specs: list[SuiteSpec]) -> list[Problem]:
     """Every problem of every suite, in a fixed order (deterministic for a given spec list)."""
     out: list[Problem] = []
     for spec in specs:
-        out.extend(_forest_problems(spec) if spec.kind == "forest" else _dir_problems(spec))
+        build = {"forest": _forest_problems, "large": _large_problems}.get(spec.kind, _dir_problems)
+        out.extend(build(spec))
     ids = [p.id for p in out]
     if len(set(ids)) != len(ids):
         raise ConfigError("two suites produced the same problem id; rename one --suite-dir folder")
@@ -308,11 +466,9 @@ def build_problems(specs: list[SuiteSpec]) -> list[Problem]:
 
 def write_problems(path: Path, problems: list[Problem]) -> None:
     """Write problems.jsonl atomically."""
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "w") as f:
+    with atomic_open(path, "w") as f:
         for p in problems:
             f.write(p.to_json() + "\n")
-    os.replace(tmp, path)
 
 
 def read_problems(path: Path) -> list[Problem]:

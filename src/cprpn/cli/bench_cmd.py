@@ -5,6 +5,10 @@
     cprpn bench --shard 0/4 --out runs/b0 ...             # one of 4 machines
     cprpn bench merge runs/b0 runs/b1 runs/b2 runs/b3 --out runs/bench
     cprpn bench report runs/bench                         # re-render the report only
+    cprpn bench --suite dense sparse large --large-n 20 --methods cprpn astar anyangle informed-rrtstar
+                                                          # Table I + the scaling table
+    cprpn bench --suite dense --contention 2 --out runs/bench-busy   # beside 2 busy processes
+    cprpn bench report runs/bench --compare runs/bench-busy          # quiet vs contention
 """
 from __future__ import annotations
 
@@ -22,7 +26,8 @@ def _ablation(text: str) -> tuple[str, str]:
 
 def register(subparsers) -> None:
     from cprpn.bench.methods import method_names
-    from cprpn.bench.suites import SUITE_NAMES
+    from cprpn.bench.suites import (LARGE_N, LARGE_QUICK_N, LARGE_QUICK_SIZES_PX, LARGE_SIZES_PX,
+                                    SUITE_NAMES)
 
     p = subparsers.add_parser(
         "bench", help="benchmark every planner on the same problems; writes a report",
@@ -31,8 +36,9 @@ def register(subparsers) -> None:
                     "Subcommands: 'merge DIR... --out DIR' joins shard folders, 'report DIR' "
                     "re-renders a report.")
     p.add_argument("--suite", nargs="+", default=None, choices=list(SUITE_NAMES), metavar="SUITE",
-                   help=f"suites to run ({', '.join(SUITE_NAMES)}; default: all, real only where its "
-                        "maps are found)")
+                   help=f"suites to run ({', '.join(SUITE_NAMES)}; default: dense, sparse and real "
+                        "(where its maps are found); large = forests at the training scale, one "
+                        "suite per --sizes")
     p.add_argument("--suite-dir", nargs="+", default=[], metavar="DIR",
                    help="extra suites: every .yaml/.map map in each folder")
     p.add_argument("--maps-dir", default=None, metavar="DIR",
@@ -41,8 +47,8 @@ def register(subparsers) -> None:
                    help=f"methods to run (default: all; --quick: the fast ones). Known: "
                         f"{', '.join(method_names())}")
     p.add_argument("--n", type=int, default=None,
-                   help="problems per suite (forest: maps x pairs; folders: spread over maps); "
-                        "default 100, --quick 2")
+                   help="problems per suite (forest: maps x pairs; folders: spread over maps; "
+                        "not the large suite: --large-n); default 100, --quick 2")
     p.add_argument("--quick", action="store_true",
                    help="CI mode: 128 px forests, maps <= 200 px, n=2, 0.5 s sampling limit")
     p.add_argument("--workers", type=int, default=1, help="parallel worker processes")
@@ -63,8 +69,20 @@ def register(subparsers) -> None:
     p.add_argument("--seed", type=int, default=0, help="seed of the real-map pair sampling")
     p.add_argument("--size", type=int, default=None, metavar="PX",
                    help="forest map size (default 480, --quick 128)")
+    p.add_argument("--sizes", type=int, nargs="+", default=None, metavar="PX",
+                   help="map sides of the large suite (default "
+                        f"{' '.join(map(str, LARGE_SIZES_PX))}; --quick "
+                        f"{' '.join(map(str, LARGE_QUICK_SIZES_PX))})")
+    p.add_argument("--large-n", type=int, default=None, metavar="N",
+                   help=f"problems per map size of the large suite (default {LARGE_N}, --quick "
+                        f"{LARGE_QUICK_N})")
+    p.add_argument("--contention", type=int, default=0, metavar="N",
+                   help="run beside N busy processes (one core each) that the bench starts and "
+                        "stops itself; recorded in bench.json (default 0: quiet). Use its own "
+                        "--out, then 'bench report QUIET --compare BUSY'")
     p.add_argument("--pairs-per-map", type=int, default=1,
-                   help="start/goal pairs per forest environment (default 1: n environments)")
+                   help="start/goal pairs per forest environment, large suite too (default 1: "
+                        "one map per problem)")
     p.add_argument("--halfwidth", type=float, default=10.0,
                    help="half-width (px) of the ground-truth corridor of the oracle methods")
     p.add_argument("--examples", type=int, default=2, help="example problems drawn per suite")
@@ -76,17 +94,25 @@ def register(subparsers) -> None:
     p.set_defaults(func=run)
 
     sub = p.add_subparsers(dest="bench_command", metavar="{merge,report}")
-    m = sub.add_parser("merge", help="join shard folders of one bench into one folder + report")
-    m.add_argument("dirs", nargs="+", metavar="DIR")
-    m.add_argument("--out", required=True, metavar="DIR")
-    m.add_argument("--no-report", action="store_true")
+    m = sub.add_parser("merge", help="join shard folders of one bench into one folder + report",
+                       description="Join the shard folders of one bench (same problems) into one "
+                                   "folder; a (method, problem) result found twice is kept once.")
+    m.add_argument("dirs", nargs="+", metavar="DIR",
+                   help="shard folders written by 'cprpn bench --shard I/N --out DIR'")
+    m.add_argument("--out", required=True, metavar="DIR",
+                   help="merged folder: empty, new, or one of the shard folders")
+    m.add_argument("--no-report", action="store_true", help="skip rendering the merged report")
     m.set_defaults(func=merge)
     r = sub.add_parser("report", help="re-render the report of a bench folder")
-    r.add_argument("dir", metavar="DIR")
+    r.add_argument("dir", metavar="DIR", help="bench folder (holds problems.jsonl and results/)")
+    r.add_argument("--compare", nargs="+", default=[], metavar="DIR",
+                   help="folders with the same problems run at other --contention levels: their "
+                        "median times go beside DIR's (report/contention.md)")
     r.set_defaults(func=report)
 
 
 def run(args) -> int:
+    from cprpn.bench.report import write_report
     from cprpn.bench.runner import BenchConfig, parse_shard, run_bench
 
     names = [n for n, _ in args.ablation]
@@ -99,33 +125,34 @@ def run(args) -> int:
         workers=args.workers, shard=parse_shard(args.shard), resume=args.resume, fresh=args.fresh,
         time_limit_s=args.time_limit, weights=args.weights, backend=args.backend,
         ablations=dict(args.ablation),
-        seed=args.seed, size_px=args.size, pairs_per_map=args.pairs_per_map,
+        seed=args.seed, size_px=args.size, sizes=args.sizes, large_n=args.large_n,
+        pairs_per_map=args.pairs_per_map,
+        contention=args.contention,
         halfwidth_px=args.halfwidth, n_examples=args.examples, warmup=args.warmup,
-        report=not args.no_report,
         verbose=not args.quiet)
     res = run_bench(cfg)
-    if res["report"]:
-        print(f"report: {res['report']}/README.md")
-    else:
+    if args.no_report:
         print(f"results: {res['out']}/results")
+    else:
+        print(f"report: {write_report(res['out'])}/README.md")
     return 0
 
 
 def merge(args) -> int:
-    from cprpn.bench.runner import merge_dirs
+    from cprpn.bench.report import write_report
+    from cprpn.bench.store import merge_dirs
 
-    res = merge_dirs(args.dirs, args.out, report=not args.no_report)
+    res = merge_dirs(args.dirs, args.out)
     print(f"merged {res['records']} results into {res['out']}" +
-          (f"; report: {res['report']}/README.md" if res["report"] else ""))
+          ("" if args.no_report else f"; report: {write_report(res['out'])}/README.md"))
     return 0
 
 
 def report(args) -> int:
-    from pathlib import Path
-
     from cprpn.bench.report import write_report
+    from cprpn.bench.store import problems_file
 
-    if not (Path(args.dir) / "problems.jsonl").is_file():
+    if not problems_file(args.dir).is_file():
         raise ConfigError(f"{args.dir} is not a bench folder (no problems.jsonl)")
-    print(f"report: {write_report(args.dir)}/README.md")
+    print(f"report: {write_report(args.dir, compare=args.compare)}/README.md")
     return 0

@@ -21,13 +21,18 @@ def _shard_arg(text: str) -> tuple[int, int]:
 
 
 def register(subparsers) -> None:
+    from cprpn.data.build import ENVS_PER_SHARD, PAIRS_PER_ENV
+    from cprpn.data.encoding import CORRIDOR_HALFWIDTH_PX
+    from cprpn.maps.forest import MAP_SIZE_PX
+
     b = subparsers.add_parser(
         "build-dataset", help="build (or resume) the ground-truth corridor dataset",
         description="Generate forest maps, start/goal pairs, any-angle optimal paths and corridor "
                     "masks into sharded .npz files. Re-running the same command resumes.")
     b.add_argument("--out", required=True, type=Path, help="dataset folder")
     b.add_argument("--n-envs", required=True, type=int, help="number of environments")
-    b.add_argument("--pairs", type=int, default=25, help="start/goal pairs per environment (25)")
+    b.add_argument("--pairs", type=int, default=None,
+                   help=f"start/goal pairs per environment ({PAIRS_PER_ENV})")
     b.add_argument("--density", choices=("dense", "sparse"), default=None,
                    help="forest density (default: the split's, else dense)")
     seeds = b.add_mutually_exclusive_group()
@@ -37,9 +42,11 @@ def register(subparsers) -> None:
     b.add_argument("--workers", type=int, default=1, help="parallel processes (1)")
     b.add_argument("--shard", type=_shard_arg, default=(0, 1), metavar="I/N",
                    help="build only the shards with index %% N == I (spread one build over N machines)")
-    b.add_argument("--envs-per-shard", type=int, default=20, help="environments per shard file (20)")
-    b.add_argument("--halfwidth", type=float, default=10.0, help="corridor half-width in px (10)")
-    b.add_argument("--size", type=int, default=480, help="map side in px (480)")
+    b.add_argument("--envs-per-shard", type=int, default=None,
+                   help=f"environments per shard file ({ENVS_PER_SHARD})")
+    b.add_argument("--halfwidth", type=float, default=None,
+                   help=f"corridor half-width in px ({CORRIDOR_HALFWIDTH_PX:g})")
+    b.add_argument("--size", type=int, default=None, help=f"map side in px ({MAP_SIZE_PX})")
     b.add_argument("--no-progress", action="store_true", help="no progress bar")
     b.set_defaults(func=_build)
 
@@ -52,7 +59,9 @@ def register(subparsers) -> None:
     s.add_argument("--map", type=Path, help="map file (any format cprpn loads) instead of a dataset")
     s.add_argument("--path", type=Path, help="path JSON: [[x, y], ...] or {\"path_px\": [...]} "
                                              "(what `cprpn plan` writes)")
-    s.add_argument("--region", type=Path, help="region mask: .npy (nonzero = region) or an image")
+    s.add_argument("--region", type=Path, help="region mask, same size as the map: .npy (bool; "
+                                               "integers: nonzero; floats: >= 0.5) or an image "
+                                               "(grey >= 128, white = region)")
     s.add_argument("--out", required=True, type=Path, help="picture to write (.png, .svg, .pdf)")
     s.add_argument("--title", help="title text")
     s.set_defaults(func=_show)
@@ -100,36 +109,23 @@ def _load_path_json(p: Path) -> np.ndarray:
     return arr.reshape(-1, 2)
 
 
-def _load_region(p: Path, shape: tuple[int, int]) -> np.ndarray:
-    try:
-        if p.suffix.lower() == ".npy":
-            m = np.load(p, allow_pickle=False)
-        else:
-            from PIL import Image
-            with Image.open(p) as im:
-                m = np.asarray(im.convert("L"))
-    except (OSError, ValueError) as e:
-        raise CprpnError(f"{p}: cannot read region mask ({e})") from None
-    if m.shape != shape:
-        raise CprpnError(f"{p}: region mask has shape {m.shape}, the map is {shape}")
-    return m != 0
-
-
 def _show(args) -> int:
+    from cprpn.cli import output_file
     from cprpn.viz import render
 
+    output_file(args.out, "--out")
     if args.map is not None:
         if args.dataset is not None:
             raise ConfigError("give either a dataset folder or --map, not both")
-        from cprpn.maps.io import load_map
+        from cprpn.maps.io import load_map, load_region_mask
         grid = load_map(args.map)
         path = _load_path_json(args.path) if args.path else None
-        region = _load_region(args.region, grid.shape) if args.region else None
+        region = load_region_mask(args.region, grid.shape) if args.region else None
         start = goal = None
         if path is not None and len(path):
             start, goal = path[0], path[-1]
         out = render(args.out, grid.free, region=region, path=path, start=start, goal=goal,
-                     title=args.title or args.map.name)
+                     resolution=grid.resolution, title=args.title or args.map.name)
     else:
         if args.dataset is None:
             raise ConfigError("give a dataset folder or --map FILE")
@@ -144,6 +140,6 @@ def _show(args) -> int:
                                f"{s.length_anyangle:.1f} px, 8-conn {s.length_8conn:.1f} px, "
                                f"corridor {int(s.mask.sum())} px")
         out = render(args.out, s.free, region=s.mask, path=s.path, start=s.start, goal=s.goal,
-                     title=title)
+                     resolution=ds.params[0].get("resolution_m") if ds.params else None, title=title)
     print(out)
     return 0

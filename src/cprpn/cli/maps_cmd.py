@@ -8,22 +8,24 @@ FORMATS = ("yaml", "png", "npy")
 
 
 def register(sub: argparse._SubParsersAction) -> None:
+    from cprpn.maps.forest import MAP_SIZE_PX
+    from cprpn.maps.grid import ROBOT_RADIUS_M
+
     p = sub.add_parser(
         "generate-maps", help="write seeded random forest maps (the paper's dataset maps)",
         description="Write N random forest maps (circles of 0.75 m and rotated squares of 1.5 m "
                     "on a 24 m square at 0.05 m/px) for seeds S, S+1, ..., S+N-1. The same seed "
                     "gives the same map on any machine. Maps are written NOT inflated; inflate "
-                    "for the robot radius (0.1 m) when planning. Files are named "
-                    "forest_<density>_<seed:06d>.<format>.",
-)
+                    f"for the robot radius ({ROBOT_RADIUS_M:g} m) when planning. Files are named "
+                    "forest_<density>_<seed:06d>.<format>.")
     p.add_argument("--out", required=True, type=Path, help="folder to write into (created)")
     p.add_argument("--n", required=True, type=int, help="number of maps")
     p.add_argument("--density", choices=["dense", "sparse"], default="dense",
                    help="dense (default): 70 circles + 30 squares, ~28%% blocked; "
                         "sparse: 25 + 10, ~11%% blocked")
     p.add_argument("--seed-offset", type=int, default=0, help="seed of the first map (default 0)")
-    p.add_argument("--size", type=int, default=480,
-                   help="side in pixels; obstacles scale with it (default 480, the paper's maps)")
+    p.add_argument("--size", type=int, default=MAP_SIZE_PX,
+                   help=f"side in pixels; obstacles scale with it (default {MAP_SIZE_PX}, the paper's maps)")
     p.add_argument("--format", choices=FORMATS, default="yaml",
                    help="yaml (default): ROS map_server YAML + PGM; png: picture only (0.05 m/px implied); "
                         "npy: boolean occupied array")
@@ -73,8 +75,11 @@ def inflate(args: argparse.Namespace) -> int:
     from cprpn.errors import ConfigError
     from cprpn.maps.io import load_map, save_map
 
+    from cprpn.cli import output_file
+
     if not math.isfinite(args.radius_m) or args.radius_m < 0:
         raise ConfigError(f"--radius-m must be >= 0, got {args.radius_m}")
+    output_file(args.out, "--out")
     grid = load_map(args.map, unknown_occupied=not args.unknown_free, resolution=args.resolution)
     out = grid.inflate(args.radius_m)
     save_map(out, args.out)

@@ -16,6 +16,7 @@ _FIELDS = {
     "workers": "num_workers", "seed": "seed", "threads": "threads", "device": "device",
     "lambda_conn": "lambda_conn", "lambda_topo": "lambda_topo", "topo_every": "topo_every",
     "topo_downsample": "topo_downsample", "class_weight": "class_weight",
+    "net_scale": "net_scale", "net_size": "net_size",
     "checkpoint_every": "checkpoint_every_steps",
     "checkpoint_minutes": "checkpoint_every_minutes", "val_every": "val_every_steps",
     "log_every": "log_every_steps", "max_train_samples": "max_train_samples",
@@ -88,6 +89,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     g.add_argument("--device", choices=["auto", "cpu", "cuda"], help="default auto")
     g.add_argument("--amp", action="store_true", help="bfloat16 autocast (CUDA only)")
     g.add_argument("--no-augment", action="store_true", help="no flips / quarter turns")
+    g.add_argument("--net-scale", type=float, nargs=2, metavar=("LO", "HI"),
+                   help="train on the network's view of the maps: downsampled by k ~ U[LO, HI] "
+                        "(validation at LO), as the predictor shows maps (default: native)")
+    g.add_argument("--net-size", type=int, metavar="PX",
+                   help="pad/crop the downsampled views to PX x PX (needed with --net-scale)")
     g.add_argument("--checkpoint-every", type=int, metavar="N",
                    help="write last.pt every N steps (500)")
     g.add_argument("--checkpoint-minutes", type=float, metavar="M",

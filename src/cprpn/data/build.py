@@ -2,7 +2,8 @@
 
 For each environment seed (see data.splits):
 1. map: ``random_forest(seed, density, size_px, 0.05 m/px)``, inflated by the robot radius
-   (0.1 m = 2 px); the inflated map is the planning map and the network's input.
+   (``maps.grid.ROBOT_RADIUS_M``, 2 px); the inflated map is the planning map and the network's
+   input.
 2. pairs: start and goal uniform over free pixels (pixel centres), accepted when the goal is
    reachable from the start and at least ``min_dist_px`` away (default a quarter of the longer
    map side, 120 px at 480: MPT has no minimum and its trivial near pairs teach nothing). Pairs
@@ -22,28 +23,38 @@ K holds environments ``[K * envs_per_shard, (K + 1) * envs_per_shard)`` of the b
 ``shard=(i, n)`` builds the shards with ``K % n == i`` and n machines can share one build. A
 re-run resumes: complete shards (listed in the manifest, sha256 matching) are skipped; a folder
 built with other parameters is refused.
+
+``workers > 1`` runs shards in "spawn" worker processes, which import the caller's ``__main__``
+module again: a script must call :func:`build_dataset` under ``if __name__ == "__main__":``.
+Without that guard each worker would run the script (and start its own workers) again, forever;
+the workers detect it, exit at once, and the parent raises ConfigError saying so.
 """
 from __future__ import annotations
 
 import math
 import os
+import sys
 import time
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from datetime import datetime, timezone
 from pathlib import Path
 
 import numpy as np
 
-from cprpn.data.encoding import corridor_mask
+from cprpn.data.encoding import CORRIDOR_HALFWIDTH_PX, corridor_mask
 from cprpn.data.splits import PAIR_SALT
 from cprpn.data.shards import (FORMAT_NAME, FORMAT_VERSION, EnvRecord, Sample, file_sha256,
                               manifest_lock, read_manifest, shard_name, write_manifest, write_shard)
 from cprpn.errors import ConfigError, CprpnError, DatasetError
-from cprpn.maps.forest import RESOLUTION_M, ROBOT_RADIUS_M  # 0.05 m/px; 0.1 m = 2 px inflation
-from cprpn.search.astar import free_components  # 4-connected labels, exact for our moves
+from cprpn.maps.forest import MAP_SIZE_PX, RESOLUTION_M  # 480 px at 0.05 m/px
+from cprpn.maps.grid import ROBOT_RADIUS_M
+from cprpn.search.connectivity import free_components  # 4-connected labels, exact for our moves
 
 MIN_DIST_FRACTION = 0.25  # default minimum start-goal distance, as a fraction of max(H, W)
 PAIR_DRAW_ROUNDS = 50    # candidate draws per pair requested before an env settles for fewer
+PAIRS_PER_ENV = 25       # start/goal pairs per environment (the paper's 2,500 envs x 25 pairs)
+ENVS_PER_SHARD = 20      # environments per shard file (about 0.5 MB)
 
 Pair = tuple[tuple[float, float], tuple[float, float]]
 
@@ -86,9 +97,11 @@ def sample_pairs(free: np.ndarray, rng: np.random.Generator, n: int,
     return out
 
 
-def make_env(env_seed: int, density: str = "dense", pairs: int = 25, halfwidth_px: float = 10.0,
-             size_px: int = 480, min_dist_px: float | None = None) -> tuple[EnvRecord, dict]:
-    """Generate environment ``env_seed`` and its samples; also return per-env statistics."""
+def make_env(env_seed: int, density: str = "dense", pairs: int = PAIRS_PER_ENV,
+             halfwidth_px: float | None = None, size_px: int = MAP_SIZE_PX,
+             min_dist_px: float | None = None) -> tuple[EnvRecord, dict]:
+    """Generate environment ``env_seed`` and its samples; also return per-env statistics
+    (``halfwidth_px`` None: the corridor default, ``encoding.CORRIDOR_HALFWIDTH_PX``)."""
     from cprpn.maps.forest import random_forest
     from cprpn.search.anyangle import theta_star
     from cprpn.search.astar import astar
@@ -127,8 +140,8 @@ def make_env(env_seed: int, density: str = "dense", pairs: int = 25, halfwidth_p
     return EnvRecord(int(env_seed), occupied, free, samples), stats
 
 
-def make_env_samples(env_seed: int, density: str = "dense", pairs: int = 25,
-                     halfwidth: float = 10.0, size_px: int = 480,
+def make_env_samples(env_seed: int, density: str = "dense", pairs: int = PAIRS_PER_ENV,
+                     halfwidth: float | None = None, size_px: int = MAP_SIZE_PX,
                      min_dist_px: float | None = None) -> list[Sample]:
     """Ground-truth samples of environment ``env_seed`` (see module docstring)."""
     return make_env(env_seed, density, pairs, halfwidth, size_px, min_dist_px)[0].samples
@@ -208,6 +221,30 @@ def _run_shard(task: tuple) -> dict:
     return _build_shard(*task)
 
 
+_UNGUARDED_MESSAGE = (
+    "build_dataset(workers > 1) was called from a script without an 'if __name__ == \"__main__\":' "
+    "guard: each worker process imports the script again and would build again, forever. Put "
+    "the call under that guard, or use workers=1")
+
+
+def _main_is_script() -> bool:
+    """True when ``__main__`` is a file that worker processes would import again."""
+    main = sys.modules.get("__main__")
+    return getattr(main, "__file__", None) is not None
+
+
+def _refuse_unguarded_reimport() -> None:
+    """In a spawn worker that is importing the parent's ``__main__`` (an unguarded script calling
+    build_dataset again), exit quietly; the parent sees the worker die and explains."""
+    import multiprocessing as mp
+
+    # ``_inheriting`` is what multiprocessing itself checks ("An attempt has been made to start a
+    # new process before the current process has finished its bootstrapping phase"): True while
+    # a spawn/forkserver child is still unpickling its parent's state, __main__ included.
+    if getattr(mp.current_process(), "_inheriting", False):
+        raise SystemExit(1)
+
+
 def _parse_shard(shard) -> tuple[int, int]:
     try:
         i, n = (int(v) for v in shard)
@@ -251,12 +288,22 @@ def _is_complete(out: Path, man: dict, index: int) -> bool:
     return entry is not None and p.is_file() and file_sha256(p) == entry["sha256"]
 
 
-def build_dataset(out_dir: str | os.PathLike, n_envs: int, pairs_per_env: int = 25,
+def build_dataset(out_dir: str | os.PathLike, n_envs: int, pairs_per_env: int | None = None,
                   density: str = "dense", seed_offset: int = 0, workers: int = 1,
-                  shard: tuple[int, int] = (0, 1), envs_per_shard: int = 20,
-                  halfwidth_px: float = 10.0, size_px: int = 480, progress: bool = True,
-                  min_dist_px: float | None = None) -> BuildReport:
-    """Build (or resume) the dataset in ``out_dir``; see the module docstring."""
+                  shard: tuple[int, int] = (0, 1), envs_per_shard: int | None = None,
+                  halfwidth_px: float | None = None, size_px: int | None = None,
+                  progress: bool = True, min_dist_px: float | None = None) -> BuildReport:
+    """Build (or resume) the dataset in ``out_dir``; see the module docstring.
+
+    None means the default: ``PAIRS_PER_ENV`` pairs, ``ENVS_PER_SHARD`` environments per shard,
+    the corridor half-width ``encoding.CORRIDOR_HALFWIDTH_PX``, the forest size ``MAP_SIZE_PX``.
+    """
+    pairs_per_env = PAIRS_PER_ENV if pairs_per_env is None else pairs_per_env
+    envs_per_shard = ENVS_PER_SHARD if envs_per_shard is None else envs_per_shard
+    halfwidth_px = CORRIDOR_HALFWIDTH_PX if halfwidth_px is None else halfwidth_px
+    size_px = MAP_SIZE_PX if size_px is None else size_px
+    if isinstance(workers, int) and workers > 1:
+        _refuse_unguarded_reimport()
     for name, v, lo in (("n_envs", n_envs, 1), ("pairs_per_env", pairs_per_env, 1),
                         ("envs_per_shard", envs_per_shard, 1), ("workers", workers, 1),
                         ("size_px", size_px, 8), ("seed_offset", seed_offset, 0)):
@@ -265,10 +312,12 @@ def build_dataset(out_dir: str | os.PathLike, n_envs: int, pairs_per_env: int = 
     if not (math.isfinite(halfwidth_px) and halfwidth_px >= 0):
         raise ConfigError(f"halfwidth must be >= 0 px, got {halfwidth_px!r}")
     i, n = _parse_shard(shard)
+    out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"{out}: exists and is not a folder; the dataset goes into a folder")
     params = _build_params(n_envs, pairs_per_env, density, seed_offset, envs_per_shard,
                            halfwidth_px, size_px, min_dist_px)
     versions = _generator_versions()
-    out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     man = _open_manifest(out, params, versions)
 
@@ -293,8 +342,13 @@ def build_dataset(out_dir: str | os.PathLike, n_envs: int, pairs_per_env: int = 
             pool = None
         else:
             import multiprocessing as mp
-            pool = mp.get_context("spawn").Pool(min(workers, len(tasks)), initializer=_worker_init)
-            results = pool.imap_unordered(_run_shard, tasks)
+            from concurrent.futures import ProcessPoolExecutor, as_completed
+
+            # an executor, not mp.Pool: a worker that dies (e.g. in an unguarded script, see
+            # the module docstring) breaks it with an error instead of being restarted forever
+            pool = ProcessPoolExecutor(min(workers, len(tasks)), mp_context=mp.get_context("spawn"),
+                                       initializer=_worker_init)
+            results = (f.result() for f in as_completed([pool.submit(_run_shard, t) for t in tasks]))
         try:
             for entry in results:
                 _record_shard(out, entry)
@@ -302,10 +356,13 @@ def build_dataset(out_dir: str | os.PathLike, n_envs: int, pairs_per_env: int = 
                 if bar is not None:
                     bar.update(env_count[entry["index"]])
                     bar.set_postfix(samples=samples)
+        except BrokenProcessPool:
+            raise ConfigError(_UNGUARDED_MESSAGE if _main_is_script() else
+                              "a dataset worker process died (out of memory?); rerun to resume, "
+                              "or use workers=1") from None
         finally:
             if pool is not None:
-                pool.terminate()
-                pool.join()
+                pool.shutdown(wait=True, cancel_futures=True)
     finally:
         if bar is not None:
             bar.close()

@@ -25,6 +25,11 @@ import numpy as np
 from cprpn.errors import CprpnError
 from cprpn.maps.grid import as_point, point_cell
 
+# Ground-truth corridor half-width in px (the paper's: the path dilated by 10 px at 0.05 m/px);
+# the dataset build, the bench's oracle corridor and the CLI take it from here ("not given" = None).
+CORRIDOR_HALFWIDTH_PX = 10.0
+
+
 def _check_free(free: np.ndarray) -> np.ndarray:
     f = np.asarray(free)
     if f.ndim != 2 or f.size == 0:
@@ -94,13 +99,15 @@ def disk_kernel(radius_px: float) -> np.ndarray:
     return ((d[:, None] ** 2 + d[None, :] ** 2) <= radius_px ** 2 + 1e-6).astype(np.uint8)
 
 
-def corridor_mask(free: np.ndarray, path: np.ndarray, halfwidth_px: float = 10.0,
+def corridor_mask(free: np.ndarray, path: np.ndarray, halfwidth_px: float | None = None,
                   connected: bool = True) -> np.ndarray:
-    """(H, W) bool ground-truth corridor: free pixels within ``halfwidth_px`` of the path.
+    """(H, W) bool ground-truth corridor: free pixels within ``halfwidth_px`` of the path
+    (None: :data:`CORRIDOR_HALFWIDTH_PX`).
 
     With ``connected`` only the 8-connected components that contain path pixels are kept.
     """
     f = _check_free(free)
+    halfwidth_px = CORRIDOR_HALFWIDTH_PX if halfwidth_px is None else halfwidth_px
     if not np.isfinite(halfwidth_px) or halfwidth_px < 0:
         raise CprpnError(f"corridor half-width must be >= 0, got {halfwidth_px}")
     rc = path_cells(path, f.shape)

@@ -20,6 +20,7 @@ import torch
 from torch.utils.data import Dataset, Sampler
 
 from cprpn.data.encoding import encode_input
+from cprpn.data.rescale import downsample_mask, downsample_target, network_shape, to_network_point
 from cprpn.data.shards import MANIFEST, Sample, ShardData, read_manifest, read_shard
 from cprpn.errors import DatasetError
 
@@ -78,10 +79,23 @@ class CorridorDataset(Dataset):
     :meth:`set_epoch` each epoch (before creating the epoch's DataLoader iterator; with
     ``persistent_workers=True`` the workers keep the epoch they started with).
     ``max_samples`` keeps the first samples only.
+
+    ``net_scale`` = (lo, hi) shows each item as the predictor will show maps to the network
+    (cprpn.data.rescale): downsampled by a factor k >= 1, drawn uniformly in [lo, hi] per
+    (seed, epoch, item) with ``augment`` (the scale augmentation), else k = lo; the view is then
+    padded with blocked pixels (or centre-cropped) to ``net_size`` so items batch together.
     """
 
     def __init__(self, root_or_roots, augment: bool = False, seed: int = 0,
-                 max_samples: int | None = None, context_px: int = 32, cache_shards: int = 2) -> None:
+                 max_samples: int | None = None, context_px: int = 32, cache_shards: int = 2,
+                 net_scale: tuple[float, float] | None = None, net_size: int | None = None) -> None:
+        if net_scale is not None:
+            lo, hi = (float(v) for v in net_scale)
+            if not 1.0 <= lo <= hi or net_size is None or int(net_size) < 32:
+                raise DatasetError(f"net_scale needs 1 <= lo <= hi and net_size >= 32, got {net_scale}, {net_size}")
+            net_scale = (lo, hi)
+        self.net_scale = net_scale
+        self.net_size = None if net_size is None else int(net_size)
         self.roots = _roots(root_or_roots)
         self.augment = bool(augment)
         self.seed = int(seed)
@@ -170,15 +184,51 @@ class CorridorDataset(Dataset):
         t = self.transform_index(i) if augmented else 0
         return augment_sample(s, t) if t else s
 
+    def scale_of(self, i: int) -> float:
+        """Network downsampling factor of item ``i`` this epoch (1 without ``net_scale``)."""
+        if self.net_scale is None:
+            return 1.0
+        lo, hi = self.net_scale
+        if not self.augment or hi == lo:
+            return lo
+        return float(np.random.default_rng([self.seed, self.epoch, int(i), 7]).uniform(lo, hi))
+
     def __getitem__(self, i: int) -> dict[str, torch.Tensor]:
         s = self.get_sample(int(i))
+        free, mask, start, goal = s.free, s.mask, s.start, s.goal
+        if self.net_scale is not None:
+            free, mask, start, goal = network_view(free, mask, start, goal, self.scale_of(i), self.net_size)
         return {
-            "input": torch.from_numpy(encode_input(s.free, s.start, s.goal, self.context_px)),
-            "target": torch.from_numpy(s.mask.astype(np.int64)),
-            "free": torch.from_numpy(np.ascontiguousarray(s.free)),
-            "start": torch.from_numpy(s.start.astype(np.float32)),
-            "goal": torch.from_numpy(s.goal.astype(np.float32)),
+            "input": torch.from_numpy(encode_input(free, start, goal, self.context_px)),
+            "target": torch.from_numpy(mask.astype(np.int64)),
+            "free": torch.from_numpy(np.ascontiguousarray(free)),
+            "start": torch.from_numpy(np.asarray(start, dtype=np.float32)),
+            "goal": torch.from_numpy(np.asarray(goal, dtype=np.float32)),
         }
+
+
+def network_view(free: np.ndarray, mask: np.ndarray, start, goal, k: float, size: int):
+    """(free, target, start, goal) of a sample as the network sees it at factor ``k``, padded with
+    blocked pixels or centre-cropped on the start-goal midpoint to ``size`` x ``size``."""
+    shape = network_shape(free.shape, k)
+    f = downsample_mask(free, shape)
+    t = downsample_target(mask, shape, f)
+    s = np.array(to_network_point(start, free.shape, shape))
+    g = np.array(to_network_point(goal, free.shape, shape))
+    out_f = np.zeros((size, size), bool)
+    out_t = np.zeros((size, size), bool)
+    h, w = shape
+    # offset of the view inside the output (pad) or of the output inside the view (crop)
+    mid = (s + g) / 2
+    oy = (size - h) // 2 if h <= size else -int(np.clip(mid[1] - size / 2, 0, h - size))
+    ox = (size - w) // 2 if w <= size else -int(np.clip(mid[0] - size / 2, 0, w - size))
+    ys, xs = slice(max(oy, 0), max(oy, 0) + min(h, size)), slice(max(ox, 0), max(ox, 0) + min(w, size))
+    yv, xv = slice(max(-oy, 0), max(-oy, 0) + min(h, size)), slice(max(-ox, 0), max(-ox, 0) + min(w, size))
+    out_f[ys, xs] = f[yv, xv]
+    out_t[ys, xs] = t[yv, xv]
+    shift = np.array([ox, oy], dtype=float)
+    s, g = np.clip(s + shift, 0, size - 1), np.clip(g + shift, 0, size - 1)
+    return out_f, out_t, s, g
 
 
 def open_dataset(root_or_roots, **kwargs) -> CorridorDataset:

@@ -19,6 +19,13 @@ The density is mixed into the random stream (``SeedSequence(seed, spawn_key=(k,)
 map never repeats the first obstacles of the dense map with the same seed: the disjoint seed
 ranges of the splits stay disjoint across densities.
 
+Large maps at the training scale (``keep_scale=True``): obstacles keep their 480 px geometry
+(15 px circles, 30 px squares: 0.75 m and 1.5 m at 0.05 m/px) and the obstacle count per area
+stays the reference map's (70 + 30 per 480 x 480 px, so ``round(count * (size / 480)**2)`` of
+each), with centres uniform in [0.5 m, side - 0.5 m]. The blocked fraction then matches the
+480 px maps at any size, which is what a network trained on those maps has seen; at 480 px the
+map is exactly the default one. Same random stream and rasterisation rule as above.
+
 Maps come out NOT inflated; the robot radius (0.1 m) is a separate ``grid.inflate(0.1)`` step.
 """
 from __future__ import annotations
@@ -29,6 +36,7 @@ import numbers
 import numpy as np
 
 from cprpn.errors import ConfigError
+from cprpn.maps.grid import ROBOT_RADIUS_M as _ROBOT_RADIUS_M
 from cprpn.maps.grid import OccupancyGrid
 
 FOREST_VERSION = 1             # bump when any change alters the maps a seed produces
@@ -38,7 +46,7 @@ RESOLUTION_M = 0.05            # ... at 0.05 m/px = 24 m square
 CIRCLE_RADIUS_M = 0.75         # 15 px
 SQUARE_SIDE_M = 1.5            # 30 px
 CENTRE_RANGE_M = (0.5, 23.5)   # obstacle centres, uniform along x and y: [10, 470] px
-ROBOT_RADIUS_M = 0.1           # the inflation the paper's point robot gets (2 px)
+ROBOT_RADIUS_M = _ROBOT_RADIUS_M  # the inflation the paper's point robot gets (2 px); owned by maps.grid
 
 # density name -> (circles, squares); the index in this order keys the random stream.
 DENSITIES: dict[str, tuple[int, int]] = {"dense": (70, 30), "sparse": (25, 10)}
@@ -52,11 +60,13 @@ def _uniforms(seed: int, density_key: int, n: int) -> np.ndarray:
 
 
 def random_forest(seed: int, density: str = "dense", size_px: int = MAP_SIZE_PX,
-                  resolution: float = RESOLUTION_M) -> OccupancyGrid:
+                  resolution: float = RESOLUTION_M, *, keep_scale: bool = False) -> OccupancyGrid:
     """A random forest map, identical on every machine for the same arguments.
 
     ``size_px`` other than 480 shrinks (or grows) obstacle sizes and the centre range in
     proportion, so a 96 px map is a 480 px forest scaled by 1/5 with the same obstacle counts.
+    ``keep_scale=True`` instead keeps the 480 px obstacle sizes and the obstacle count per area
+    (counts grow with the area; see the module docstring): large maps at the training scale.
     ``resolution`` only labels the metres of the result; the pixel geometry depends on
     ``size_px`` alone. Obstacle geometry (pixel units, centres at integer coordinates) is kept in
     ``meta["circles_px"]`` (x, y, radius) and ``meta["squares_px"]`` (x, y, side, angle).
@@ -73,10 +83,16 @@ def random_forest(seed: int, density: str = "dense", size_px: int = MAP_SIZE_PX,
         raise ConfigError(f"forest resolution must be a positive number, got {resolution!r}")
     size = int(size_px)
     n_circles, n_squares = DENSITIES[density]
-    scale = size / MAP_SIZE_PX
+    if keep_scale:  # obstacle geometry of the 480 px map, counts in proportion to the area
+        area = (size / MAP_SIZE_PX) ** 2
+        n_circles, n_squares = round(n_circles * area), round(n_squares * area)
+        scale = 1.0
+        lo, hi = CENTRE_RANGE_M[0] / RESOLUTION_M, size - CENTRE_RANGE_M[0] / RESOLUTION_M
+    else:  # the 480 px forest scaled to the size
+        scale = size / MAP_SIZE_PX
+        lo, hi = (c / RESOLUTION_M * scale for c in CENTRE_RANGE_M)
     radius = CIRCLE_RADIUS_M / RESOLUTION_M * scale
     half_side = SQUARE_SIDE_M / RESOLUTION_M * scale / 2
-    lo, hi = (c / RESOLUTION_M * scale for c in CENTRE_RANGE_M)
 
     u = _uniforms(int(seed), list(DENSITIES).index(density), 2 * n_circles + 3 * n_squares)
     # Coordinates below are in the corner frame: the map spans [0, size], pixel (r, c) has its
@@ -88,23 +104,25 @@ def random_forest(seed: int, density: str = "dense", size_px: int = MAP_SIZE_PX,
 
     occupied = np.zeros((size, size), dtype=bool)
 
-    def circle_test(dx: np.ndarray, dy: np.ndarray) -> np.ndarray:
+    def circle_test(dx: np.ndarray, dy: np.ndarray, k: slice) -> np.ndarray:
         return dx * dx + dy * dy <= radius * radius
 
+    # cos/sin once over all squares (a vector libm call's last bit may depend on the array length)
     cos, sin = np.cos(angles)[:, None, None], np.sin(angles)[:, None, None]
 
-    def square_test(dx: np.ndarray, dy: np.ndarray) -> np.ndarray:
-        a = cos * dx + sin * dy
-        b = cos * dy - sin * dx
+    def square_test(dx: np.ndarray, dy: np.ndarray, k: slice) -> np.ndarray:
+        a = cos[k] * dx + sin[k] * dy
+        b = cos[k] * dy - sin[k] * dx
         return (np.abs(a) <= half_side) & (np.abs(b) <= half_side)
 
     _stamp(occupied, circles, radius, circle_test)
     _stamp(occupied, sq_centres, half_side * math.sqrt(2), square_test)
 
     meta = {
-        "source": f"random_forest(seed={int(seed)}, density={density!r}, size_px={size})",
+        "source": f"random_forest(seed={int(seed)}, density={density!r}, size_px={size}"
+                  + (", keep_scale=True)" if keep_scale else ")"),
         "format": "forest", "seed": int(seed), "density": density,
-        "forest_version": FOREST_VERSION, "size_px": size,
+        "forest_version": FOREST_VERSION, "size_px": size, "keep_scale": bool(keep_scale),
         "n_circles": n_circles, "n_squares": n_squares,
         "unknown": np.zeros((size, size), dtype=bool), "yaw": 0.0,
         "circles_px": np.column_stack([circles - 0.5, np.full(n_circles, radius)]),
@@ -114,24 +132,30 @@ def random_forest(seed: int, density: str = "dense", size_px: int = MAP_SIZE_PX,
     return OccupancyGrid(occupied, float(resolution), (0.0, 0.0), meta)
 
 
+STAMP_CHUNK = 256  # obstacles tested per batch: bounds the (n, K, K) temporaries to a few MB
+
+
 def _stamp(occupied: np.ndarray, centres: np.ndarray, reach: float, inside) -> None:
-    """Mark every pixel whose centre passes ``inside(dx, dy)`` for each obstacle, all at once.
+    """Mark every pixel whose centre passes ``inside(dx, dy, k)`` for each obstacle.
 
     ``reach`` bounds the obstacle's extent from its centre; each obstacle is tested on the same
-    K x K window of pixels around it (shape (n, K, K)), clipped to the map.
+    K x K window of pixels around it, clipped to the map, a batch of obstacles at a time (shape
+    (n, K, K); ``k`` is the batch's slice of the obstacle arrays), so memory stays bounded on
+    maps with tens of thousands of obstacles and no array ever spans the whole map.
     """
-    if len(centres) == 0:
-        return
     h, w = occupied.shape
-    k = int(math.ceil(2 * reach)) + 2
-    offs = np.arange(k)
-    c0 = np.floor(centres[:, 0] - reach - 0.5).astype(np.int64)
-    r0 = np.floor(centres[:, 1] - reach - 0.5).astype(np.int64)
-    cols = c0[:, None] + offs                                   # (n, K)
-    rows = r0[:, None] + offs                                   # (n, K)
-    dx = (cols + 0.5 - centres[:, :1])[:, None, :]             # (n, 1, K)
-    dy = (rows + 0.5 - centres[:, 1:])[:, :, None]             # (n, K, 1)
-    hit = inside(dx, dy)                                        # (n, K, K)
-    hit &= ((rows >= 0) & (rows < h))[:, :, None] & ((cols >= 0) & (cols < w))[:, None, :]
-    n_idx, i, j = np.nonzero(hit)
-    occupied[rows[n_idx, i], cols[n_idx, j]] = True
+    kk = int(math.ceil(2 * reach)) + 2
+    offs = np.arange(kk)
+    for b0 in range(0, len(centres), STAMP_CHUNK):
+        k = slice(b0, b0 + STAMP_CHUNK)
+        cen = centres[k]
+        c0 = np.floor(cen[:, 0] - reach - 0.5).astype(np.int64)
+        r0 = np.floor(cen[:, 1] - reach - 0.5).astype(np.int64)
+        cols = c0[:, None] + offs                                   # (n, K)
+        rows = r0[:, None] + offs                                   # (n, K)
+        dx = (cols + 0.5 - cen[:, :1])[:, None, :]                 # (n, 1, K)
+        dy = (rows + 0.5 - cen[:, 1:])[:, :, None]                 # (n, K, 1)
+        hit = inside(dx, dy, k)                                     # (n, K, K)
+        hit &= ((rows >= 0) & (rows < h))[:, :, None] & ((cols >= 0) & (cols < w))[:, None, :]
+        n_idx, i, j = np.nonzero(hit)
+        occupied[rows[n_idx, i], cols[n_idx, j]] = True

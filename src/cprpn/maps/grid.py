@@ -10,6 +10,10 @@ from cprpn.errors import InvalidPointError, MapFormatError
 
 Point = tuple[float, float]
 
+# The robot radius every command and the dataset inflate by unless told otherwise: the paper's
+# point robot grown to 0.1 m (2 px at the forests' 0.05 m/px). Callers pass "not given" (None).
+ROBOT_RADIUS_M = 0.1
+
 
 @dataclass(frozen=True)
 class OccupancyGrid:
@@ -51,8 +55,10 @@ class OccupancyGrid:
     def width(self) -> int:
         return self.occupied.shape[1]
 
-    def inflate(self, radius_m: float) -> "OccupancyGrid":
-        """Grid with obstacles grown by an exact Euclidean disk of ``radius_m`` metres."""
+    def inflate(self, radius_m: float | None = None) -> "OccupancyGrid":
+        """Grid with obstacles grown by an exact Euclidean disk of ``radius_m`` metres (None:
+        :data:`ROBOT_RADIUS_M`)."""
+        radius_m = ROBOT_RADIUS_M if radius_m is None else radius_m
         return OccupancyGrid(inflate_mask(self.occupied, radius_m / self.resolution),
                              self.resolution, self.origin, dict(self.meta, inflation_m=float(radius_m)))
 

@@ -18,14 +18,19 @@ grey value lands exactly on a threshold, which no integer grey value does for th
 
 In every mode a value between the thresholds is "unknown": neither confidently free nor occupied.
 Colour images become grey as the mean of R, G and B (what map_server does, not luminance).
+
+Region masks (a corridor to plan in, :func:`region_mask` / :func:`load_region_mask`) follow one
+rule everywhere: a cell is in the region when its value is at least half of full scale, the same
+``>=`` convention as the corridor cut-off: bool True; integers nonzero (0/1 masks); floats
+(probabilities) ``>= 0.5``, NaN outside; pictures grey ``>= 128`` (white is region). A picture
+whose brightest pixel is 1..127 (a 0/1 mask saved as an 8-bit image, which looks black) is
+refused rather than read as an empty region.
 """
 from __future__ import annotations
 
 import math
 import os
-import secrets
 from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
 from typing import IO
 
@@ -34,17 +39,21 @@ import yaml
 from PIL import Image, UnidentifiedImageError
 
 from cprpn.errors import ConfigError, MapFormatError
+from cprpn.fsutil import atomic_open
 from cprpn.maps.grid import OccupancyGrid
+from cprpn.maps.movingai import (DEFAULT_MOVINGAI_RESOLUTION, MOVINGAI_FREE, ScenarioRow,  # noqa: F401
+                                 _load_movingai, load_scen)  # re-exported: io is the formats' front door
 
 DEFAULT_OCCUPIED_THRESH = 0.65
 DEFAULT_FREE_THRESH = 0.196
 DEFAULT_IMAGE_RESOLUTION = 0.05   # m/px for a bare image (the forest maps' resolution)
-DEFAULT_MOVINGAI_RESOLUTION = 1.0
 NPY_PROBABILITY_THRESH = 0.5      # float .npy: p >= 0.5 occupied, else free
 
 IMAGE_EXTENSIONS = (".pgm", ".png", ".jpg", ".jpeg", ".bmp")
 YAML_EXTENSIONS = (".yaml", ".yml")
 MODES = ("trinary", "scale", "raw")
+REGION_CUTOFF = 0.5               # region masks: float value >= 0.5 is region ...
+REGION_MIN_GREY = 128             # ... and in pictures grey >= 128 (half of full scale)
 
 # Grey values written by save_map (the values map_saver writes).
 OCCUPIED_GREY, UNKNOWN_GREY, FREE_GREY = 0, 205, 254
@@ -78,6 +87,9 @@ def load_map(path: str | os.PathLike, *, unknown_occupied: bool = True,
     """
     p = Path(path)
     ext = p.suffix.lower()
+    if p.is_dir():
+        raise MapFormatError(f"{p}: is a folder, not a map file (give one .yaml, "
+                             f"{', '.join(IMAGE_EXTENSIONS)}, .npy or .map file in it)")
     if ext in YAML_EXTENSIONS:
         loader = _load_ros_yaml
     elif ext in IMAGE_EXTENSIONS:
@@ -99,9 +111,34 @@ def load_map(path: str | os.PathLike, *, unknown_occupied: bool = True,
     known_occ, unknown, res, origin, meta = loader(
         p, occupied_thresh=occupied_thresh, free_thresh=free_thresh, negate=negate,
         resolution=resolution)
-    occupied = known_occ | unknown if unknown_occupied else known_occ & ~unknown
+    occupied = apply_unknown_policy(known_occ, unknown, unknown_occupied)
     meta = {"source": str(p), "unknown": unknown, "yaw": 0.0, **meta}
     return OccupancyGrid(occupied, res, origin, meta)
+
+
+def apply_unknown_policy(known_occupied: np.ndarray, unknown: np.ndarray,
+                         unknown_occupied: bool = True) -> np.ndarray:
+    """The occupied mask under the unknown-cell policy of every loader (and the ROS node):
+    unknown cells are occupied when ``unknown_occupied`` (the default), free otherwise."""
+    return known_occupied | unknown if unknown_occupied else known_occupied & ~unknown
+
+
+def ros_occupancy(values: np.ndarray, occupied_thresh: float | None = None,
+                  free_thresh: float | None = None,
+                  where: str = "ROS occupancy") -> tuple[np.ndarray, np.ndarray]:
+    """(known occupied, unknown) masks from ROS OccupancyGrid cell values (-1 unknown, else an
+    occupancy percentage 0..100), thresholded like a map_server YAML (default 0.65 / 0.196).
+
+    One home for the rule, shared by ``.npy`` maps holding ROS data and the ROS node's /map.
+    """
+    v = np.asarray(values)
+    if v.size and (int(v.min()) < -1 or int(v.max()) > 100):
+        raise MapFormatError(f"{where}: values must lie in [-1, 100], found "
+                             f"{int(v.min())}..{int(v.max())}")
+    occ_th, free_th = _thresholds(
+        where, DEFAULT_OCCUPIED_THRESH if occupied_thresh is None else occupied_thresh,
+        DEFAULT_FREE_THRESH if free_thresh is None else free_thresh)
+    return _classify(np.where(v < 0, np.nan, v / 100.0), occ_th, free_th)
 
 
 def _reject_options(path: Path, what: str, **options: object) -> None:
@@ -276,11 +313,7 @@ def _load_npy(path: Path, *, occupied_thresh, free_thresh, negate, resolution):
         if lo >= 0 and hi <= 1:
             occupied, unknown = arr == 1, np.zeros(arr.shape, bool)
         elif lo >= -1 and hi <= 100:
-            occ_th, free_th = _thresholds(
-                path, DEFAULT_OCCUPIED_THRESH if occupied_thresh is None else occupied_thresh,
-                DEFAULT_FREE_THRESH if free_thresh is None else free_thresh)
-            prob = np.where(arr < 0, np.nan, arr / 100.0)
-            occupied, unknown = _classify(prob, occ_th, free_th)
+            occupied, unknown = ros_occupancy(arr, occupied_thresh, free_thresh, str(path))
         else:
             raise MapFormatError(f"{path}: integer values must be 0/1 or ROS occupancy in "
                                  f"[-1, 100], found {lo}..{hi}")
@@ -298,112 +331,50 @@ def _load_npy(path: Path, *, occupied_thresh, free_thresh, negate, resolution):
     return occupied, unknown, res, (0.0, 0.0), {"format": "npy", "dtype": str(arr.dtype)}
 
 
-def _read_lines(path: Path) -> list[str]:
-    try:
-        return path.read_text(encoding="ascii").splitlines()
-    except (OSError, UnicodeDecodeError) as e:
-        raise MapFormatError(f"{path}: cannot read as ASCII text ({e})") from None
-
-
-MOVINGAI_FREE = frozenset(".GS")
-
-
-def _load_movingai(path: Path, *, occupied_thresh, free_thresh, negate, resolution):
-    lines = _read_lines(path)
-    header: dict[str, str] = {}
-    i = 0
-    while i < len(lines) and lines[i].strip().lower() != "map":
-        parts = lines[i].split()
-        if len(parts) != 2 or parts[0].lower() not in ("type", "height", "width"):
-            raise MapFormatError(f"{path}: line {i + 1}: bad header line {lines[i]!r} "
-                                 f"(expected 'type', 'height', 'width', then 'map')")
-        header[parts[0].lower()] = parts[1]
-        i += 1
-    missing = [k for k in ("type", "height", "width") if k not in header]
-    if i == len(lines) or missing:
-        raise MapFormatError(f"{path}: header lacks {', '.join(missing) or 'the map line'}")
-    try:
-        h, w = int(header["height"]), int(header["width"])
-    except ValueError:
-        raise MapFormatError(f"{path}: height and width must be integers, got "
-                             f"{header['height']!r}, {header['width']!r}") from None
-    if h < 1 or w < 1:
-        raise MapFormatError(f"{path}: height and width must be positive, got {h}x{w}")
-    rows = lines[i + 1:]
-    while rows and not rows[-1].strip():
-        rows.pop()
-    if len(rows) != h:
-        raise MapFormatError(f"{path}: header says height {h} but {len(rows)} map rows follow")
-    for r, row in enumerate(rows):
-        if len(row) != w:
-            raise MapFormatError(f"{path}: map row {r} has {len(row)} characters, "
-                                 f"header says width {w}")
-    chars = np.frombuffer("".join(rows).encode("ascii"), dtype=np.uint8).reshape(h, w)
-    occupied = ~np.isin(chars, np.frombuffer("".join(sorted(MOVINGAI_FREE)).encode(), np.uint8))
-    res = DEFAULT_MOVINGAI_RESOLUTION if resolution is None else resolution
-    return occupied, np.zeros((h, w), bool), res, (0.0, 0.0), {"format": "movingai",
-                                                               "type": header["type"]}
-
-
 # --------------------------------------------------------------------------------------------
-# Moving AI scenarios
+# Region masks
 # --------------------------------------------------------------------------------------------
 
-@dataclass(frozen=True)
-class ScenarioRow:
-    """One Moving AI benchmark query; points are (x, y) = (column, row) pixel centres."""
+def region_mask(values, shape: tuple[int, int] | None = None, where: str = "region mask") -> np.ndarray:
+    """Bool (H, W) region from an array by the module's region rule (bool as is; integers
+    nonzero; floats >= 0.5, NaN outside); ConfigError when ``shape`` is given and differs."""
+    a = np.asarray(values)
+    if shape is not None and a.shape != tuple(shape):
+        raise ConfigError(f"{where} has shape {a.shape}, the map is {tuple(shape)}")
+    if a.ndim != 2:
+        raise ConfigError(f"{where} must be a 2-D array, got shape {a.shape}")
+    if a.dtype == bool:
+        return a.copy()
+    if np.issubdtype(a.dtype, np.integer):
+        return a != 0
+    if np.issubdtype(a.dtype, np.floating):
+        with np.errstate(invalid="ignore"):
+            return a >= REGION_CUTOFF
+    raise ConfigError(f"{where} has unsupported dtype {a.dtype}")
 
-    bucket: int
-    map_name: str
-    width: int
-    height: int
-    start: tuple[float, float]
-    goal: tuple[float, float]
-    optimal_length: float
 
-    @property
-    def reachable(self) -> bool:
-        """False for the rows the format marks unreachable (length 0 with start != goal)."""
-        return not (self.optimal_length == 0 and self.start != self.goal)
-
-
-def load_scen(path: str | os.PathLike) -> list[ScenarioRow]:
-    """Read a version-1 Moving AI ``.scen`` file: ``bucket map W H sx sy gx gy length`` rows."""
+def load_region_mask(path: str | os.PathLike, shape: tuple[int, int] | None = None) -> np.ndarray:
+    """Read a region mask file: ``.npy`` (see :func:`region_mask`) or a picture (grey >= 128 is
+    region; grey is the mean of RGB, as for maps). MapFormatError for a missing or unreadable
+    file, ConfigError when its shape is not ``shape``."""
     p = Path(path)
+    if p.is_dir():
+        raise MapFormatError(f"{p}: is a folder, not a region mask file")
     if not p.is_file():
-        raise MapFormatError(f"{p}: no such scenario file")
-    lines = _read_lines(p)
-    if not lines or lines[0].split()[:1] != ["version"] or len(lines[0].split()) != 2:
-        raise MapFormatError(f"{p}: first line must be 'version 1'")
-    try:
-        version = float(lines[0].split()[1])
-    except ValueError:
-        version = -1.0
-    if version != 1.0:
-        raise MapFormatError(f"{p}: unsupported scenario version {lines[0].split()[1]!r} "
-                             f"(only version 1)")
-    out = []
-    for n, line in enumerate(lines[1:], start=2):
-        if not line.strip():
-            continue
-        # Fields are tab-separated; a space-separated file is accepted too (a map name with
-        # spaces then spans the middle fields).
-        parts = [f.strip() for f in line.split("\t")] if "\t" in line else line.split()
-        if len(parts) < 9 or ("\t" in line and len(parts) != 9):
-            raise MapFormatError(f"{p}: line {n}: expected 9 fields, got {len(parts)}")
-        name = " ".join(parts[1:-7])
+        raise MapFormatError(f"region file {p} does not exist")
+    if p.suffix.lower() == ".npy":
         try:
-            bucket, w, h, sx, sy, gx, gy = (int(v) for v in [parts[0], *parts[-7:-1]])
-            length = float(parts[-1])
-        except ValueError:
-            raise MapFormatError(f"{p}: line {n}: non-numeric field in {line!r}") from None
-        if w < 1 or h < 1 or not (0 <= sx < w and 0 <= gx < w and 0 <= sy < h and 0 <= gy < h):
-            raise MapFormatError(f"{p}: line {n}: start/goal outside the {w}x{h} map")
-        if not math.isfinite(length) or length < 0:
-            raise MapFormatError(f"{p}: line {n}: bad optimal length {parts[-1]!r}")
-        out.append(ScenarioRow(bucket, name, w, h, (float(sx), float(sy)),
-                               (float(gx), float(gy)), length))
-    return out
+            a = np.load(p, allow_pickle=False)
+        except (OSError, ValueError, EOFError) as e:
+            raise MapFormatError(f"{p}: not a readable .npy array ({e})") from None
+        return region_mask(a, shape, where=f"region {p}")
+    grey, _ = _read_image(p)  # MapFormatError when unreadable
+    top = float(grey.max())
+    if 0 < top < REGION_MIN_GREY:
+        raise MapFormatError(f"{p}: region picture has no pixel brighter than {top:g} of 255; "
+                             f"region pixels must be white (>= {REGION_MIN_GREY}): save a 0/1 "
+                             f"mask as 0/255")
+    return region_mask(grey >= REGION_MIN_GREY, shape, where=f"region {p}")
 
 
 # --------------------------------------------------------------------------------------------
@@ -451,33 +422,25 @@ def save_map(grid: OccupancyGrid, path: str | os.PathLike) -> Path:
     return p
 
 
-def _write_picture(grid: OccupancyGrid, f: IO[bytes], fmt: str) -> None:
+def map_picture(grid: OccupancyGrid) -> np.ndarray:
+    """The grey picture save_map writes (uint8 (H, W): 0 occupied, 205 unknown, 254 free); the
+    HTTP viewer shows the same picture."""
     occ = grid.occupied
     img = np.where(occ, OCCUPIED_GREY, FREE_GREY).astype(np.uint8)
     unknown = grid.meta.get("unknown")
     if isinstance(unknown, np.ndarray) and unknown.shape == occ.shape:
         img[occ & unknown.astype(bool)] = UNKNOWN_GREY
-    Image.fromarray(img).save(f, format=fmt)  # uint8 (H, W) -> mode "L"
+    return img
+
+
+def _write_picture(grid: OccupancyGrid, f: IO[bytes], fmt: str) -> None:
+    Image.fromarray(map_picture(grid)).save(f, format=fmt)  # uint8 (H, W) -> mode "L"
 
 
 def _atomic_write(path: Path, write: Callable[[IO[bytes]], object]) -> None:
-    """Write through a temporary file in the same folder, then rename over ``path``."""
+    """cprpn.fsutil.atomic_open, with a write failure reported as MapFormatError."""
     try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        # os.open with 0o666 (not mkstemp's 0o600) so the file gets the usual umask permissions
-        tmp = path.parent / f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp"
-        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_BINARY", 0), 0o666)
+        with atomic_open(path) as f:
+            write(f)
     except OSError as e:
         raise MapFormatError(f"{path}: cannot write ({e})") from None
-    try:
-        with os.fdopen(fd, "wb") as f:
-            write(f)
-        os.replace(tmp, path)
-    except BaseException as e:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        if isinstance(e, OSError):
-            raise MapFormatError(f"{path}: cannot write ({e})") from None
-        raise

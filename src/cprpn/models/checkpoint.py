@@ -5,7 +5,10 @@ A checkpoint is a ``torch.save`` of a plain dict, loadable with ``torch.load(wei
     {"format": "cprpn-checkpoint", "version": 1,
      "config": ModelConfig.to_dict(),      # plain ints/floats/strings/lists
      "state_dict": {name: tensor},
-     "extra": {...}}                        # caller's metadata: epoch, metrics, optimizer state
+     "extra": {...},                        # caller's metadata: epoch, metrics, optimizer state
+     "planning": {...}}                     # optional, typed: how the planner uses the weights
+                                            # (region rule, trained metres/pixel and inflation;
+                                            # parsed by cprpn.planning.predictor.PlanningMeta)
 
 Every failure to read one (missing, truncated, not a checkpoint, config or weights that do not
 match) raises ``cprpn.errors.WeightsError`` naming the file and the reason.
@@ -13,13 +16,13 @@ match) raises ``cprpn.errors.WeightsError`` naming the file and the reason.
 from __future__ import annotations
 
 import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 import torch
 
 from cprpn.errors import ConfigError, WeightsError
+from cprpn.fsutil import atomic_open
 
 from .cprpn import CPRPN, ModelConfig
 
@@ -62,8 +65,10 @@ def _plain(value, where: str):
                        "lists, tuples, tensors, arrays, strings and numbers can be stored")
 
 
-def save_checkpoint(path: str | os.PathLike, model: CPRPN, *, extra: dict | None = None) -> Path:
-    """Write config + weights (+ ``extra`` metadata) to ``path`` atomically; returns the path."""
+def save_checkpoint(path: str | os.PathLike, model: CPRPN, *, extra: dict | None = None,
+                    planning: dict | None = None) -> Path:
+    """Write config + weights (+ ``extra`` metadata, + the typed ``planning`` field) to ``path``
+    atomically; returns the path."""
     if not isinstance(model, CPRPN):
         raise WeightsError(f"save_checkpoint needs a CPRPN model, got {type(model).__name__}")
     path = Path(path)
@@ -74,18 +79,10 @@ def save_checkpoint(path: str | os.PathLike, model: CPRPN, *, extra: dict | None
         "state_dict": {k: v.detach().cpu().clone() for k, v in model.state_dict().items()},
         "extra": _plain(dict(extra or {}), ""),
     }
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            torch.save(payload, fh)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    if planning is not None:
+        payload["planning"] = _plain(dict(planning), "['planning']")
+    with atomic_open(path) as fh:
+        torch.save(payload, fh)
     return path
 
 
@@ -98,8 +95,10 @@ def load_checkpoint(path: str | os.PathLike, map_location: str | torch.device = 
     try:
         ck = torch.load(path, map_location=map_location, weights_only=True)
     except Exception as exc:  # torch raises RuntimeError, pickle/zip errors, EOFError, ...
-        raise WeightsError(f"checkpoint {path} is corrupt, truncated or not a torch file "
-                           f"({type(exc).__name__}: {str(exc).splitlines()[0][:200]})") from exc
+        # torch's own message is long and suggests weights_only=False, which would run code
+        # from an untrusted file: say what is wrong, nothing more
+        raise WeightsError(f"{path} is not a cprpn checkpoint (the file is corrupt, truncated "
+                           f"or not one cprpn wrote)") from None
     if not isinstance(ck, dict) or ck.get("format") != CHECKPOINT_FORMAT:
         raise WeightsError(f"{path} is not a cprpn checkpoint (expected a dict with format="
                            f"{CHECKPOINT_FORMAT!r}; save one with cprpn.models.save_checkpoint)")
@@ -110,6 +109,8 @@ def load_checkpoint(path: str | os.PathLike, map_location: str | torch.device = 
     for key, kind in (("config", dict), ("state_dict", dict), ("extra", dict)):
         if not isinstance(ck.get(key), kind):
             raise WeightsError(f"checkpoint {path} has no valid {key!r} entry")
+    if not isinstance(ck.get("planning", {}), dict):
+        raise WeightsError(f"checkpoint {path} has an invalid 'planning' entry")
     return ck
 
 

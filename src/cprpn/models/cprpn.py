@@ -25,6 +25,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from cprpn.errors import ConfigError
+from cprpn.strict import strict_from_dict
 
 from .dat import DATEncoder
 from .decoder import Decoder
@@ -66,7 +67,10 @@ class ModelConfig:
     # ceil(n / s)^2 keys, i.e. 8 x 8 at a 480 input (stage sides 120, 60, 30, 15)
     offset_kernels: tuple[int, ...] = (15, 9, 5, 3)
     offset_strides: tuple[int, ...] = (15, 8, 4, 2)
-    offset_range: float = 2.0  # max offset (tanh-bounded) in key-grid cells
+    # cap on each side of the deformable key grid (min(ceil(n / s), cap)): keeps attention linear
+    # in the map area; 8 = the natural grid of every stage at a 480 input, so 480 is unchanged
+    deform_max_side: int = 8
+    offset_range: float = 2.0  # max offset (tanh-bounded) in natural key-grid cells (x stride px)
     deform_rpb: bool = True  # relative position bias in deformable attention
     rpb_extents: tuple[int, ...] = (120, 60, 30, 15)  # bias table reach (px of the stage), +-(n-1)
     mlp_ratio: float = 4.0  # ConvFFN hidden width / dim
@@ -104,6 +108,10 @@ class ModelConfig:
                 raise ConfigError("model config: offset_strides >= 1 and rpb_extents >= 2")
         if self.dims[0] % 2:
             raise ConfigError("model config: dims[0] must be even (the stem halves it)")
+        if isinstance(self.deform_max_side, bool) or not isinstance(self.deform_max_side, int) \
+                or self.deform_max_side < 1:
+            raise ConfigError(f"model config: deform_max_side must be an int >= 1, "
+                              f"got {self.deform_max_side!r}")
         if self.window < 1 or self.na_block < 1:
             raise ConfigError("model config: window and na_block must be >= 1")
         if self.attention not in ("dat", "global"):
@@ -142,17 +150,7 @@ class ModelConfig:
     @classmethod
     def from_dict(cls, d: dict) -> ModelConfig:
         """Build from a dict; unknown keys raise ConfigError instead of being ignored."""
-        if not isinstance(d, dict):
-            raise ConfigError(f"model config must be a dict, got {type(d).__name__}")
-        names = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(d) - names)
-        if unknown:
-            raise ConfigError(f"model config: unknown keys {unknown}; known keys: "
-                              f"{', '.join(sorted(names))}")
-        try:
-            return cls(**d)
-        except TypeError as exc:
-            raise ConfigError(f"model config: {exc}") from exc
+        return strict_from_dict(cls, d, "model config")
 
     def replace(self, **changes) -> ModelConfig:
         """A copy with some fields changed (unknown names raise ConfigError)."""

@@ -36,7 +36,8 @@ def make_attention(kind: str, cfg: ModelConfig, stage: int) -> nn.Module:
     if kind == "D":
         return DeformableAttention2d(
             dim, heads, cfg.groups[stage], cfg.offset_kernels[stage], cfg.offset_strides[stage],
-            cfg.offset_range, cfg.rpb_extents[stage] if cfg.deform_rpb else None)
+            cfg.offset_range, cfg.rpb_extents[stage] if cfg.deform_rpb else None,
+            cfg.deform_max_side)
     if kind == "W":
         return WindowAttention2d(dim, heads, cfg.window)
     if kind == "G":

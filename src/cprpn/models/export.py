@@ -50,6 +50,7 @@ from torch import nn
 from cprpn.errors import ConfigError
 
 from .cprpn import CPRPN, PAD_MULTIPLE
+from .memory import check_inference_memory, max_inference_bytes
 
 __all__ = ["AUTO_BACKEND", "BACKENDS", "InferenceSession", "onnx_cache_dir"]
 
@@ -105,15 +106,20 @@ class InferenceSession:
     cannot be built here (``fallback_reason`` then says why). ``threads`` sets torch's (and
     onnxruntime's) intra-op threads; None keeps torch's current setting. The model is put in
     eval mode; build a new session after changing its weights (most backends snapshot them).
+    ``max_bytes``: inputs whose estimated peak memory (``cprpn.models.memory``) exceeds it are
+    refused with ResourceLimitError before anything is allocated; None takes
+    $CPRPN_MAX_INFERENCE_BYTES, else ``memory.DEFAULT_MAX_INFERENCE_BYTES``.
     """
 
     def __init__(self, model: CPRPN, backend: str = "auto", *, threads: int | None = None,
-                 cache_dir: str | os.PathLike | None = None) -> None:
+                 cache_dir: str | os.PathLike | None = None,
+                 max_bytes: int | str | None = None) -> None:
         if not isinstance(model, CPRPN):
             raise ConfigError(f"InferenceSession needs a CPRPN model, got {type(model).__name__}")
         if backend != "auto" and backend not in BACKENDS:
             raise ConfigError(f"unknown inference backend {backend!r}; choose auto or one of "
                               f"{', '.join(BACKENDS)}")
+        self.max_bytes = max_inference_bytes(max_bytes)
         if threads is not None:
             torch.set_num_threads(int(threads))
         self.threads = torch.get_num_threads()
@@ -144,12 +150,13 @@ class InferenceSession:
             raise ConfigError(f"predict_proba: empty input of shape {arr.shape}")
         if not np.issubdtype(arr.dtype, np.number) and arr.dtype != np.bool_:
             raise ConfigError(f"predict_proba expects a numeric array, got dtype {arr.dtype}")
+        self.check_memory(arr.shape[-2], arr.shape[-1], 1 if single else arr.shape[0])
         t = torch.from_numpy(np.ascontiguousarray(arr, dtype=np.float32))
         if single:
             t = t[None]
         h, w = t.shape[-2:]
         t = CPRPN.pad(t)
-        logits = self.logits_padded(t)[..., :h, :w]
+        logits = self._logits(t)[..., :h, :w]
         prob = torch.sigmoid(logits[:, 1] - logits[:, 0])  # = softmax(logits)[:, 1]
         out = prob.numpy()
         return out[0] if single else out
@@ -159,6 +166,16 @@ class InferenceSession:
         if x.shape[-1] % PAD_MULTIPLE or x.shape[-2] % PAD_MULTIPLE:
             raise ConfigError(f"logits_padded needs sides that are multiples of {PAD_MULTIPLE}, "
                               f"got {tuple(x.shape)}")
+        self.check_memory(x.shape[-2], x.shape[-1], x.shape[0])
+        return self._logits(x)
+
+    def check_memory(self, h: int, w: int, batch: int = 1) -> int:
+        """Estimated peak bytes of a forward on (batch, C, h, w); ResourceLimitError (one line,
+        naming the estimate, the limit and how to raise it) when above ``max_bytes``."""
+        return check_inference_memory(self.model.config, h, w, batch, self.max_bytes)
+
+    def _logits(self, x: torch.Tensor) -> torch.Tensor:
+        """logits_padded without the checks (the callers made them)."""
         key = tuple(x.shape)
         runner = self._runners.get(key)
         if runner is None:

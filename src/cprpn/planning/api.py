@@ -13,10 +13,11 @@ import numpy as np
 
 from cprpn.errors import ConfigError, CprpnError
 from cprpn.maps.grid import OccupancyGrid
-from cprpn.planning.base import PlanResult, Planner
-from cprpn.planning.exact import check_query
+from cprpn.planning.base import PlanResult, Planner, strict_json
+from cprpn.planning.problem import Problem
 from cprpn.planning.metrics import path_metrics
 from cprpn.planning.registry import get_planner
+from cprpn.planning.stop import StopCondition
 from cprpn.planning.validate import validate_path
 from cprpn.search.geometry import as_free_mask
 
@@ -48,32 +49,29 @@ def free_mask(free_or_grid) -> np.ndarray:
 
 
 def plan(free_or_grid, start, goal, planner: str | Planner = "region", region: np.ndarray | None = None,
-         **planner_kwargs) -> PlanResult:
+         stop: StopCondition | None = None, **planner_kwargs) -> PlanResult:
     """Plan a path from ``start`` to ``goal`` ((x, y) pixels) on an inflated grid or free mask.
 
     ``planner`` is a registry name (see cprpn.planning.registry) built with ``planner_kwargs``, or
-    a ready Planner instance. Raises InvalidPointError naming "start" or "goal" when a point is
-    outside the map or blocked, ConfigError for a bad planner or region.
+    a ready planner instance; ``stop`` a :mod:`cprpn.planning.stop` condition (None: the
+    planner's default). Raises InvalidPointError naming "start" or "goal" when a point is outside
+    the map or blocked, ConfigError for a bad planner or region.
     """
-    free = free_mask(free_or_grid)
-    start, goal = check_query(free, start, goal)
-    if region is not None:
-        region = np.asarray(region)
-        if region.shape != free.shape:
-            raise ConfigError(f"region mask shape {region.shape} does not match the map {free.shape}")
+    problem = Problem(free_or_grid, start, goal, region)
     if isinstance(planner, str):
         planner = get_planner(planner, **planner_kwargs)
     elif planner_kwargs:
         raise ConfigError("planner options can only be given together with a planner name")
-    if not callable(getattr(planner, "plan", None)):
-        raise ConfigError(f"{planner!r} is not a planner (it has no plan method)")
-    return planner.plan(free, start, goal, region)
+    if not callable(getattr(planner, "solve", None)):
+        raise ConfigError(f"{planner!r} is not a planner (it has no solve method)")
+    return planner.solve(problem, stop)
 
 
 def plan_report(free_or_grid, result: PlanResult, start, goal, *,
                 reference_length: float | None = None) -> dict:
-    """JSON-ready record of a plan: ``result.to_dict`` (metres too when given a grid) plus
-    ``metrics`` (planning.metrics) and ``validation`` (the independent validator)."""
+    """Strict-JSON record of a plan: ``result.to_dict`` (metres too when given a grid) plus
+    ``metrics`` (planning.metrics; ``ratio`` only with a ``reference_length``) and
+    ``validation`` (the independent validator). The same record for the CLI and the services."""
     grid = free_or_grid if isinstance(free_or_grid, OccupancyGrid) else None
     free = free_mask(free_or_grid)
     d = result.to_dict(grid)
@@ -82,9 +80,11 @@ def plan_report(free_or_grid, result: PlanResult, start, goal, *,
     if result.success:
         d["metrics"] = path_metrics(free, result.path, reference_length=reference_length,
                                     resolution=grid.resolution if grid is not None else None)
+        if reference_length is None:
+            d["metrics"].pop("ratio", None)  # no reference asked for: no meaningless null
         rep = validate_path(free, result.path, start, goal)
         d["validation"] = {"ok": rep.ok, "reason": rep.reason, "first_bad_segment": rep.first_bad_segment}
     else:
         d["metrics"] = None
         d["validation"] = None
-    return d
+    return strict_json(d)

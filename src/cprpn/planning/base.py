@@ -1,28 +1,44 @@
-"""The one planner interface and result type every planner in cprpn returns (OMPL-style)."""
+"""The one planner contract: status, result type, and the interface every planner implements.
+
+OMPL's roles in Python: a :class:`~cprpn.planning.problem.Problem` (validated query), a
+:class:`~cprpn.planning.stop.StopCondition` (when to return) and a planner whose
+``solve(problem, stop)`` returns a :class:`PlanResult` with one :class:`Status`. Failures are a
+status with a reason under ``info[REASON_KEY]``, never None and never an exception (bad *queries*
+raise when the Problem is made; ``plan`` turns that into status INVALID).
+"""
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
+from enum import Enum
 from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-# Status values a PlanResult can carry.
-OK = "ok"                  # a path was found
-NO_PATH = "no_path"        # proven: start and goal are not connected in free space
-TIMEOUT = "timeout"        # the planner's time budget ran out before a (good enough) path
-INVALID = "invalid_input"  # start/goal outside the map or in an obstacle
+from cprpn.errors import InvalidPointError
+from cprpn.planning.problem import Problem
+from cprpn.planning.stop import StopCondition
+from cprpn.search.geometry import polyline_length as path_length  # noqa: F401 (re-export)
+
+
+class Status(str, Enum):
+    """What happened; a ``str`` so ``result.status == "ok"`` and JSON output keep working."""
+
+    OK = "ok"                  # a path was found
+    NO_PATH = "no_path"        # proven: start and goal are not connected (in the searched space)
+    TIMEOUT = "timeout"        # the stop condition fired before any (good enough) path
+    INVALID = "invalid_input"  # start/goal outside the map or in an obstacle, or a bad region
+
+    def __str__(self) -> str:
+        return self.value
+
+
+OK, NO_PATH, TIMEOUT, INVALID = Status.OK, Status.NO_PATH, Status.TIMEOUT, Status.INVALID
+REASON_KEY = "reason"  # the one key of PlanResult.info that explains a failure (or a fallback)
 
 
 def empty_path() -> np.ndarray:
     return np.zeros((0, 2), dtype=float)
-
-
-def path_length(path: np.ndarray) -> float:
-    """Euclidean length of an (N, 2) polyline in pixels (0 for < 2 points)."""
-    p = np.asarray(path, dtype=float)
-    if len(p) < 2:
-        return 0.0
-    return float(np.sqrt((np.diff(p, axis=0) ** 2).sum(axis=1)).sum())
 
 
 @dataclass
@@ -35,7 +51,7 @@ class PlanResult:
     ``timings`` maps stage name to seconds; ``timings["total"]`` is always present.
     """
 
-    status: str
+    status: Status
     path: np.ndarray = field(default_factory=empty_path)
     planner: str = ""
     rung: int | None = None
@@ -54,12 +70,12 @@ class PlanResult:
     def to_dict(self, grid=None) -> dict:
         """JSON-ready dict; with an OccupancyGrid also the points in map metres."""
         d = {
-            "status": self.status, "success": self.success, "planner": self.planner,
+            "status": Status(self.status).value, "success": self.success, "planner": self.planner,
             "length_px": self.length_px if self.success else None,
             "rung": self.rung, "region_px": self.region_px,
             "timings_s": {k: float(v) for k, v in self.timings.items()},
             "path_px": np.asarray(self.path, dtype=float).tolist(),
-            "info": _jsonable(self.info),
+            "info": strict_json(self.info),
         }
         if grid is not None:
             d["resolution_m"] = grid.resolution
@@ -69,32 +85,69 @@ class PlanResult:
         return d
 
 
-def _jsonable(obj):
+def strict_json(obj):
+    """JSON-ready copy of ``obj``: numpy values as Python ones, non-finite floats as None (strict
+    JSON has no NaN/inf), dict keys as strings. The one rule for every JSON cprpn writes."""
     if isinstance(obj, dict):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
+        return {str(k): strict_json(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
-        return [_jsonable(v) for v in obj]
+        return [strict_json(v) for v in obj]
     if isinstance(obj, np.ndarray):
-        return obj.tolist()
-    if isinstance(obj, (np.integer,)):
-        return int(obj)
-    if isinstance(obj, (np.floating,)):
-        return float(obj)
-    if isinstance(obj, (np.bool_,)):
+        return strict_json(obj.tolist())
+    if isinstance(obj, Enum):
+        return obj.value
+    if isinstance(obj, (np.bool_, bool)):
         return bool(obj)
+    if isinstance(obj, np.integer):
+        return int(obj)
+    if isinstance(obj, (np.floating, float)):
+        return float(obj) if np.isfinite(obj) else None
     return obj
 
 
 @runtime_checkable
 class Planner(Protocol):
-    """A planner plans on an inflated free mask (bool (H, W), True = traversable).
+    """Every planner: ``solve(problem, stop)`` plus the convenience ``plan(free, start, goal)``.
 
-    ``region`` is an optional bool mask of the same shape; planners that do not use one ignore it,
-    "masked" planners restrict themselves to it. Start/goal are (x, y) pixel points. Invalid
-    start/goal give status INVALID (the planning entry point raises InvalidPointError first).
+    ``problem.region`` is used by region planners (the corridor to plan in) and masked planners
+    (the mask they are restricted to); the others ignore it. ``stop`` None means the planner's
+    ``default_stop()`` (exact planners: run to completion; sampling planners: a time budget).
     """
 
     name: str
 
-    def plan(self, free: np.ndarray, start, goal, region: np.ndarray | None = None) -> PlanResult:
+    def solve(self, problem: Problem, stop: StopCondition | None = None) -> PlanResult:
         ...
+
+    def plan(self, free: np.ndarray, start, goal, region: np.ndarray | None = None,
+             stop: StopCondition | None = None) -> PlanResult:
+        ...
+
+
+class PlannerBase:
+    """Shared ``plan`` wrapper: build (validate) the Problem once, then ``solve`` it."""
+
+    name: str = ""
+
+    def default_stop(self) -> StopCondition | None:
+        """The stop condition used when ``solve`` is given none (None: run to completion)."""
+        return None
+
+    def solve(self, problem: Problem, stop: StopCondition | None = None) -> PlanResult:
+        raise NotImplementedError
+
+    def plan(self, free: np.ndarray, start, goal, region: np.ndarray | None = None,
+             stop: StopCondition | None = None) -> PlanResult:
+        """Plan on a free mask (or OccupancyGrid); an invalid start/goal gives status INVALID."""
+        t0 = time.perf_counter()
+        try:
+            problem = Problem(free, start, goal, region)
+        except InvalidPointError as e:
+            return self.failed(INVALID, str(e), t0)
+        return self.solve(problem, stop)
+
+    def failed(self, status: Status, reason: str, t0: float, **fields) -> PlanResult:
+        """A failure result with its reason and the time spent since ``t0``."""
+        info = {**fields.pop("info", {}), REASON_KEY: reason}
+        return PlanResult(status, planner=self.name, timings={"total": time.perf_counter() - t0},
+                          info=info, **fields)

@@ -2,18 +2,21 @@
 
 They are the references the learned planner is measured against. ``masked=True`` restricts the
 search to ``region ∩ free`` (a region-constrained exact search, useful as an ablation); otherwise
-the region is ignored.
+the region is ignored. ``check_query`` and ``pin_endpoints`` are shared with the other planners.
 """
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 
 import numpy as np
 
 from cprpn.errors import ConfigError, InvalidPointError
 from cprpn.maps.grid import check_point
-from cprpn.planning.base import INVALID, NO_PATH, OK, PlanResult
-from cprpn.search.geometry import as_free_mask, line_of_sight
+from cprpn.planning.base import INVALID, NO_PATH, OK, REASON_KEY, TIMEOUT, PlannerBase, PlanResult
+from cprpn.planning.problem import Problem
+from cprpn.planning.stop import Progress, StopCondition
+from cprpn.search.geometry import line_of_sight
 
 
 def check_query(free: np.ndarray, start, goal) -> tuple[tuple[float, float], tuple[float, float]]:
@@ -44,49 +47,64 @@ def pin_endpoints(free: np.ndarray, path: np.ndarray, start, goal) -> np.ndarray
     return p
 
 
-def _search_mask(free: np.ndarray, region: np.ndarray | None, masked: bool) -> np.ndarray:
-    if not masked or region is None:
-        return free
-    region = np.asarray(region)
-    if region.shape != free.shape:
-        raise ConfigError(f"region mask shape {region.shape} does not match the map {free.shape}")
-    return free & region.astype(bool)
+def stop_callback(stop: StopCondition | None, progress: Progress) -> Callable[[], bool] | None:
+    """A no-argument callback for the interruptible searches (None when nothing can stop them)."""
+    if stop is None:
+        return None
+
+    def should_stop() -> bool:
+        progress.iterations += 1
+        return bool(stop(progress))
+    return should_stop
 
 
-class _ExactPlanner:
+class _ExactPlanner(PlannerBase):
+    """Exact search on ``free`` (or ``region ∩ free`` when masked).
+
+    Stop conditions: exact planners return their optimum as soon as they have it, so only a time
+    limit or an iteration cap (one iteration = one chunk of node expansions) can cut them short:
+    then the status is TIMEOUT.
+    """
+
     name = ""
 
     def __init__(self, masked: bool = False) -> None:
         self.masked = bool(masked)
 
-    def _search(self, free: np.ndarray, start, goal):
+    def _search(self, free: np.ndarray, start, goal, should_stop):
         raise NotImplementedError
 
-    def plan(self, free: np.ndarray, start, goal, region: np.ndarray | None = None) -> PlanResult:
+    def solve(self, problem: Problem, stop: StopCondition | None = None) -> PlanResult:
         """Plan on the whole free mask (or region ∩ free when masked)."""
         t0 = time.perf_counter()
-        free = as_free_mask(free)
-        try:
-            start, goal = check_query(free, start, goal)
-            mask = _search_mask(free, region, self.masked)
-            if mask is not free:
+        stop = stop if stop is not None else self.default_stop()
+        free, start, goal = problem.free, problem.start, problem.goal
+        mask, region_px = free, None
+        if self.masked and problem.region is not None:
+            mask = np.ascontiguousarray(free & problem.region)
+            region_px = int(np.count_nonzero(mask))
+            try:
                 start, goal = check_query(mask, start, goal)
-        except InvalidPointError as e:
-            return PlanResult(INVALID, planner=self.name, timings={"total": time.perf_counter() - t0},
-                              info={"error": str(e)})
-        region_px = int(mask.sum()) if mask is not free else None
-        res = self._search(mask, start, goal)
+            except InvalidPointError as e:
+                return self.failed(INVALID, f"{e} (outside region ∩ free)", t0, region_px=region_px)
+        progress = Progress(started=t0)
+        res = self._search(mask, start, goal, stop_callback(stop, progress))
         t1 = time.perf_counter()
         info = {"expanded": int(res.expanded), "masked": self.masked}
+        timings = {"search": t1 - t0}
+        if getattr(res, "stopped", False):
+            info[REASON_KEY] = "stop condition fired before the search finished"
+            return PlanResult(TIMEOUT, planner=self.name, region_px=region_px,
+                              timings={**timings, "total": time.perf_counter() - t0}, info=info)
         if not res.found:
-            if mask is not free:
-                info["reason"] = "start and goal are not connected inside region ∩ free"
+            info[REASON_KEY] = ("start and goal are not connected inside region ∩ free" if mask is not free
+                                else "start and goal are not connected in free space")
             return PlanResult(NO_PATH, planner=self.name, region_px=region_px,
-                              timings={"search": t1 - t0, "total": time.perf_counter() - t0}, info=info)
+                              timings={**timings, "total": time.perf_counter() - t0}, info=info)
         path = pin_endpoints(mask, res.path, start, goal)
         info["search_length_px"] = float(res.length)
         return PlanResult(OK, path, planner=self.name, region_px=region_px,
-                          timings={"search": t1 - t0, "total": time.perf_counter() - t0}, info=info)
+                          timings={**timings, "total": time.perf_counter() - t0}, info=info)
 
 
 class AStarPlanner(_ExactPlanner):
@@ -103,9 +121,10 @@ class AStarPlanner(_ExactPlanner):
             raise ConfigError(f"heuristic_weight must be >= 1, got {heuristic_weight}")
         self.heuristic_weight = float(heuristic_weight)
 
-    def _search(self, free, start, goal):
+    def _search(self, free, start, goal, should_stop):
         from cprpn.search.astar import astar
-        return astar(free, start, goal, heuristic_weight=self.heuristic_weight)
+        kw = {} if should_stop is None else {"should_stop": should_stop}
+        return astar(free, start, goal, heuristic_weight=self.heuristic_weight, **kw)
 
 
 class AnyAnglePlanner(_ExactPlanner):
@@ -113,6 +132,6 @@ class AnyAnglePlanner(_ExactPlanner):
 
     name = "anyangle"
 
-    def _search(self, free, start, goal):
+    def _search(self, free, start, goal, should_stop):
         from cprpn.search.anyangle import theta_star
-        return theta_star(free, start, goal)
+        return theta_star(free, start, goal, **({} if should_stop is None else {"should_stop": should_stop}))

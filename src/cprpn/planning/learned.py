@@ -1,142 +1,122 @@
-"""The network-backed planner: encode -> CP-RPN inference -> threshold -> region planner (+ ladder).
+"""The learned planner (the ``cprpn`` planner): predictor -> region rule -> region planner.
 
-This is the paper's full pipeline behind the one Planner interface. The model is loaded once, in
-the constructor; ``plan`` then costs one forward pass plus the region planner.
+The paper's full pipeline behind the one planner contract, composed of parts with one job each:
+
+- a :class:`~cprpn.planning.predictor.Predictor` (weights -> corridor probability),
+- a region rule (:mod:`cprpn.planning.region_rule`: fixed or connecting threshold, ``prob >= t``),
+- any region planner (default the skeleton planner with its fallback ladder).
+
+Trivial queries never pay for the network: start == goal, or start sees goal (one straight,
+collision-free segment, which is optimal), return at once (``info["fast_path"]``).
 """
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from cprpn.data.encoding import encode_input
-from cprpn.errors import ConfigError, InvalidPointError
-from cprpn.maps.grid import check_point, point_cell
-from cprpn.planning.base import INVALID, PlanResult
+from cprpn.data.rescale import upsample_mask, upsample_prob
+from cprpn.planning.base import OK, PlannerBase, PlanResult
+from cprpn.planning.predictor import NetworkView, Predictor
+from cprpn.planning.problem import Problem
 from cprpn.planning.region import RegionPlanner
-from cprpn.search.astar import reachable
+from cprpn.planning.region_rule import connecting_threshold  # noqa: F401 (re-export)
+from cprpn.planning.region_rule import RegionRule, apply_rule, rule_from_options
+from cprpn.planning.stop import StopCondition
+from cprpn.search.geometry import line_of_sight
 
-_THRESHOLD_TOL = 1.0 / 128  # bisection resolution of the connecting threshold
+
+@dataclass
+class Proposal:
+    """What the network proposed for one problem.
+
+    The rule runs on the network's view (``view``, see cprpn.data.rescale); ``region`` is mapped
+    back to the map's pixels. ``prob`` is on the view's grid; :meth:`prob_on_map` resamples it.
+    """
+
+    prob: np.ndarray      # (h, w) float32 corridor probability on the network's view
+    region: np.ndarray    # (H, W) bool on the map: {prob >= cutoff} upsampled
+    cutoff: float         # the cut-off the rule chose
+    inference_s: float    # predictor time (view + forward)
+    rule_s: float         # region-rule time (+ mapping back)
+    view: NetworkView
+
+    def prob_on_map(self) -> np.ndarray:
+        """(H, W) float32 probability on the map's pixels (bilinear; for pictures)."""
+        return upsample_prob(self.prob, self.view.map_shape)
 
 
-class LearnedPlanner:
-    """CP-RPN + Voronoi/skeleton planning inside the predicted region.
+class LearnedPlanner(PlannerBase):
+    """CP-RPN + planning inside the predicted region.
 
-    ``weights``: a checkpoint path (default: the weights shipped in the package).
-    ``threshold``: corridor-probability cut-off for the region; None takes the value tuned on
-    validation seeds and stored in the checkpoint (``extra["threshold"]``), else 0.5.
-    ``threshold_range``: (lo, hi) turns on the connecting threshold: per problem, the highest cut-off
-    in [lo, hi] whose region still joins start and goal (the smallest connected superlevel set of
-    the probability map), or lo when none does. None takes ``extra["threshold_range"]`` when the
-    checkpoint has one; pass ``threshold`` alone to force a fixed cut-off.
-    ``backend``: inference backend for :class:`cprpn.models.export.InferenceSession`.
-    Remaining keyword arguments go to the :class:`RegionPlanner` (e.g. ``allow_full_map``).
+    ``weights``/``backend``/``threads``/``max_bytes``/``max_input_side`` build the
+    :class:`Predictor` (or pass ``predictor``).
+    The region rule is ``rule``, else the one ``threshold`` (fixed cut-off) or ``threshold_range``
+    (connecting threshold) asks for, else the rule stored with the weights. Remaining keyword
+    arguments go to the :class:`RegionPlanner` (e.g. ``allow_full_map``), or pass ``region_planner``.
     """
 
     name = "cprpn"
 
     def __init__(self, weights: str | Path | None = None, threshold: float | None = None,
-                 backend: str = "auto", threads: int | None = None,
-                 threshold_range: tuple[float, float] | None = None, **region_kwargs) -> None:
-        from cprpn.models.checkpoint import default_weights_path, load_checkpoint, model_from_checkpoint
-        from cprpn.models.export import InferenceSession
+                 threshold_range: tuple[float, float] | None = None, backend: str = "auto",
+                 threads: int | None = None, max_bytes: int | str | None = None,
+                 max_input_side: int | None = None, *, predictor: Predictor | None = None,
+                 rule: RegionRule | None = None, region_planner: PlannerBase | None = None,
+                 **region_kwargs) -> None:
+        self.predictor = predictor if predictor is not None else \
+            Predictor(weights, backend, threads, max_bytes=max_bytes, max_input_side=max_input_side)
+        asked = rule_from_options(threshold, threshold_range)
+        self.rule: RegionRule = rule or asked or self.predictor.meta.region_rule
+        self.region_planner = region_planner if region_planner is not None else RegionPlanner(**region_kwargs)
 
-        if threads is not None:
-            import torch
-            torch.set_num_threads(int(threads))
-        self.weights = Path(weights) if weights is not None else default_weights_path()
-        ckpt = load_checkpoint(self.weights)
-        self.model = model_from_checkpoint(ckpt, self.weights)
-        self.session = InferenceSession(self.model, backend=backend)
-        extra = ckpt.get("extra") or {}
-        self.threshold = float(extra.get("threshold", 0.5) if threshold is None else threshold)
-        if threshold_range is None and threshold is None:
-            threshold_range = extra.get("threshold_range")
-        self.threshold_range = _check_range(threshold_range)
-        self.region_planner = RegionPlanner(**region_kwargs)
-
-    def propose(self, free: np.ndarray, start, goal) -> np.ndarray:
-        """Corridor probability map (H, W) float32 for this start/goal on this free mask."""
-        x = encode_input(free, start, goal)
-        return self.session.predict_proba(x)
-
-    def plan(self, free: np.ndarray, start, goal, region: np.ndarray | None = None) -> PlanResult:
-        """Plan with the network's region; ``region`` is ignored (the network proposes it)."""
+    def propose(self, problem: Problem) -> Proposal:
+        """Probability, region and cut-off for ``problem`` (no planning)."""
         t0 = time.perf_counter()
-        try:
-            start = check_point(free, start, "start")
-            goal = check_point(free, goal, "goal")
-        except InvalidPointError as e:
-            return PlanResult(INVALID, planner=self.name, timings={"total": time.perf_counter() - t0},
-                              info={"error": str(e)})
-        prob = self.propose(free, start, goal)
+        prob, view = self.predictor.predict(problem)
         t1 = time.perf_counter()
-        result = self.plan_from_probability(free, start, goal, prob)
-        result.timings = {"inference": t1 - t0, **{k: v for k, v in result.timings.items() if k != "total"},
-                          "planner": result.timings.get("total", 0.0),
-                          "total": time.perf_counter() - t0}
-        return result
+        region, cutoff = apply_rule(self.rule, view.free, prob, view.start, view.goal)
+        region = upsample_mask(region, problem.shape)
+        return Proposal(prob, region, cutoff, t1 - t0, time.perf_counter() - t1, view)
 
-    def region_from_probability(self, free: np.ndarray, start, goal,
-                                prob: np.ndarray) -> tuple[np.ndarray, float]:
-        """(region mask, cut-off used): fixed threshold, or the connecting one (see class doc)."""
-        if self.threshold_range is None:
-            return prob >= self.threshold, self.threshold
-        t = connecting_threshold(free, prob, start, goal, *self.threshold_range)
-        t = self.threshold_range[0] if t is None else t
-        return prob >= t, t
+    def solve(self, problem: Problem, stop: StopCondition | None = None) -> PlanResult:
+        """Fast path, or propose a region and plan in it (with the region planner's ladder)."""
+        return self.solve_with_proposal(problem, stop)[0]
 
-    def plan_from_probability(self, free: np.ndarray, start, goal, prob: np.ndarray) -> PlanResult:
-        """Threshold a probability map and run the region planner with its fallback ladder."""
+    def solve_with_proposal(self, problem: Problem, stop: StopCondition | None = None
+                            ) -> tuple[PlanResult, Proposal | None]:
+        """:meth:`solve`, also returning what the network proposed (None on a fast path), for
+        callers that show the corridor (services, viewers) without running the network twice."""
         t0 = time.perf_counter()
-        region, t = self.region_from_probability(free, start, goal, prob)
-        t_rule = time.perf_counter() - t0
-        result = self.region_planner.plan(free, start, goal, region)
-        result.timings = {"threshold": t_rule, **result.timings,
-                          "total": result.timings.get("total", 0.0) + t_rule}
+        fast = fast_path(problem)
+        if fast is not None:
+            return PlanResult(OK, fast, planner=self.name, rung=0,
+                              timings={"total": time.perf_counter() - t0},
+                              info={"fast_path": "start sees goal", "weights": self.predictor.name}), None
+        proposal = self.propose(problem)
+        return self.plan_in(problem.with_region(proposal.region), proposal, stop, t0), proposal
+
+    def plan_in(self, problem: Problem, proposal: Proposal, stop: StopCondition | None = None,
+                t0: float | None = None) -> PlanResult:
+        """Run the region planner on ``problem`` (whose region is ``proposal.region``)."""
+        t0 = time.perf_counter() - proposal.inference_s - proposal.rule_s if t0 is None else t0
+        result = self.region_planner.solve(problem, stop)
+        planner_s = result.timings.get("total", 0.0)
+        result.timings = {"inference": proposal.inference_s, "threshold": proposal.rule_s,
+                          **{k: v for k, v in result.timings.items() if k != "total"},
+                          "planner": planner_s, "total": time.perf_counter() - t0}
         result.planner = self.name
-        result.info = {**result.info, "threshold": t, "weights": self.weights.name}
-        if self.threshold_range is not None:
-            result.info["threshold_range"] = list(self.threshold_range)
+        result.info = {**result.info, "threshold": proposal.cutoff, "region_rule": self.rule.to_dict(),
+                       "weights": self.predictor.name, "network_input": list(proposal.prob.shape),
+                       "network_factor": proposal.view.factor}
         return result
 
 
-def connecting_threshold(free: np.ndarray, prob: np.ndarray, start, goal, lo: float,
-                         hi: float) -> float | None:
-    """Highest cut-off t in [lo, hi] (to 1/128) with start and goal joined in {prob >= t} ∩ free.
-
-    Why: a fixed threshold is a compromise, too wide where the network is confident and broken
-    where it is not. The largest connecting t gives the smallest region that still holds a path;
-    bisection is exact because raising t only removes pixels. The start and goal pixels count as
-    inside (the region planner hooks them up anyway). None when even ``lo`` does not connect.
-    """
-    free = np.asarray(free, dtype=bool)
-    s, g = point_cell(start), point_cell(goal)
-    centres = (float(s[1]), float(s[0])), (float(g[1]), float(g[0]))  # (x, y) of those pixels
-
-    def joins(t: float) -> bool:
-        m = (prob >= t) & free
-        m[s] = m[g] = True
-        return reachable(m, *centres)
-
-    if joins(hi):
-        return float(hi)
-    if not joins(lo):
-        return None
-    while hi - lo > _THRESHOLD_TOL:  # invariant: lo joins, hi does not
-        mid = 0.5 * (lo + hi)
-        lo, hi = (mid, hi) if joins(mid) else (lo, mid)
-    return float(lo)
-
-
-def _check_range(r) -> tuple[float, float] | None:
-    if r is None:
-        return None
-    try:
-        lo, hi = (float(v) for v in r)
-    except (TypeError, ValueError):
-        raise ConfigError(f"threshold_range must be two numbers (lo, hi), got {r!r}") from None
-    if not 0.0 < lo <= hi < 1.0:
-        raise ConfigError(f"threshold_range needs 0 < lo <= hi < 1, got ({lo}, {hi})")
-    return lo, hi
+def fast_path(problem: Problem) -> np.ndarray | None:
+    """The straight path when the start sees the goal (start == goal included), else None."""
+    s, g = problem.start, problem.goal
+    if s == g or line_of_sight(problem.free, s, g):
+        return np.array([s, g], dtype=float)
+    return None

@@ -8,14 +8,70 @@ path was planned on; the map border is not an obstacle. The path is sampled ever
 A turn is a vertex where the heading changes by more than ``turn_threshold_deg`` (default 10°,
 so the 45° steps of a grid path count and the tiny bends smoothing leaves do not); zero-length
 segments are ignored.
+
+The length ratio needs a reference: :func:`reference_length` gives the exact any-angle optimum
+(the obstacle-corner visibility graph) when the map has at most ``EXACT_REFERENCE_MAX_CORNERS``
+convex corners (its cost grows with their square: about 0.3 s for the 2,900 corners of a dense
+480 px forest), else Lazy Theta* and says so: Theta* is not the optimum (on random-32-32-20 it is
+15.0 px where the optimum is 14.216), so a ratio against it must not be called one.
 """
 from __future__ import annotations
+
+import math
+from dataclasses import dataclass
 
 import numpy as np
 from scipy.ndimage import binary_erosion
 from scipy.spatial import cKDTree
 
+from cprpn.search.geometry import polyline_length
+
 CLEARANCE_STEP_PX = 0.25
+EXACT_REFERENCE_MAX_CORNERS = 6000  # above this the visibility graph takes seconds: use Theta*
+
+
+@dataclass(frozen=True)
+class Reference:
+    """A reference length for the ratio: ``method`` is "visibility-graph" (exact) or
+    "theta-star" (Lazy Theta*, near-optimal); ``length_px`` is inf when no path exists."""
+
+    length_px: float
+    method: str
+    corners: int
+
+    @property
+    def exact(self) -> bool:
+        return self.method == "visibility-graph"
+
+    @property
+    def found(self) -> bool:
+        return math.isfinite(self.length_px)
+
+    @property
+    def label(self) -> str:
+        """What to call it in a printout."""
+        if self.exact:
+            return "exact any-angle optimum (visibility graph)"
+        return (f"Lazy Theta* (near-optimal any-angle; the exact visibility graph of "
+                f"{self.corners} corners is too large)")
+
+    def to_dict(self) -> dict:
+        return {"length_px": self.length_px if self.found else None, "method": self.method,
+                "exact": self.exact}
+
+
+def reference_length(free: np.ndarray, start, goal, *,
+                     max_corners: int = EXACT_REFERENCE_MAX_CORNERS) -> Reference:
+    """The any-angle reference between the start and goal pixels of the ``free`` mask: exact
+    when the map has at most ``max_corners`` convex obstacle corners, else Lazy Theta*."""
+    from cprpn.search.anyangle import corner_count, theta_star, visibility_graph_shortest
+
+    m = corner_count(free)
+    if m <= max_corners:
+        r, method = visibility_graph_shortest(free, start, goal), "visibility-graph"
+    else:
+        r, method = theta_star(free, start, goal), "theta-star"
+    return Reference(float(r.length) if r.found else math.inf, method, m)
 
 
 def path_metrics(free: np.ndarray, path, *, reference_length: float | None = None,
@@ -27,8 +83,7 @@ def path_metrics(free: np.ndarray, path, *, reference_length: float | None = Non
     ``min_clearance_m``, ``turns``, ``max_turn_deg``, ``vertices``.
     """
     p = np.asarray(path, dtype=float).reshape(-1, 2)
-    d = np.sqrt((np.diff(p, axis=0) ** 2).sum(axis=1)) if len(p) > 1 else np.zeros(0)
-    length = float(d.sum())
+    length = polyline_length(p)
     clearance = min_clearance(free, p)
     turns, max_turn = turning(p, turn_threshold_deg)
     ratio = None

@@ -24,9 +24,15 @@ Fallback ladder when R does not join start and goal; ``rung`` in the result:
   3  full-map any-angle search (only with ``allow_full_map``).
 An empty region, or a start/goal that cannot be hooked onto it (farther than ``hookup_max_px``
 or walled off locally), goes straight to rung 3. NO_PATH is returned only when start and goal are
-disconnected in free space (the full-map search or astar.reachable proves it); with
+disconnected in free space (the full-map search or connectivity.reachable proves it); with
 ``allow_full_map=False`` rungs 0-2 failing on a connected query is also NO_PATH, and
-``info["reason"]`` says so. Everything is deterministic: same inputs, same path.
+``info[REASON_KEY]`` says so. Everything is deterministic: same inputs, same path.
+
+Cost follows the region, not the map: rungs 0-2 flood the planner's own copy of R in place,
+work on the component's pixel list (hole filling, thinning and the skeleton graph in
+:mod:`cprpn.planning.skeleton` never scan its bounding box), search small windows
+(:mod:`cprpn.search.local`) and dilate tile by tile; what still touches every pixel is a few
+vectorised mask passes (R = region ∩ free, the dilation's occupancy bands).
 """
 from __future__ import annotations
 
@@ -35,28 +41,31 @@ from collections import defaultdict
 from contextlib import contextmanager
 
 import cv2
-import numba as nb
 import numpy as np
 from scipy.spatial import cKDTree
-from skimage.morphology import medial_axis, skeletonize
 
-from cprpn.errors import ConfigError, InvalidPointError
+from cprpn.errors import ConfigError
 from cprpn.maps.grid import point_cell
-from cprpn.planning.base import INVALID, NO_PATH, OK, PlanResult
-from cprpn.planning.exact import check_query, pin_endpoints
+from cprpn.planning.base import NO_PATH, OK, REASON_KEY, TIMEOUT, PlannerBase, PlanResult
+from cprpn.planning.exact import pin_endpoints
+from cprpn.planning.problem import Problem
+from cprpn.planning.skeleton import SKELETONS, graph_route, skeleton_nodes
 from cprpn.planning.smooth import shortcut as shortcut_path
 from cprpn.planning.smooth import simplify
 from cprpn.planning.smooth import smooth as smooth_path
-from cprpn.search.astar import astar, reachable
-from cprpn.search.geometry import as_free_mask, first_blocked_segment, los
+from cprpn.planning.stop import Progress, StopCondition
+from cprpn.search.anyangle import theta_star
+from cprpn.search.astar import SearchResult, astar
+from cprpn.search.connectivity import flood, reachable, small_holes
+from cprpn.search.geometry import first_blocked_segment, los, polyline_length
+from cprpn.search.local import astar_in_window, local_astar
 
-SQRT2 = float(np.sqrt(2.0))
-_HOOK_CANDIDATES = 12     # nearest skeleton pixels tried for a straight start/goal hook-up
 _REFINE_MARGIN_PX = 4     # window margin of the local A* that repairs a blocked waypoint pair
 _MAX_REFINEMENTS = 64     # more repairs than this means the skeleton is unusable: next rung
+_DILATE_TILE_PX = 128     # tile side of the rung-1 dilation (cost follows the region's tiles)
 
 
-class RegionPlanner:
+class RegionPlanner(PlannerBase):
     """Skeleton ("Voronoi") planner inside a region, with the dilate / bridge / full-map ladder.
 
     skeleton: "thin" (Guo-Hall thinning visiting only border pixels, numba; the default: the same
@@ -97,23 +106,22 @@ class RegionPlanner:
         self.full_map_planner = full_map_planner
 
     # ------------------------------------------------------------------ entry point
-    def plan(self, free: np.ndarray, start, goal, region: np.ndarray | None = None) -> PlanResult:
-        """Plan from ``start`` to ``goal`` inside ``region``.
+    def solve(self, problem: Problem, stop: StopCondition | None = None) -> PlanResult:
+        """Plan from ``problem.start`` to ``problem.goal`` inside ``problem.region``.
 
         ``region=None`` plans on the skeleton of the whole free map: a classic Voronoi-roadmap
         planner, about 80 ms on a 480 px forest and up to ~20 % longer than any-angle where the
         roadmap picks another way round the obstacles (use "anyangle" for the full-map optimum).
+        ``stop`` is checked before each ladder rung: when it fires, the result is TIMEOUT.
         """
         t0 = time.perf_counter()
         tm: dict[str, float] = defaultdict(float)
-        free = as_free_mask(free)
-        try:
-            start, goal = check_query(free, start, goal)
-            if region is not None:
-                region = _as_region(region, free.shape)
-        except InvalidPointError as e:
-            return PlanResult(INVALID, planner=self.name, timings={"total": time.perf_counter() - t0},
-                              info={"error": str(e)})
+        free, start, goal, region = problem.free, problem.start, problem.goal, problem.region
+        progress = Progress(started=t0)
+
+        def expired() -> bool:
+            progress.iterations += 1
+            return stop is not None and bool(stop(progress))
         with _stage(tm, "components"):
             r = free.copy() if region is None else region & free
             region_px = int(np.count_nonzero(r))
@@ -139,12 +147,15 @@ class RegionPlanner:
             if path is not None:
                 return done(OK, path, 0)
         t_ladder = time.perf_counter()
+        if expired():
+            info[REASON_KEY] = "stop condition fired after rung 0"
+            return done(TIMEOUT, None, None)
         if hooked:
             # rung 1: dilate the region
             for d in self.dilation_steps:
                 info["rungs_tried"].append(1)
                 with _stage(tm, "dilate"):
-                    rd = _dilate(r, free, d, start, goal)
+                    rd = _dilate(r, free, d)
                 path = self._attempt(free, rd, start, goal, tm, info)
                 if path is not None:
                     info["dilation_px"] = d
@@ -160,16 +171,23 @@ class RegionPlanner:
         if not self.allow_full_map:
             with _stage(tm, "reachable"):
                 connected = reachable(free, start, goal)
-            info["reason"] = ("region ladder (rungs 0-2) found no path and full-map search is disabled"
+            info[REASON_KEY] = ("region ladder (rungs 0-2) found no path and full-map search is disabled"
                               if connected else "start and goal are not connected in free space")
             return done(NO_PATH, None, None)
         # rung 3: full-map search; it also proves disconnection
+        if expired():
+            info[REASON_KEY] = "stop condition fired before the full-map rung"
+            return done(TIMEOUT, None, None)
         info["rungs_tried"].append(3)
         with _stage(tm, "search"):
-            path = self._full_map(free, start, goal)
-        if path is None:
-            info["reason"] = "start and goal are not connected in free space"
+            res = self._full_map_search(free, start, goal, should_stop=expired if stop is not None else None)
+        if res.stopped:
+            info[REASON_KEY] = "stop condition fired during the full-map search"
+            return done(TIMEOUT, None, None)
+        if not res.found:
+            info[REASON_KEY] = "start and goal are not connected in free space"
             return done(NO_PATH, None, None)
+        path = res.path
         short = self._postprocess(free, path, tm, info)
         return done(OK, path if short is None else short, 3)
 
@@ -180,32 +198,34 @@ class RegionPlanner:
         h, w = free.shape
         (sr, sc), (gr, gc) = point_cell(start), point_cell(goal)
         with _stage(tm, "components"):
-            cells, reached = _flood(r, sr * w + sc, gr * w + gc)
+            cells, reached = _component(r, sr * w + sc, gr * w + gc)
             if not reached:
                 return None
+            # the component's crop (bounding box + 1 px); `local` lists its pixels there, so
+            # the steps below cost the component, not the crop
             rows, cols = cells // w, cells % w
             r0, r1 = max(int(rows.min()) - 1, 0), min(int(rows.max()) + 2, h)
             c0, c1 = max(int(cols.min()) - 1, 0), min(int(cols.max()) + 2, w)
+            local = (rows - r0) * (c1 - c0) + (cols - c0)
             comp = np.zeros((r1 - r0, c1 - c0), dtype=bool)
-            comp[rows - r0, cols - c0] = True
+            comp.reshape(-1)[local] = True
             if self.fill_holes_px and fill_holes:
-                comp = _fill_holes(comp, free[r0:r1, c0:c1], self.fill_holes_px)
-            info["region_used_px"] = int(np.count_nonzero(comp))
+                local = _fill_holes(comp, local, free[r0:r1, c0:c1], self.fill_holes_px)
+            info["region_used_px"] = int(len(local))
         if los(free, start[0], start[1], goal[0], goal[1]):
             info["direct"] = True
             return self._postprocess(free, np.array([start, goal], dtype=float), tm, info)
         off = np.array([c0, r0], dtype=float)
         s_loc, g_loc = np.array(start) - off, np.array(goal) - off
         with _stage(tm, "skeleton"):
-            skel = skeleton_of(comp, self.skeleton)
-            if not skel.any():
-                skel = comp
+            nodes = skeleton_nodes(comp, self.skeleton, local)
+            if len(nodes) == 0:
+                nodes = np.sort(local)
         with _stage(tm, "graph"):
-            nodes = np.flatnonzero(skel)
-            xy = np.stack([nodes % skel.shape[1], nodes // skel.shape[1]], axis=1).astype(float)
+            xy = np.stack([nodes % comp.shape[1], nodes // comp.shape[1]], axis=1).astype(float)
             info["skeleton_nodes"] = int(len(nodes))
         with _stage(tm, "search"):
-            chain = _graph_route(comp, skel, nodes, xy, s_loc, g_loc)
+            chain = graph_route(comp, nodes, xy, s_loc, g_loc)
             if chain is None:  # skeleton gap (not expected for one component): A* in the component
                 info["skeleton_gap"] = True
                 res = astar(comp, s_loc, g_loc)
@@ -220,14 +240,14 @@ class RegionPlanner:
     def _postprocess(self, free, path, tm, info) -> np.ndarray | None:
         with _stage(tm, "shortcut"):
             path = simplify(path)
-            info["raw_length_px"] = _length(path)
+            info["raw_length_px"] = polyline_length(path)
             if self.shortcut:
                 path = shortcut_path(free, path)
-                info["shortcut_length_px"] = _length(path)
+                info["shortcut_length_px"] = polyline_length(path)
         if self.smooth:
             with _stage(tm, "smooth"):
                 path = smooth_path(free, path)
-                info["smooth_length_px"] = _length(path)
+                info["smooth_length_px"] = polyline_length(path)
         with _stage(tm, "check"):
             ok = first_blocked_segment(free, path) == -1
         if not ok:  # never expected: a bug upstream; the ladder takes over
@@ -261,8 +281,8 @@ class RegionPlanner:
         """Region ``r`` plus an A* bridge from the start's component to the goal's, or None."""
         h, w = free.shape
         (sr, sc), (gr, gc) = point_cell(start), point_cell(goal)
-        ps = _border_cells(r, _flood(r, sr * w + sc, -1)[0])
-        pg = _border_cells(r, _flood(r, gr * w + gc, -1)[0])
+        ps = _border_cells(r, _component(r, sr * w + sc, -1)[0])
+        pg = _border_cells(r, _component(r, gr * w + gc, -1)[0])
         ps_rc = np.stack([ps // w, ps % w], axis=1)
         pg_rc = np.stack([pg // w, pg % w], axis=1)
         dist, j = cKDTree(pg_rc).query(ps_rc)
@@ -275,274 +295,56 @@ class RegionPlanner:
             m = self.bridge_margin_px
             window = (max(int(both[:, 0].min()) - m, 0), min(int(both[:, 0].max()) + m + 1, h),
                       max(int(both[:, 1].min()) - m, 0), min(int(both[:, 1].max()) + m + 1, w))
-            chain = _astar_in_window(free, (a[1], a[0]), (b[1], b[0]), window)
+            chain = astar_in_window(free, (a[1], a[0]), (b[1], b[0]), window)
         if chain is None:
             info["bridge"] = "failed"
             return None
         info["bridge"] = "ok"
-        info["bridge_length_px"] = _length(chain)
+        info["bridge_length_px"] = polyline_length(chain)
         rb = r.copy()
         _paint_chain(rb, chain)
         return rb
 
-    def _full_map(self, free, start, goal) -> np.ndarray | None:
+    def _full_map_search(self, free, start, goal, should_stop=None) -> SearchResult:
+        """Rung 3: exact full-map search, its path pinned to the exact start and goal.
+        ``should_stop`` is asked between chunks of expansions; ``stopped`` says it fired."""
         if self.full_map_planner == "anyangle":
-            from cprpn.search.anyangle import theta_star
-            res = theta_star(free, start, goal)
+            res = theta_star(free, start, goal, should_stop=should_stop)
         else:
-            res = astar(free, start, goal)
-        return pin_endpoints(free, res.path, start, goal) if res.found else None
-
-
-# ---------------------------------------------------------------------- skeletons
-SKELETONS = ("thin", "skeletonize", "medial_axis")
-
-
-def skeleton_of(mask: np.ndarray, method: str = "thin") -> np.ndarray:
-    """Topology-preserving one-pixel-wide skeleton of a bool mask (see RegionPlanner)."""
-    if method == "thin":
-        return _thin(np.ascontiguousarray(mask, dtype=bool))
-    if method == "skeletonize":
-        return skeletonize(mask)
-    if method == "medial_axis":
-        return medial_axis(mask)
-    raise ConfigError(f"skeleton must be one of {', '.join(SKELETONS)}, got {method!r}")
-
-
-def _guo_hall_luts() -> tuple[np.ndarray, np.ndarray]:
-    """Deletion tables of the two sub-iterations of Guo & Hall's parallel thinning (CACM 1989,
-    algorithm A1), indexed by the 8-neighbour code: bit k-1 is neighbour x_k, counter-clockwise
-    from x1 = east (x2 north-east, x3 north, ..., x8 south-east)."""
-    lut = np.zeros((2, 256), dtype=np.bool_)
-    for code in range(256):
-        x = [bool(code >> k & 1) for k in range(8)]  # x[0] = x1 ... x[7] = x8
-        xh = sum(1 for i in (0, 2, 4, 6) if not x[i] and (x[i + 1] or x[(i + 2) % 8]))
-        n1 = sum(1 for k in (0, 2, 4, 6) if x[k] or x[k + 1])
-        n2 = sum(1 for k in (1, 3, 5, 7) if x[k] or x[(k + 1) % 8])
-        g12 = xh == 1 and 2 <= min(n1, n2) <= 3
-        lut[0, code] = g12 and not ((x[1] or x[2] or not x[7]) and x[0])
-        lut[1, code] = g12 and not ((x[5] or x[6] or not x[3]) and x[4])
-    return lut[0], lut[1]
-
-
-_LUT_A, _LUT_B = _guo_hall_luts()
-
-
-@nb.njit(cache=True)
-def _thin_core(flat: np.ndarray, stride: int, lut_a: np.ndarray, lut_b: np.ndarray) -> None:
-    """Guo-Hall thinning in place on a zero-padded flat uint8 image. Only pixels with a
-    background 4-neighbour can ever be deleted (condition G1), so each sub-iteration visits just
-    the current border list, which is updated from the deleted pixels' 4-neighbours."""
-    off = np.array([1, 1 - stride, -stride, -stride - 1, -1, stride - 1, stride, stride + 1])
-    size = flat.size
-    inlist = np.zeros(size, dtype=np.bool_)
-    lst = np.empty(size, dtype=np.int64)
-    dels = np.empty(size, dtype=np.int64)
-    n = 0
-    for p in range(stride, size - stride):
-        if flat[p] and (flat[p + 1] == 0 or flat[p - 1] == 0 or flat[p + stride] == 0 or flat[p - stride] == 0):
-            lst[n] = p
-            inlist[p] = True
-            n += 1
-    changed = True
-    while changed:
-        changed = False
-        for sub in range(2):
-            lut = lut_a if sub == 0 else lut_b
-            nd = 0
-            for k in range(n):  # decide on the unchanged image: parallel semantics
-                p = lst[k]
-                code = 0
-                for b in range(8):
-                    if flat[p + off[b]]:
-                        code |= 1 << b
-                if lut[code]:
-                    dels[nd] = p
-                    nd += 1
-            if nd == 0:
-                continue
-            changed = True
-            for k in range(nd):
-                flat[dels[k]] = 0
-            m = 0
-            for k in range(n):
-                p = lst[k]
-                if flat[p]:
-                    lst[m] = p
-                    m += 1
-                else:
-                    inlist[p] = False
-            for k in range(nd):
-                for b in range(0, 8, 2):
-                    q = dels[k] + off[b]
-                    if flat[q] and not inlist[q]:
-                        inlist[q] = True
-                        lst[m] = q
-                        m += 1
-            n = m
-
-
-def _thin(mask: np.ndarray) -> np.ndarray:
-    h, w = mask.shape
-    img = np.zeros((h + 2, w + 2), dtype=np.uint8)
-    img[1:-1, 1:-1] = mask
-    _thin_core(img.ravel(), w + 2, _LUT_A, _LUT_B)
-    return img[1:-1, 1:-1].astype(bool)
+            res = astar(free, start, goal, should_stop=should_stop)
+        if res.found:
+            res.path = pin_endpoints(free, res.path, start, goal)
+        return res
 
 
 # ---------------------------------------------------------------------- components and routes
-@nb.njit(cache=True)
-def _flood(mask: np.ndarray, src: int, target: int) -> tuple[np.ndarray, bool]:
-    """Flat indices of the 4-connected component of ``mask`` holding flat index ``src`` (empty if
-    src is not in the mask) and whether it holds ``target`` (-1: none)."""
-    h, w = mask.shape
-    flat = mask.ravel()
-    if not flat[src]:
-        return np.zeros(0, dtype=np.int64), False
-    seen = np.zeros(h * w, dtype=np.bool_)
-    queue = np.empty(h * w, dtype=np.int64)
-    queue[0] = src
-    seen[src] = True
-    head, tail = 0, 1
-    while head < tail:
-        u = queue[head]
-        head += 1
-        ur, uc = u // w, u % w
-        for k in range(4):
-            vr = ur + (-1, 1, 0, 0)[k]
-            vc = uc + (0, 0, -1, 1)[k]
-            if 0 <= vr < h and 0 <= vc < w:
-                v = vr * w + vc
-                if flat[v] and not seen[v]:
-                    seen[v] = True
-                    queue[tail] = v
-                    tail += 1
-    return queue[:tail].copy(), target >= 0 and seen[target]
+def _component(r: np.ndarray, src: int, target: int) -> tuple[np.ndarray, bool]:
+    """connectivity.flood of a region mask this planning call owns (never a caller's array: it
+    is changed while the search runs), in place when it can be, so the cost is the component's,
+    not the map's."""
+    return flood(r, src, target, in_place=r.flags.writeable and r.flags.c_contiguous and r.dtype == bool)
 
 
 def _border_cells(mask: np.ndarray, cells: np.ndarray) -> np.ndarray:
-    """The cells (flat indices) of a component with a 4-neighbour outside ``mask``."""
+    """The cells (flat indices) of a component with a 4-neighbour outside ``mask`` (or the map)."""
     h, w = mask.shape
-    padded = np.pad(mask, 1)
-    rr, cc = cells // w + 1, cells % w + 1
-    inner = padded[rr - 1, cc] & padded[rr + 1, cc] & padded[rr, cc - 1] & padded[rr, cc + 1]
+    flat = mask.reshape(-1)
+    rr, cc = cells // w, cells % w
+    inner = (rr > 0) & (rr < h - 1) & (cc > 0) & (cc < w - 1)
+    c = cells[inner]
+    inner[inner] = flat[c - w] & flat[c + w] & flat[c - 1] & flat[c + 1]
     return cells[~inner]
 
 
-def _fill_holes(comp: np.ndarray, free: np.ndarray, max_px: int) -> np.ndarray:
-    """Fill holes of ``comp`` (8-connected background pieces not touching the crop's edge) of at
-    most ``max_px`` pixels with their free pixels."""
-    n, labels, stats, _ = cv2.connectedComponentsWithStats((~comp).view(np.uint8), connectivity=8)
-    if n <= 2:
-        return comp
-    h, w = comp.shape
-    x, y, bw, bh, area = stats.T
-    hole = (area <= max_px) & (x > 0) & (y > 0) & (x + bw < w) & (y + bh < h)
-    hole[0] = False  # label 0 is comp itself
-    if not hole.any():
-        return comp
-    return comp | (hole[labels] & free)
-
-
-@nb.njit(cache=True)
-def _skeleton_route(skel: np.ndarray, a: int, b: int) -> np.ndarray:
-    """Flat indices of a shortest path over skeleton pixels (8-neighbour steps costing 1 or
-    sqrt 2) from flat index a to b; empty when b is unreachable. Dijkstra with a lazy binary heap."""
-    h, w = skel.shape
-    flat = skel.ravel()
-    dist = np.full(h * w, np.inf)
-    parent = np.full(h * w, -1, dtype=np.int64)
-    cap = 8 * h * w + 1
-    cap = min(cap, 8 * int(flat.sum()) + 8)
-    hk = np.empty(cap)
-    hv = np.empty(cap, dtype=np.int64)
-    size = 0
-    dist[a] = 0.0
-    hk[0], hv[0], size = 0.0, a, 1
-    while size > 0:
-        k, u = hk[0], hv[0]
-        size -= 1  # pop: move the last item to the root and sift it down
-        lk, lv = hk[size], hv[size]
-        i = 0
-        while True:
-            c = 2 * i + 1
-            if c >= size:
-                break
-            if c + 1 < size and hk[c + 1] < hk[c]:
-                c += 1
-            if hk[c] >= lk:
-                break
-            hk[i], hv[i] = hk[c], hv[c]
-            i = c
-        if size > 0:
-            hk[i], hv[i] = lk, lv
-        if k > dist[u]:
-            continue
-        if u == b:
-            break
-        ur, uc = u // w, u % w
-        for dr in range(-1, 2):
-            for dc in range(-1, 2):
-                vr, vc = ur + dr, uc + dc
-                if (dr == 0 and dc == 0) or vr < 0 or vr >= h or vc < 0 or vc >= w:
-                    continue
-                v = vr * w + vc
-                if not flat[v]:
-                    continue
-                nd = k + (SQRT2 if dr != 0 and dc != 0 else 1.0)
-                if nd < dist[v]:
-                    dist[v] = nd
-                    parent[v] = u
-                    j = size  # push: sift up
-                    size += 1
-                    while j > 0:
-                        p = (j - 1) >> 1
-                        if hk[p] <= nd:
-                            break
-                        hk[j], hv[j] = hk[p], hv[p]
-                        j = p
-                    hk[j], hv[j] = nd, v
-    if not np.isfinite(dist[b]):
-        return np.zeros(0, dtype=np.int64)
-    n = 1
-    v = b
-    while v != a:
-        v = parent[v]
-        n += 1
-    out = np.empty(n, dtype=np.int64)
-    v = b
-    for i in range(n - 1, -1, -1):
-        out[i] = v
-        v = parent[v]
-    return out
-
-
-def _hook(comp: np.ndarray, nodes: np.ndarray, xy: np.ndarray, p: np.ndarray) -> tuple[int, np.ndarray]:
-    """Skeleton node (flat index) to join point p to, and the chain p -> node inside comp."""
-    d2 = ((xy - p) ** 2).sum(axis=1)
-    k = min(_HOOK_CANDIDATES, len(nodes))
-    cand = np.argpartition(d2, k - 1)[:k] if k < len(nodes) else np.arange(len(nodes))
-    cand = cand[np.lexsort((cand, d2[cand]))]  # nearest first, ties by index: deterministic
-    for i in cand:
-        if los(comp, p[0], p[1], xy[i, 0], xy[i, 1]):
-            return int(nodes[i]), np.array([p, xy[i]])
-    i = int(cand[0])
-    res = astar(comp, p, xy[i])
-    return int(nodes[i]), pin_endpoints(comp, res.path, p, xy[i])
-
-
-def _graph_route(comp, skel, nodes, xy, s: np.ndarray, g: np.ndarray) -> np.ndarray | None:
-    """start -> hook -> skeleton shortest path -> hook -> goal, as (x, y) crop points."""
-    a, head = _hook(comp, nodes, xy, s)
-    b, tail = _hook(comp, nodes, xy, g)
-    if a == b:
-        return np.concatenate([head, tail[::-1][1:]])
-    route = _skeleton_route(skel, a, b)
-    if len(route) == 0:
-        return None
-    w = skel.shape[1]
-    pts = np.stack([route % w, route // w], axis=1).astype(float)
-    return np.concatenate([head, pts[1:-1], tail[::-1]])
+def _fill_holes(comp: np.ndarray, local: np.ndarray, free: np.ndarray, max_px: int) -> np.ndarray:
+    """Fill, in place, the holes of the component ``comp`` (its pixels: flat indices ``local``)
+    of at most ``max_px`` pixels with their free pixels; returns the pixels after filling."""
+    holes = small_holes(comp.shape, local, max_px)
+    holes = holes[free[holes // comp.shape[1], holes % comp.shape[1]]]
+    if len(holes) == 0:
+        return local
+    comp.reshape(-1)[holes] = True
+    return np.concatenate([local, holes])
 
 
 def _refine(free: np.ndarray, path: np.ndarray, box) -> tuple[np.ndarray | None, int]:
@@ -556,7 +358,7 @@ def _refine(free: np.ndarray, path: np.ndarray, box) -> tuple[np.ndarray | None,
         a, b = path[i], path[i + 1]
         chain = local_astar(free, a, b, _REFINE_MARGIN_PX)
         if chain is None:
-            chain = _astar_in_window(free, a, b, box)
+            chain = astar_in_window(free, a, b, box)
         if chain is None:
             return None, fixed
         # a -> its pixel centre and b's pixel centre -> b stay inside one pixel each
@@ -576,42 +378,30 @@ def _stage(tm: dict, name: str):
         tm[name] += time.perf_counter() - t
 
 
-def _as_region(region, shape) -> np.ndarray:
-    """Bool mask from a region array; float arrays are probabilities cut at 0.5."""
-    a = np.asarray(region)
-    if a.shape != tuple(shape):
-        raise ConfigError(f"region mask shape {a.shape} does not match the map {tuple(shape)}")
-    if a.dtype == bool:
-        return a
-    if np.issubdtype(a.dtype, np.floating):
-        return a > 0.5
-    return a != 0
+def _dilate(r: np.ndarray, free: np.ndarray, d: int) -> np.ndarray:
+    """Region grown by a disk of radius d px, intersected with free space.
 
-
-def _length(p: np.ndarray) -> float:
-    return float(np.sqrt((np.diff(p, axis=0) ** 2).sum(axis=1)).sum()) if len(p) > 1 else 0.0
-
-
-def _bbox(mask: np.ndarray, points, pad: int, shape) -> tuple[int, int, int, int]:
-    """(r0, r1, c0, c1) slice bounds of the mask's pixels and the points' cells, grown by pad."""
-    rows = np.flatnonzero(mask.any(axis=1))
-    cols = np.flatnonzero(mask.any(axis=0))
-    cells = [point_cell(p) for p in points]
-    rmin = min([c[0] for c in cells] + ([int(rows[0])] if len(rows) else []))
-    rmax = max([c[0] for c in cells] + ([int(rows[-1])] if len(rows) else []))
-    cmin = min([c[1] for c in cells] + ([int(cols[0])] if len(cols) else []))
-    cmax = max([c[1] for c in cells] + ([int(cols[-1])] if len(cols) else []))
-    return (max(rmin - pad, 0), min(rmax + pad + 1, shape[0]),
-            max(cmin - pad, 0), min(cmax + pad + 1, shape[1]))
-
-
-def _dilate(r: np.ndarray, free: np.ndarray, d: int, start, goal) -> np.ndarray:
-    """Region grown by a disk of radius d px, intersected with free space (on its crop)."""
-    r0, r1, c0, c1 = _bbox(r, (start, goal), d + 1, r.shape)
+    Piece by piece: the map is cut into bands of tiles, and each run of neighbouring tiles that
+    hold region pixels is dilated on its window (the run grown by d) and OR-ed into the result,
+    so a thin diagonal corridor costs its length, not the square its bounding box spans. The
+    union equals one dilation of the whole mask: every region pixel lies in some window, and
+    dilating part of a mask adds no pixel that dilating all of it would not.
+    """
+    h, w = r.shape
+    t = _DILATE_TILE_PX
     kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * d + 1, 2 * d + 1))
     out = np.zeros_like(r)
-    grown = cv2.dilate(np.ascontiguousarray(r[r0:r1, c0:c1]).view(np.uint8), kernel).view(bool)
-    out[r0:r1, c0:c1] = grown & free[r0:r1, c0:c1]
+    for y0 in range(0, h, t):
+        y1 = min(y0 + t, h)
+        tiles = np.unique(np.flatnonzero(r[y0:y1].any(axis=0)) // t)
+        if len(tiles) == 0:
+            continue
+        cut = np.flatnonzero(np.diff(tiles) > 1)  # runs of neighbouring occupied tiles
+        for first, last in zip(tiles[np.r_[0, cut + 1]], tiles[np.r_[cut, len(tiles) - 1]]):
+            sy, ey = max(y0 - d, 0), min(y1 + d, h)
+            sx, ex = max(int(first) * t - d, 0), min((int(last) + 1) * t + d, w)
+            grown = cv2.dilate(np.ascontiguousarray(r[sy:ey, sx:ex]).view(np.uint8), kernel).view(bool)
+            out[sy:ey, sx:ex] |= grown & free[sy:ey, sx:ex]
     return out
 
 
@@ -626,23 +416,3 @@ def _paint_chain(r: np.ndarray, chain: np.ndarray) -> None:
     b = cells[1:][diag]
     r[a[:, 0], b[:, 1]] = True
     r[b[:, 0], a[:, 1]] = True
-
-
-def _astar_in_window(free: np.ndarray, a, b, window) -> np.ndarray | None:
-    """A* pixel chain (global (x, y) centres) from point a to point b inside the window, or None."""
-    r0, r1, c0, c1 = window
-    sub = np.ascontiguousarray(free[r0:r1, c0:c1])
-    off = np.array([c0, r0], dtype=float)
-    try:
-        res = astar(sub, np.asarray(a, dtype=float) - off, np.asarray(b, dtype=float) - off)
-    except InvalidPointError:
-        return None
-    return res.path + off if res.found else None
-
-
-def local_astar(free: np.ndarray, a, b, margin: int) -> np.ndarray | None:
-    """A* chain between two points in the bounding box of their pixels grown by ``margin``."""
-    (ar, ac), (br, bc) = point_cell(a), point_cell(b)
-    window = (max(min(ar, br) - margin, 0), min(max(ar, br) + margin + 1, free.shape[0]),
-              max(min(ac, bc) - margin, 0), min(max(ac, bc) + margin + 1, free.shape[1]))
-    return _astar_in_window(free, a, b, window)

@@ -39,17 +39,18 @@ from ompl import base as ob
 from ompl import geometric as og
 from ompl import util as ou
 
-from cprpn.errors import ConfigError, InvalidPointError
-from cprpn.maps.grid import check_point, point_cell
-from cprpn.planning.base import INVALID, NO_PATH, OK, TIMEOUT, PlanResult, path_length
-from cprpn.planning.region import local_astar
-from cprpn.search.astar import reachable
-from cprpn.search.geometry import as_free_mask, line_of_sight, los, path_collision_free
+from cprpn.errors import ConfigError
+from cprpn.maps.grid import point_cell
+from cprpn.planning.base import INVALID, NO_PATH, OK, REASON_KEY, TIMEOUT, PlannerBase, PlanResult, path_length
+from cprpn.planning.problem import Problem
+from cprpn.planning.stop import DEFAULT_BUDGET_S, Progress, StopCondition, time_limit
+from cprpn.search.connectivity import reachable
+from cprpn.search.geometry import line_of_sight, los, path_collision_free
+from cprpn.search.local import local_astar
 
 ou.setLogLevel(ou.LOG_WARN)
 
 ALGORITHMS = {"rrtstar": og.RRTstar, "informed-rrtstar": og.InformedRRTstar}
-PROTOCOLS = ("first", "target", "budget")
 _START_GOAL_DISK_PX = 2.0  # radius of the free disk added to a mask around start and goal
 _GOAL_JOIN_MARGIN_PX = 8  # window margin of the local A* that joins the last vertex to the goal
 
@@ -92,71 +93,61 @@ def _disk_around(shape: tuple[int, int], p, radius: float) -> np.ndarray:
     return (rr - r0) ** 2 + (cc - c0) ** 2 <= radius * radius
 
 
-class OMPLPlanner:
-    """OMPL RRT* / Informed RRT* behind the cprpn planner interface.
+class OMPLPlanner(PlannerBase):
+    """OMPL RRT* / Informed RRT* behind the cprpn planner contract.
 
-    Protocols: "first" stops at the first solution; "target" runs until the path is at most
-    ``(1 + delta)`` times the reference length (given, or the Theta* any-angle length of the full
-    map) or ``time_limit_s``, and returns its best path with OK either way, recording
-    ``info["target_reached"]`` (judged on the returned path, exact goal included); "budget" runs for ``budget_s`` and returns the best path. Status
-    TIMEOUT means no solution at all within the limit; NO_PATH is returned at once when start and
-    goal are disconnected in ``free`` (or in ``free & mask`` for masked planners: then it means
-    "no path inside the mask", ``info["no_path_scope"] == "mask"``).
+    When to stop is the caller's :mod:`~cprpn.planning.stop` condition, as in OMPL: e.g.
+    ``first_solution() | time_limit(10)``; ``cost_below((1 + delta) * ref) | time_limit(10)`` (MPT's
+    protocol; ``info["target_reached"]`` is judged on the returned path, exact goal included);
+    ``time_limit(1)`` improves for one second (the default, as OMPL's ``solve(1.0)``). A cost
+    condition is also given to OMPL as the objective's cost threshold, so RRT* stops by itself.
+    Status TIMEOUT means no solution when the condition fired; NO_PATH is returned at once when
+    start and goal are disconnected in ``free`` (or in ``free & mask`` for masked planners: then it
+    means "no path inside the mask", ``info["no_path_scope"] == "mask"``).
 
-    Masked planners need ``region``; a start or goal outside it is not an error: a free disk of
-    2 px around each is added to the mask (``info["mask_patched"]``), as a mask predicted from
-    the start/goal context is meant to contain them.
+    Masked planners need ``problem.region``; a start or goal outside it is not an error: a free
+    disk of 2 px around each is added to the mask (``info["mask_patched"]``), as a mask predicted
+    from the start/goal context is meant to contain them.
     """
 
-    def __init__(self, algorithm: str = "rrtstar", masked: bool = False, protocol: str = "first",
-                 time_limit_s: float = 10.0, budget_s: float = 1.0, delta: float = 0.05,
-                 reference_length: float | None = None, goal_tolerance_px: float = 2.0,
-                 range_px: float | None = None, seed: int = 0, simplify: bool = False) -> None:
+    def __init__(self, algorithm: str = "rrtstar", masked: bool = False,
+                 goal_tolerance_px: float = 2.0, range_px: float | None = None, seed: int = 0,
+                 simplify: bool = False) -> None:
         if algorithm not in ALGORITHMS:
             raise ConfigError(f"unknown OMPL algorithm {algorithm!r}; choose one of: {', '.join(ALGORITHMS)}")
-        if protocol not in PROTOCOLS:
-            raise ConfigError(f"unknown protocol {protocol!r}; choose one of: {', '.join(PROTOCOLS)}")
-        for key, val in (("time_limit_s", time_limit_s), ("budget_s", budget_s),
-                         ("goal_tolerance_px", goal_tolerance_px)):
-            _check_number(key, val, positive=True)
-        _check_number("delta", delta)
+        _check_number("goal_tolerance_px", goal_tolerance_px, positive=True)
         if range_px is not None:
             _check_number("range_px", range_px, positive=True)
-        if reference_length is not None:
-            _check_number("reference_length", reference_length)
         if isinstance(seed, bool) or not isinstance(seed, numbers.Integral):
             raise ConfigError(f"seed must be an integer, got {seed!r}")
         self.algorithm = algorithm
         self.masked = bool(masked)
-        self.protocol = protocol
-        self.time_limit_s = float(time_limit_s)
-        self.budget_s = float(budget_s)
-        self.delta = float(delta)
-        self.reference_length = reference_length
         self.goal_tolerance_px = float(goal_tolerance_px)
         self.range_px = range_px
         self.seed = int(seed)
         self.simplify = bool(simplify)
         self.name = algorithm + ("-masked" if masked else "")
 
-    # -- public ------------------------------------------------------------------------------
-    def plan(self, free: np.ndarray, start, goal, region: np.ndarray | None = None,
-             reference_length: float | None = None) -> PlanResult:
-        """Plan from ``start`` to ``goal`` (x, y px) on the inflated ``free`` mask."""
-        t0 = time.perf_counter()
-        free = as_free_mask(free)
-        info: dict = {"protocol": self.protocol, "seed": self.seed}
-        try:
-            start = check_point(free, start, "start")
-            goal = check_point(free, goal, "goal")
-        except InvalidPointError as e:
-            return self._result(INVALID, t0, {}, dict(info, reason=str(e)))
+    def default_stop(self) -> StopCondition:
+        """OMPL's own default: improve the path for ``stop.DEFAULT_BUDGET_S`` (1 s)."""
+        return time_limit(DEFAULT_BUDGET_S)
 
-        allowed, region_px = self._allowed(free, start, goal, region, info)
+    # -- public ------------------------------------------------------------------------------
+    def solve(self, problem: Problem, stop: StopCondition | None = None) -> PlanResult:
+        """Plan ``problem`` until ``stop`` (default :meth:`default_stop`) says to return."""
+        t0 = time.perf_counter()
+        stop = stop if stop is not None else self.default_stop()
+        free, start, goal = problem.free, problem.start, problem.goal
+        info: dict = {"seed": self.seed}
+        allowed, region_px = self._allowed(free, start, goal, problem.region, info)
         if not reachable(allowed, start, goal):  # exact under the supercover rule: a proof
             info["no_path_scope"] = "mask" if self.masked else "map"
+            info[REASON_KEY] = "start and goal are not connected" + (" inside the mask" if self.masked else "")
             return self._result(NO_PATH, t0, {}, info, region_px)
 
+        target = stop.cost_target()
+        if target is not None:
+            info["target_length"] = float(target)
         timings: dict[str, float] = {}
         if math.dist(start, goal) <= self.goal_tolerance_px and line_of_sight(allowed, start, goal):
             # RRT* only tests new vertices against the goal, so it would never notice that the
@@ -165,29 +156,18 @@ class OMPLPlanner:
                         vertices=1, motion_checks=1, trivial=True)
             path = np.array([start, goal], dtype=float)
             info["length_px"] = path_length(path)
-            if self.protocol == "target":
+            if target is not None:
                 info["target_reached"] = True
             return self._result(OK, t0, timings, info, region_px, path)
-        target = None
-        if self.protocol == "target":
-            if reference_length is not None:
-                _check_number("reference_length", reference_length)
-            ref = reference_length if reference_length is not None else self.reference_length
-            if ref is None:
-                t_ref = time.perf_counter()
-                ref = _reference_length(free, start, goal)
-                timings["reference"] = time.perf_counter() - t_ref
-            info["reference_length"] = float(ref)
-            target = (1.0 + self.delta) * float(ref)
-            info["target_length"] = target
 
-        path, stats = self._solve(allowed, start, goal, target)
+        path, stats = self._solve(allowed, start, goal, stop, t0)
         timings.update(stats.pop("timings"))
         info.update(stats)
         if path is None:
+            info.setdefault(REASON_KEY, "stop condition fired before any solution")
             return self._result(TIMEOUT, t0, timings, info, region_px)
         if not path_collision_free(allowed, path):  # cannot happen with the exact validator
-            info["reason"] = "planner path failed the collision post-check"
+            info[REASON_KEY] = "planner path failed the collision post-check"
             return self._result(INVALID, t0, timings, info, region_px)
         info["length_px"] = path_length(path)
         if target is not None:
@@ -217,8 +197,8 @@ class OMPLPlanner:
         info["mask_patched"] = patched
         return np.ascontiguousarray(free & mask), region_px
 
-    def _solve(self, allowed: np.ndarray, start, goal, target: float | None):
-        """Run OMPL; returns ((N, 2) path or None, stats dict with a "timings" entry)."""
+    def _solve(self, allowed: np.ndarray, start, goal, stop: StopCondition, t0: float):
+        """Run OMPL until ``stop``; returns ((N, 2) path or None, stats with a "timings" entry)."""
         t_setup = time.perf_counter()
         _seed_ompl(self.seed)
         h, w = allowed.shape
@@ -247,14 +227,15 @@ class OMPLPlanner:
         g[0], g[1] = goal
         pdef.setStartAndGoalStates(s, g, self.goal_tolerance_px)
         objective = ob.PathLengthOptimizationObjective(si)
-        if self.protocol == "first":
+        target = stop.cost_target()
+        if stop.wants_first():
             threshold = math.inf  # any solution satisfies: RRT* returns at the first one
-        elif self.protocol == "target":
+        elif target is not None:
             # the path we return adds the last hop to the exact goal (<= tolerance): stop when
             # even the worst case meets the target
             threshold = max(target - self.goal_tolerance_px, 0.0)
         else:
-            threshold = 0.0  # never satisfied: run the full budget
+            threshold = 0.0  # never satisfied: run until the stop condition fires
         objective.setCostThreshold(ob.Cost(threshold))
         pdef.setOptimizationObjective(objective)
 
@@ -264,9 +245,10 @@ class OMPLPlanner:
         planner.setProblemDefinition(pdef)
         planner.setup()
 
-        limit = self.budget_s if self.protocol == "budget" else self.time_limit_s
         events = {"first": None, "target": None}
         t_start = time.perf_counter()
+        progress = Progress(started=t0)  # the budget counts from the start of solve()
+        tol = self.goal_tolerance_px
 
         def poll() -> bool:
             cost = planner.bestCost().value()
@@ -274,11 +256,15 @@ class OMPLPlanner:
                 events["first"] = time.perf_counter() - t_start
             if target is not None and events["target"] is None and cost < threshold:
                 events["target"] = time.perf_counter() - t_start
-            return False
+            progress.iterations += 1
+            progress.best_cost = cost + tol if math.isfinite(cost) else math.inf  # worst case
+            return bool(stop(progress))
 
-        py_cond = ob.PlannerTerminationCondition(poll)
-        timed = ob.timedPlannerTerminationCondition(limit)
-        ptc = ob.plannerOrTerminationCondition(py_cond, timed)
+        ptc = ob.PlannerTerminationCondition(poll)
+        limit = stop.time_limit_s()
+        if limit is not None:  # the C++ clock as well, in case a Python poll is late
+            remaining = max(limit - (time.perf_counter() - t0), 1e-3)
+            ptc = ob.plannerOrTerminationCondition(ptc, ob.timedPlannerTerminationCondition(remaining))
         t_setup = t_start - t_setup
         planner.solve(ptc)
         t_plan = time.perf_counter() - t_start
@@ -347,8 +333,8 @@ def _close_to_goal(allowed: np.ndarray, pts: np.ndarray, start, goal) -> np.ndar
     return out[keep]
 
 
-def _reference_length(free: np.ndarray, start, goal) -> float:
-    """Any-angle (Theta*) length on the full map: the continuous optimum the target refers to."""
+def reference_length(free: np.ndarray, start, goal) -> float:
+    """Any-angle (Theta*) length on the full map: what the "target" protocol refers to."""
     from cprpn.search.anyangle import theta_star
 
     res = theta_star(free, start, goal)

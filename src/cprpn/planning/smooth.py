@@ -13,7 +13,7 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-from cprpn.search.geometry import as_free_mask, first_blocked_segment, los
+from cprpn.search.geometry import as_free_mask, first_blocked_segment, los, polyline_length
 
 QUANTUM_PX = 1e-4  # new vertices lie on this grid (np.round(x, 4) leaves them unchanged)
 
@@ -135,7 +135,7 @@ def shortcut(free: np.ndarray, path, *, tighten: bool = True) -> np.ndarray:
     p = p[_greedy(f, np.ascontiguousarray(p))]
     if tighten and len(p) >= 3:
         q = _pull(f, np.ascontiguousarray(p), 8)
-        if _length(q) < _length(p) and first_blocked_segment(f, q) == -1:
+        if polyline_length(q) < polyline_length(p) and first_blocked_segment(f, q) == -1:
             p = q[_greedy(f, np.ascontiguousarray(q))]
     return p
 
@@ -207,11 +207,8 @@ def smooth(free: np.ndarray, path, *, iterations: int = 3, ratio: float = 0.25) 
             keep[0] = keep[-1] = False
             if int(keep.sum()) == before:  # an input segment itself is blocked: leave it be
                 return p
-        if _length(q) > _length(p):
+        if polyline_length(q) > polyline_length(p):
             break
         p = q
     return p
 
-
-def _length(p: np.ndarray) -> float:
-    return float(np.sqrt((np.diff(p, axis=0) ** 2).sum(axis=1)).sum())

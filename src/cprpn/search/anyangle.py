@@ -14,6 +14,7 @@ plus h), so Theta* paths are never longer than the A* optimum; plain Lazy Theta*
 """
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numba as nb
@@ -22,10 +23,10 @@ from scipy import sparse
 from scipy.sparse import csgraph
 
 from cprpn.search.astar import (
-    _DC, _DR, CLOSED, SQRT2, SearchResult, _before, _cell_index, _heap_pop, _heap_update,
-    _new_heap, _trace,
+    _DC, _DONE, _DR, _NEW, _RUNNING, CLOSED, SQRT2, SearchResult, _before, _cell_index, _heap_pop,
+    _heap_update, _new_heap, _trace, run_search,
 )
-from cprpn.search.geometry import as_free_mask, los, los_centres
+from cprpn.search.geometry import as_free_mask, los, los_centres, polyline_length
 
 
 @nb.njit(cache=True, inline="always")
@@ -41,16 +42,19 @@ def _sees(free, a, b, w) -> bool:
 
 
 @nb.njit(cache=True)
-def _lazy_theta_core(free, start, goal, g, parent):
-    """Fill ``g`` and ``parent`` (flat arrays) and return the number of expansions."""
+def _lazy_theta_core(free, start, goal, g, parent, hf, hg, hn, pos, state, budget):
+    """Fill ``g`` and ``parent`` (flat arrays); resumable like astar._astar_core (heap and
+    ``state`` = [heap size, phase] in the caller's arrays, at most ``budget`` expansions per
+    call). Returns the number of expansions of this call."""
     h, w = free.shape
-    n = h * w
-    hf, hg, hn, pos = _new_heap(n)
-    g[start] = 0.0
-    parent[start] = start
-    size = _heap_update(hf, hg, hn, pos, 0, start, _euclid(start, goal, w), 0.0)
+    size = state[0]
+    if state[1] == _NEW:
+        g[start] = 0.0
+        parent[start] = start
+        size = _heap_update(hf, hg, hn, pos, 0, start, _euclid(start, goal, w), 0.0)
+        state[1] = _RUNNING
     expanded = 0
-    while size > 0:
+    while size > 0 and expanded < budget:
         u = hn[0]
         size = _heap_pop(hf, hg, hn, pos, size)
         ur = u // w
@@ -87,6 +91,7 @@ def _lazy_theta_core(free, start, goal, g, parent):
                 continue
         expanded += 1
         if u == goal:
+            state[1] = _DONE
             break
         pu = parent[u]
         gp = g[pu]
@@ -105,6 +110,9 @@ def _lazy_theta_core(free, start, goal, g, parent):
                 g[v] = gv
                 parent[v] = pu
                 size = _heap_update(hf, hg, hn, pos, size, v, gv + _euclid(v, goal, w), gv)
+    if size == 0:
+        state[1] = _DONE
+    state[0] = size
     return expanded
 
 
@@ -149,28 +157,36 @@ def _compress(path):
     return path[keep].copy()
 
 
-def theta_star(free: np.ndarray, start, goal, *, shortcut: bool = True) -> SearchResult:
+def theta_star(free: np.ndarray, start, goal, *, shortcut: bool = True,
+               should_stop: Callable[[], bool] | None = None,
+               max_expansions: int | None = None) -> SearchResult:
     """Any-angle path between the start and goal pixel centres (Lazy Theta*).
 
     Vertices are pixel centres; every segment has supercover line of sight. The length is
     typically within 1 % of the continuous optimum (see benchmarks/anyangle_optimality.py) and
     below the 8-connected grid optimum. ``shortcut`` runs a final greedy string-pulling pass,
-    which can only shorten the path. Same validation and not-found behaviour as astar().
+    which can only shorten the path. Same validation, not-found and interruption behaviour
+    (``should_stop``, ``max_expansions``, ``stopped``) as astar().
     """
     f = as_free_mask(free)
     s = _cell_index(f, start, "start")
     t = _cell_index(f, goal, "goal")
     g = np.full(f.size, np.inf)
     parent = np.empty(f.size, dtype=np.int32)  # read only along the found path
-    expanded = int(_lazy_theta_core(f, s, t, g, parent))
+    hf, hg, hn, pos = _new_heap(f.size)
+    state = np.zeros(2, np.int64)
+    expanded, stopped = run_search(
+        lambda budget: _lazy_theta_core(f, s, t, g, parent, hf, hg, hn, pos, state, budget),
+        state, should_stop, max_expansions)
+    if stopped:
+        return SearchResult(False, expanded=expanded, stopped=True)
     if not np.isfinite(g[t]):
         return SearchResult(False, expanded=expanded)
     path = _trace(parent, s, t, f.shape[1])
     if shortcut and len(path) > 2:
         path = _shortcut(f, path)
     path = _compress(path)
-    length = float(np.sqrt((np.diff(path, axis=0) ** 2).sum(axis=1)).sum()) if len(path) > 1 else 0.0
-    return SearchResult(True, path, length, expanded)
+    return SearchResult(True, path, polyline_length(path), expanded)
 
 
 # --- the exact any-angle optimum: visibility graph over convex obstacle corners ---------------
@@ -253,6 +269,12 @@ def _point_edges(free, x, y, corners, points, signs):
     return np.nonzero(keep)[0]
 
 
+def corner_count(free: np.ndarray) -> int:
+    """Number of convex obstacle corners M of a free mask: the visibility graph costs O(M^2)
+    line-of-sight tests, so callers use this to decide whether the exact optimum is affordable."""
+    return len(_convex_corners(as_free_mask(free))[0])
+
+
 def corner_graph(free: np.ndarray) -> CornerGraph:
     """Build the reduced visibility graph of a free mask (O(M^2) line-of-sight tests for M
     corners; about a second on a dense 480 x 480 forest). Reuse it across queries."""
@@ -304,4 +326,4 @@ def visibility_graph_shortest(free: np.ndarray, start, goal, *,
     while nodes[-1] != m:
         nodes.append(int(pred[nodes[-1]]))
     pts = np.vstack([[[sx, sy]], graph.points[nodes[-2:0:-1]], [[gx, gy]]])
-    return SearchResult(True, pts, float(np.sqrt((np.diff(pts, axis=0) ** 2).sum(axis=1)).sum()), m + 2)
+    return SearchResult(True, pts, polyline_length(pts), m + 2)

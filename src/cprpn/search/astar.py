@@ -1,4 +1,4 @@
-"""Exact grid search: 8-connected A*, Dijkstra distance fields and reachability.
+"""Exact grid search: 8-connected A* and Dijkstra distance fields.
 
 The graph is the Moving AI one (DESIGN §2): pixel centres are nodes, straight moves cost 1,
 diagonal moves sqrt(2), and a diagonal move needs both orthogonal neighbours free (no corner
@@ -6,11 +6,11 @@ cutting). Every move of this graph passes :func:`cprpn.search.geometry.line_of_s
 """
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numba as nb
 import numpy as np
-from scipy import ndimage
 
 from cprpn.errors import ConfigError
 from cprpn.maps.grid import check_point, point_cell
@@ -18,6 +18,9 @@ from cprpn.search.geometry import as_free_mask
 
 SQRT2 = float(np.sqrt(2.0))
 CLOSED = -2  # heap-slot marker of an expanded node
+STOP_CHECK_EXPANSIONS = 20_000  # expansions between two should_stop() calls (~1 ms of search)
+_UNLIMITED = np.iinfo(np.int64).max
+_NEW, _RUNNING, _DONE = 0, 1, 2  # state[1] of a resumable search
 
 # The 8 moves: straight first, then diagonal. (d_row, d_col)
 _DR = np.array([-1, 1, 0, 0, -1, -1, 1, 1], dtype=np.int64)
@@ -28,12 +31,15 @@ _DC = np.array([0, 0, -1, 1, -1, 1, -1, 1], dtype=np.int64)
 class SearchResult:
     """Outcome of an exact search. ``path`` is (N, 2) float (x, y) pixel centres from the start
     pixel to the goal pixel, (0, 2) when not found; ``length`` is inf when not found;
-    ``expanded`` counts the nodes taken off the open list."""
+    ``expanded`` counts the nodes taken off the open list. ``stopped`` is True when the search
+    was interrupted (``should_stop`` or ``max_expansions``) before it could decide: then
+    ``found`` is False but nothing is proven about the goal."""
 
     found: bool
     path: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), dtype=float))
     length: float = float("inf")
     expanded: int = 0
+    stopped: bool = False
 
 
 # --- indexed binary min-heap with decrease-key ----------------------------------------------
@@ -116,11 +122,15 @@ def _octile(r, c, gr, gc) -> float:
 
 
 @nb.njit(cache=True)
-def _astar_core(free, start, goal, weight, dist, parent):
-    """Best-first search on the 8-connected no-corner-cutting grid.
+def _astar_core(free, start, goal, weight, dist, parent, hf, hg, hn, pos, ns, nd, state, budget):
+    """Best-first search on the 8-connected no-corner-cutting grid, resumable.
 
     ``dist`` (H*W, inf) and ``parent`` (H*W) are filled in place. goal < 0 means no goal
-    (full Dijkstra when weight is 0). Returns the number of expansions.
+    (full Dijkstra when weight is 0). All search state lives in the caller's arrays (the heap
+    hf/hg/hn/pos from _new_heap, the move counts ns/nd, ``state`` = [heap size, phase]), so a
+    call runs at most ``budget`` expansions and the next call goes on exactly where it stopped;
+    phase becomes _DONE when the goal is expanded or the open list is empty. Returns the number
+    of expansions of this call.
 
     Costs are kept as exact integer pairs (straight moves, diagonal moves) and turned into a
     float by one fixed formula, so equal costs are bit-identical floats (a + b*sqrt(2) is
@@ -128,25 +138,25 @@ def _astar_core(free, start, goal, weight, dist, parent):
     rounding). Ties in f are then real ties, broken towards the larger g.
     """
     h, w = free.shape
-    n = h * w
-    hf, hg, hn, pos = _new_heap(n)
-    ns = np.empty(n, np.int32)  # straight moves on the best known path (valid where dist < inf)
-    nd = np.empty(n, np.int32)  # diagonal moves on it
-    ns[start] = 0
-    nd[start] = 0
     gr = goal // w if goal >= 0 else 0
     gc = goal % w if goal >= 0 else 0
     use_h = goal >= 0 and weight > 0.0
     exact_f = use_h and weight == 1.0
-    dist[start] = 0.0
-    f0 = weight * _octile(start // w, start % w, gr, gc) if use_h else 0.0
-    size = _heap_update(hf, hg, hn, pos, 0, start, f0, 0.0)
+    size = state[0]
+    if state[1] == _NEW:
+        ns[start] = 0  # ns / nd: straight and diagonal moves on the best known path
+        nd[start] = 0
+        dist[start] = 0.0
+        f0 = weight * _octile(start // w, start % w, gr, gc) if use_h else 0.0
+        size = _heap_update(hf, hg, hn, pos, 0, start, f0, 0.0)
+        state[1] = _RUNNING
     expanded = 0
-    while size > 0:
+    while size > 0 and expanded < budget:
         u = hn[0]
         size = _heap_pop(hf, hg, hn, pos, size)
         expanded += 1
         if u == goal:
+            state[1] = _DONE
             break
         ur = u // w
         uc = u % w
@@ -182,6 +192,9 @@ def _astar_core(free, start, goal, weight, dist, parent):
                 else:
                     fv = gv
                 size = _heap_update(hf, hg, hn, pos, size, v, fv, gv)
+    if size == 0:
+        state[1] = _DONE
+    state[0] = size
     return expanded
 
 
@@ -203,46 +216,46 @@ def _trace(parent, start, goal, w):
     return out
 
 
-@nb.njit(cache=True)
-def _reachable_core(free, start, goal) -> bool:
-    # 4-connected BFS: the 8-connected no-corner-cutting graph has the same components.
-    h, w = free.shape
-    seen = np.zeros(h * w, np.bool_)
-    queue = np.empty(h * w, np.int64)
-    queue[0] = start
-    seen[start] = True
-    head, tail = 0, 1
-    while head < tail:
-        u = queue[head]
-        head += 1
-        if u == goal:
-            return True
-        ur = u // w
-        uc = u % w
-        for k in range(4):
-            vr = ur + _DR[k]
-            vc = uc + _DC[k]
-            if 0 <= vr < h and 0 <= vc < w and free[vr, vc]:
-                v = vr * w + vc
-                if not seen[v]:
-                    seen[v] = True
-                    queue[tail] = v
-                    tail += 1
-    return False
-
-
 def _cell_index(free: np.ndarray, p, name: str) -> int:
     r, c = point_cell(check_point(free, p, name))
     return r * free.shape[1] + c
 
 
-def astar(free: np.ndarray, start, goal, *, heuristic_weight: float = 1.0) -> SearchResult:
+def run_search(step: Callable[[int], int], state: np.ndarray,
+               should_stop: Callable[[], bool] | None = None,
+               max_expansions: int | None = None) -> tuple[int, bool]:
+    """Drive a resumable search kernel to its end; returns (expansions, stopped).
+
+    ``step(budget)`` runs at most ``budget`` expansions and returns how many it ran; ``state[1]``
+    says when the search is finished. Without ``should_stop`` and ``max_expansions`` the kernel
+    runs in one call (no overhead); otherwise in chunks of STOP_CHECK_EXPANSIONS, asking
+    ``should_stop()`` between chunks (never before the first one, so a search that ends within
+    one chunk is not stopped), and stopping at ``max_expansions`` expansions in all.
+    """
+    if max_expansions is not None and (isinstance(max_expansions, bool) or not isinstance(max_expansions, int)
+                                       or max_expansions < 1):
+        raise ConfigError(f"max_expansions must be a positive integer, got {max_expansions!r}")
+    chunk = _UNLIMITED if should_stop is None else STOP_CHECK_EXPANSIONS
+    total = 0
+    while True:
+        budget = chunk if max_expansions is None else min(chunk, max_expansions - total)
+        total += int(step(budget))
+        if state[1] == _DONE:
+            return total, False
+        if (max_expansions is not None and total >= max_expansions) or (should_stop is not None and should_stop()):
+            return total, True
+
+
+def astar(free: np.ndarray, start, goal, *, heuristic_weight: float = 1.0,
+          should_stop: Callable[[], bool] | None = None, max_expansions: int | None = None) -> SearchResult:
     """Shortest 8-connected grid path (Moving AI rules) from the start pixel to the goal pixel.
 
     Optimal for heuristic_weight = 1 (consistent octile heuristic, closed set); a weight w > 1
     trades optimality for speed with length <= w * optimum. Start and goal are (x, y) points,
     rounded to their pixels; InvalidPointError names "start"/"goal" when outside the map or
-    blocked. An unreachable goal gives found=False.
+    blocked. An unreachable goal gives found=False. ``should_stop`` (asked every
+    STOP_CHECK_EXPANSIONS expansions) and ``max_expansions`` interrupt the search: the result
+    then has found=False and stopped=True.
     """
     f = as_free_mask(free)
     if not np.isfinite(heuristic_weight) or heuristic_weight < 1.0:
@@ -252,7 +265,15 @@ def astar(free: np.ndarray, start, goal, *, heuristic_weight: float = 1.0) -> Se
     n = f.size
     dist = np.full(n, np.inf)
     parent = np.empty(n, dtype=np.int32)  # read only along the found path
-    expanded = int(_astar_core(f, s, g, float(heuristic_weight), dist, parent))
+    hf, hg, hn, pos = _new_heap(n)
+    ns, nd = np.empty(n, np.int32), np.empty(n, np.int32)
+    state = np.zeros(2, np.int64)
+    weight = float(heuristic_weight)
+    expanded, stopped = run_search(
+        lambda budget: _astar_core(f, s, g, weight, dist, parent, hf, hg, hn, pos, ns, nd, state, budget),
+        state, should_stop, max_expansions)
+    if stopped:
+        return SearchResult(False, expanded=expanded, stopped=True)
     if not np.isfinite(dist[g]):
         return SearchResult(False, expanded=expanded)
     return SearchResult(True, _trace(parent, s, g, f.shape[1]), float(dist[g]), expanded)
@@ -263,24 +284,10 @@ def distance_field(free: np.ndarray, source) -> np.ndarray:
     every pixel; inf where blocked or unreachable. Raises InvalidPointError("source", ...)."""
     f = as_free_mask(free)
     s = _cell_index(f, source, "source")
-    dist = np.full(f.size, np.inf)
-    parent = np.empty(f.size, dtype=np.int32)
-    _astar_core(f, s, -1, 0.0, dist, parent)
+    n = f.size
+    dist = np.full(n, np.inf)
+    parent = np.empty(n, dtype=np.int32)
+    state = np.zeros(2, np.int64)
+    _astar_core(f, s, -1, 0.0, dist, parent, *_new_heap(n), np.empty(n, np.int32), np.empty(n, np.int32),
+                state, _UNLIMITED)
     return dist.reshape(f.shape)
-
-
-def reachable(free: np.ndarray, start, goal) -> bool:
-    """True iff a grid (and hence any collision-free) path joins the start and goal pixels."""
-    f = as_free_mask(free)
-    return bool(_reachable_core(f, _cell_index(f, start, "start"), _cell_index(f, goal, "goal")))
-
-
-def free_components(free: np.ndarray) -> tuple[np.ndarray, int]:
-    """Label the connected components of free space: ((H, W) int32 labels, count), 0 = blocked.
-
-    4-connectivity, which for the no-corner-cutting 8-connected graph (and for supercover
-    segments) gives exactly the same components.
-    """
-    f = as_free_mask(free)
-    labels, n = ndimage.label(f)
-    return labels.astype(np.int32, copy=False), int(n)

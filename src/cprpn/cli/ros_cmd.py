@@ -1,0 +1,63 @@
+"""``cprpn ros``: run the ROS 2 planner node ``cprpn_planner`` (needs the ``[ros]`` extra)."""
+from __future__ import annotations
+
+import argparse
+import math
+import os
+
+from cprpn.errors import ConfigError
+
+# Discovery stays on this machine unless the user asks for more (ROS's own default is SUBNET).
+DEFAULT_DISCOVERY_RANGE = "LOCALHOST"
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "ros", help="run the ROS 2 planner node (nav_msgs/GetPlan on /map)",
+        description="Start node cprpn_planner: subscribes /map (transient local), serves "
+                    "/cprpn_planner/make_plan (nav_msgs/srv/GetPlan), publishes "
+                    "/cprpn_planner/plan and /cprpn_planner/corridor. Options set the node's "
+                    "parameters (robot_radius, planner, threshold, time_limit); anything after "
+                    "--ros-args goes to ROS. ROS_AUTOMATIC_DISCOVERY_RANGE defaults to "
+                    f"{DEFAULT_DISCOVERY_RANGE} when unset. Exit status 0 after Ctrl-C, 1 when "
+                    "the [ros] extra is missing or an option is bad.")
+    p.add_argument("--robot-radius", type=float, help="parameter robot_radius in metres")
+    p.add_argument("--planner", help="parameter planner (a planner name, default cprpn)")
+    p.add_argument("--threshold", type=float,
+                   help="parameter threshold: fixed cut-off for cprpn (default: the weights' rule)")
+    p.add_argument("--time-limit", type=float, help="parameter time_limit in seconds")
+    p.add_argument("--ros-args", dest="ros_args", nargs=argparse.REMAINDER, default=None,
+                   help="arguments for ROS (e.g. --ros-args -r __ns:=/robot1)")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from cprpn.planning.registry import planner_names
+
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", DEFAULT_DISCOVERY_RANGE)
+    overrides = {}
+    for name, value in (("robot_radius", args.robot_radius), ("threshold", args.threshold),
+                        ("time_limit", args.time_limit)):
+        if value is not None:
+            if not math.isfinite(value):
+                raise ConfigError(f"--{name.replace('_', '-')} must be a finite number")
+            overrides[name] = float(value)
+    if args.robot_radius is not None and args.robot_radius < 0:
+        raise ConfigError(f"--robot-radius must be >= 0, got {args.robot_radius}")
+    if args.time_limit is not None and args.time_limit < 0:
+        raise ConfigError(f"--time-limit must be >= 0, got {args.time_limit}")
+    if args.planner is not None:
+        if args.planner not in planner_names():
+            raise ConfigError(f"unknown planner {args.planner!r}; choose one of: "
+                              f"{', '.join(planner_names())}")
+        overrides["planner"] = args.planner
+    try:
+        from rclpy.parameter import Parameter
+
+        from cprpn.ros.node import spin
+    except ImportError as e:
+        raise ConfigError(f"cprpn ros needs the [ros] extra ({e.name} is missing): "
+                          f"pip install 'cprpn[ros]'") from None
+    ros_args = ["--ros-args", *args.ros_args] if args.ros_args is not None else None
+    params = [Parameter(k, value=v) for k, v in overrides.items()]
+    return spin(ros_args, parameter_overrides=params)

@@ -1,0 +1,142 @@
+"""The predictor: trained weights -> corridor probability for a planning problem.
+
+One job: turn (free mask, start, goal) into a corridor probability on the network's view of the
+map (:mod:`cprpn.data.rescale`: the map at the metres per pixel the network was trained at, the
+longer side capped, coarser still when the memory estimate says so). It records what the network
+was trained on (metres per pixel, robot inflation, input cap) and the region rule tuned with the
+weights, read from the checkpoint's typed ``planning`` field (:class:`PlanningMeta`), so every
+user of the weights (learned planner, bench, eval scripts, demo, services) applies them the same
+way. Loading happens once, in the constructor.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from cprpn.data.encoding import encode_input
+from cprpn.data.rescale import downsample_mask, network_factor, network_shape, to_network_point
+from cprpn.errors import ConfigError, WeightsError
+from cprpn.maps.forest import RESOLUTION_M, ROBOT_RADIUS_M
+from cprpn.maps.grid import Point
+from cprpn.maps.io import DEFAULT_IMAGE_RESOLUTION
+from cprpn.planning.problem import Problem
+from cprpn.planning.region_rule import RegionRule, rule_from_dict
+
+DEFAULT_THREADS = 1  # intra-op threads of inference: robust beside other busy processes (README)
+DEFAULT_MAX_INPUT_SIDE = 1024  # px: the longest side the network sees unless the weights say otherwise
+_COARSEN = 1.25                # factor by which the view shrinks while the memory estimate is too big
+
+
+@dataclass(frozen=True)
+class PlanningMeta:
+    """The checkpoint's ``planning`` field: how a planner should use these weights.
+
+    ``resolution_m``: metres per *network* pixel the weights were trained at (forests at their own
+    0.05 m; a model trained on 2x downsampled forests has 0.1). ``inflation_m``: the robot radius
+    of the training maps (0.1 m). ``max_input_side``: the longest side the network is shown.
+    ``region_rule``: the rule tuned on validation problems. ``rule_selection``: free-form record
+    of how the rule was chosen (a sweep), for the model card.
+    """
+
+    resolution_m: float = RESOLUTION_M
+    inflation_m: float = ROBOT_RADIUS_M
+    max_input_side: int = DEFAULT_MAX_INPUT_SIDE
+    region_rule: RegionRule = field(default_factory=lambda: rule_from_dict(None))
+    rule_selection: dict = field(default_factory=dict)
+
+    _KEYS = ("resolution_m", "inflation_m", "max_input_side", "region_rule", "rule_selection")
+
+    @classmethod
+    def from_dict(cls, d: dict | None) -> PlanningMeta:
+        d = dict(d or {})
+        unknown = set(d) - set(cls._KEYS)
+        if unknown:
+            raise ConfigError(f"unknown keys in the checkpoint's planning field: {sorted(unknown)}")
+        side = int(d.get("max_input_side", DEFAULT_MAX_INPUT_SIDE))
+        res = float(d.get("resolution_m", RESOLUTION_M))
+        if side < 32 or not res > 0:
+            raise ConfigError(f"planning field: max_input_side must be >= 32 and resolution_m > 0, "
+                              f"got {side}, {res}")
+        return cls(resolution_m=res, inflation_m=float(d.get("inflation_m", ROBOT_RADIUS_M)),
+                   max_input_side=side, region_rule=rule_from_dict(d.get("region_rule")),
+                   rule_selection=dict(d.get("rule_selection") or {}))
+
+    def to_dict(self) -> dict:
+        return {"resolution_m": self.resolution_m, "inflation_m": self.inflation_m,
+                "max_input_side": self.max_input_side, "region_rule": self.region_rule.to_dict(),
+                "rule_selection": self.rule_selection}
+
+
+@dataclass
+class NetworkView:
+    """The problem as the network sees it (see cprpn.data.rescale)."""
+
+    free: np.ndarray               # (h, w) bool at network resolution
+    start: Point                   # in network pixels
+    goal: Point
+    factor: float                  # map pixels per network pixel (>= 1)
+    map_shape: tuple[int, int]     # (H, W) of the map the view came from
+
+
+class Predictor:
+    """CP-RPN weights behind one call: ``predict(problem) -> (H, W) float32 probability``.
+
+    ``weights``: a checkpoint path (default: the weights shipped in the package). ``backend``,
+    ``threads`` (default ``DEFAULT_THREADS``: one thread, see the README's thread table; 0 keeps
+    torch's setting) and ``max_bytes`` (memory limit of one forward): see
+    :class:`cprpn.models.export.InferenceSession`. ``max_input_side`` overrides the weights' cap.
+    """
+
+    def __init__(self, weights: str | Path | None = None, backend: str = "auto",
+                 threads: int | None = None, max_bytes: int | str | None = None,
+                 max_input_side: int | None = None) -> None:
+        from cprpn.models.checkpoint import default_weights_path, load_checkpoint, model_from_checkpoint
+        from cprpn.models.export import InferenceSession
+
+        self.weights = Path(weights) if weights is not None else default_weights_path()
+        ckpt = load_checkpoint(self.weights)
+        try:
+            self.meta = PlanningMeta.from_dict(ckpt.get("planning"))
+        except ConfigError as e:
+            raise WeightsError(f"checkpoint {self.weights}: {e}") from None
+        if max_input_side is not None:
+            self.meta = PlanningMeta.from_dict({**self.meta.to_dict(), "max_input_side": max_input_side})
+        self.model = model_from_checkpoint(ckpt, self.weights)
+        threads = DEFAULT_THREADS if threads is None else (None if threads == 0 else threads)
+        self.session = InferenceSession(self.model, backend=backend, threads=threads, max_bytes=max_bytes)
+
+    @property
+    def name(self) -> str:
+        return self.weights.name
+
+    def view(self, problem: Problem) -> NetworkView:
+        """The network's view of ``problem``: resampled, capped, and coarsened until the memory
+        estimate of one forward fits the session's limit (so large maps plan instead of failing).
+        A bare mask of unknown resolution is taken to be at 0.05 m/px, like a bare image file."""
+        from cprpn.models.cprpn import PAD_MULTIPLE
+        from cprpn.models.memory import estimate_peak_bytes
+
+        res = problem.resolution if problem.resolution is not None else DEFAULT_IMAGE_RESOLUTION
+        k = network_factor(problem.shape, res, self.meta.resolution_m, self.meta.max_input_side)
+        shape = network_shape(problem.shape, k)
+        while shape[0] > 32 or shape[1] > 32:
+            ph, pw = (n + (-n % PAD_MULTIPLE) for n in shape)
+            if estimate_peak_bytes(self.model.config, ph, pw) <= self.session.max_bytes:
+                break
+            k *= _COARSEN
+            shape = network_shape(problem.shape, k)
+        free = downsample_mask(problem.free, shape)
+        s = to_network_point(problem.start, problem.shape, shape)
+        g = to_network_point(problem.goal, problem.shape, shape)
+        return NetworkView(free, s, g, k, problem.shape)
+
+    def encode(self, view: NetworkView) -> np.ndarray:
+        """(2, h, w) float32 network input of a view."""
+        return encode_input(view.free, view.start, view.goal)
+
+    def predict(self, problem: Problem) -> tuple[np.ndarray, NetworkView]:
+        """Corridor probability (h, w) float32 on the network's view, and that view."""
+        v = self.view(problem)
+        return self.session.predict_proba(self.encode(v)), v

@@ -1,0 +1,140 @@
+"""ROS messages <-> cprpn types: nav_msgs/OccupancyGrid <-> OccupancyGrid, paths <-> nav_msgs/Path.
+
+Why here and not in the node: the conversion rules are what a robot stack relies on, and tests
+check them without starting DDS. ``/map`` cells are classified by ``cprpn.maps.io.ros_occupancy``
+and ``apply_unknown_policy``, the rule the YAML and ``.npy`` loaders use, so a map served by
+map_server plans exactly like the same map loaded from its file.
+
+Row order: ROS stores row 0 at the origin (the bottom of the map); cprpn's row 0 is the top
+(image order). Every conversion flips rows, and nothing else does.
+"""
+from __future__ import annotations
+
+import array
+import math
+
+import numpy as np
+from geometry_msgs.msg import Pose, PoseStamped, Quaternion
+from nav_msgs.msg import OccupancyGrid as OccupancyGridMsg
+from nav_msgs.msg import Path as PathMsg
+
+from cprpn.errors import MapFormatError
+from cprpn.maps.grid import OccupancyGrid
+from cprpn.maps.io import apply_unknown_policy, ros_occupancy
+
+ROS_OCCUPIED, ROS_FREE, ROS_UNKNOWN = 100, 0, -1
+YAW_TOLERANCE_RAD = 1e-6  # an origin rotated by more than this is refused
+
+
+def yaw_of(q: Quaternion) -> float:
+    """Rotation about z of a quaternion (roll and pitch ignored)."""
+    return math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
+
+
+def quaternion_from_yaw(yaw: float) -> Quaternion:
+    return Quaternion(x=0.0, y=0.0, z=math.sin(yaw / 2.0), w=math.cos(yaw / 2.0))
+
+
+def float32_decimal(value: float) -> float:
+    """The shortest decimal that a float32 field holds: the message's resolution is float32, so
+    map_server's 0.05 arrives as 0.05000000074505806; planning on that would put every metre
+    point a few micro-pixels off the grid the map file gives."""
+    return float(str(np.float32(value)))
+
+
+def grid_from_msg(msg: OccupancyGridMsg, *, unknown_occupied: bool = True) -> OccupancyGrid:
+    """An OccupancyGrid from a /map message; MapFormatError says why a message is refused
+    (rotated origin, data of the wrong size, values outside [-1, 100], bad resolution)."""
+    info = msg.info
+    w, h = int(info.width), int(info.height)
+    q = info.origin.orientation
+    if abs(q.x) > YAW_TOLERANCE_RAD or abs(q.y) > YAW_TOLERANCE_RAD:
+        raise MapFormatError("map origin is tilted (roll/pitch): only a flat map can be planned on")
+    yaw = yaw_of(q)
+    if abs(yaw) > YAW_TOLERANCE_RAD:
+        raise MapFormatError(f"map origin is rotated by {yaw:.4f} rad: only axis-aligned maps "
+                             f"(yaw 0) are supported")
+    if w < 1 or h < 1:
+        raise MapFormatError(f"map is empty ({w}x{h} cells)")
+    data = np.asarray(msg.data, dtype=np.int8)  # array.array('b'): read through its buffer
+    if data.size != w * h:
+        raise MapFormatError(f"map data has {data.size} cells, info says {w}x{h} = {w * h}")
+    values = np.flipud(data.reshape(h, w))  # ROS row 0 is the bottom row
+    known, unknown = ros_occupancy(values, where="/map")
+    occupied = apply_unknown_policy(known, unknown, unknown_occupied)
+    p = info.origin.position
+    return OccupancyGrid(occupied, float32_decimal(info.resolution), (float(p.x), float(p.y)),
+                         {"format": "ros-msg", "unknown": unknown, "yaw": 0.0,
+                          "frame_id": msg.header.frame_id})
+
+
+def cells_msg(values: np.ndarray, grid: OccupancyGrid, frame_id: str, stamp=None) -> OccupancyGridMsg:
+    """An OccupancyGrid message of int8 ``values`` (H, W) in cprpn row order, with ``grid``'s
+    resolution and origin."""
+    v = np.asarray(values, dtype=np.int8)
+    if v.shape != grid.shape:
+        raise MapFormatError(f"cell values {v.shape} do not match the map {grid.shape}")
+    msg = OccupancyGridMsg()
+    msg.header.frame_id = frame_id
+    if stamp is not None:
+        msg.header.stamp = stamp
+        msg.info.map_load_time = stamp
+    msg.info.resolution = float(grid.resolution)
+    msg.info.width, msg.info.height = grid.width, grid.height
+    msg.info.origin.position.x, msg.info.origin.position.y = grid.origin
+    msg.info.origin.orientation.w = 1.0
+    msg.data = array.array("b", np.flipud(v).tobytes())
+    return msg
+
+
+def grid_to_msg(grid: OccupancyGrid, frame_id: str = "map", stamp=None) -> OccupancyGridMsg:
+    """The message map_server would publish for ``grid``: 100 occupied, 0 free, -1 where
+    ``meta["unknown"]`` marks an occupied cell unknown."""
+    v = np.where(grid.occupied, ROS_OCCUPIED, ROS_FREE).astype(np.int8)
+    unknown = grid.meta.get("unknown")
+    if isinstance(unknown, np.ndarray) and unknown.shape == grid.shape:
+        v[grid.occupied & unknown.astype(bool)] = ROS_UNKNOWN
+    return cells_msg(v, grid, frame_id, stamp)
+
+
+def corridor_msg(region: np.ndarray, grid: OccupancyGrid, frame_id: str, stamp=None) -> OccupancyGridMsg:
+    """The proposed corridor for RViz: 100 inside the region, 0 outside (the "costmap" colour
+    scheme then draws the corridor over the map)."""
+    return cells_msg(np.where(np.asarray(region, dtype=bool), ROS_OCCUPIED, ROS_FREE), grid,
+                     frame_id, stamp)
+
+
+def path_msg(path_px: np.ndarray, grid: OccupancyGrid, frame_id: str, stamp=None,
+             goal_orientation: Quaternion | None = None) -> PathMsg:
+    """nav_msgs/Path in map metres from an (N, 2) pixel path; each pose faces the next one and
+    the last takes ``goal_orientation`` (the request's) when given. Empty path -> no poses."""
+    msg = PathMsg()
+    msg.header.frame_id = frame_id
+    if stamp is not None:
+        msg.header.stamp = stamp
+    pts = np.asarray(path_px, dtype=float).reshape(-1, 2)
+    if not len(pts):
+        return msg
+    xy = grid.pixel_to_world(pts)
+    poses = []
+    for i, (x, y) in enumerate(xy):
+        ps = PoseStamped()
+        ps.header = msg.header
+        ps.pose = Pose()
+        ps.pose.position.x, ps.pose.position.y = float(x), float(y)
+        if i + 1 < len(xy):
+            dx, dy = xy[i + 1] - xy[i]
+            ps.pose.orientation = quaternion_from_yaw(math.atan2(dy, dx))
+        elif goal_orientation is not None:
+            ps.pose.orientation = goal_orientation
+        else:
+            ps.pose.orientation = poses[-1].pose.orientation if poses else quaternion_from_yaw(0.0)
+        poses.append(ps)
+    msg.poses = poses
+    return msg
+
+
+def path_px_from_msg(msg: PathMsg, grid: OccupancyGrid) -> np.ndarray:
+    """(N, 2) pixel points of a Path's poses (the inverse of :func:`path_msg`)."""
+    xy = np.array([[p.pose.position.x, p.pose.position.y] for p in msg.poses], dtype=float)
+    return grid.world_to_pixel(xy) if len(xy) else np.zeros((0, 2))

@@ -1,0 +1,140 @@
+"""The planner contract, checked the same way for every registered planner.
+
+Every planner gets the same problems, stop conditions and bad inputs; the result must have the
+contract's shape (status from one enum, an (N, 2) path from exactly start to exactly goal on
+success, an empty path and a reason on failure, a total time), obey the status rules (NO_PATH
+only when start and goal are disconnected, TIMEOUT only when a stop condition fired) and pass
+the independent validator.
+"""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from cprpn.errors import ConfigError, InvalidPointError
+from cprpn.maps.forest import random_forest
+from cprpn.models.checkpoint import save_checkpoint
+from cprpn.models.cprpn import build_model
+from cprpn.planning.api import plan
+from cprpn.planning.base import REASON_KEY, PlanResult, Status
+from cprpn.planning.problem import Problem
+from cprpn.planning.registry import get_planner, planner_names
+from cprpn.planning.stop import first_solution, iterations, time_limit
+from cprpn.planning.validate import validate_path
+from cprpn.search.connectivity import free_components, reachable
+
+QUICK = first_solution() | time_limit(3.0)  # for the sampling planners; exact ones finish first
+
+
+@pytest.fixture(scope="module")
+def planners(tiny_ckpt):
+    """Every registered planner, built once (the learned one on a tiny random checkpoint)."""
+    return {name: get_planner(name, **({"weights": tiny_ckpt, "backend": "inference_mode"}
+                                       if name == "cprpn" else {}))
+            for name in planner_names()}
+
+
+def _forest_query():
+    """A 96 px sparse forest, start and goal in opposite corners of its largest component."""
+    free = random_forest(5, "sparse", size_px=96).inflate(0.1).free
+    labels, _ = free_components(free)
+    cells = np.argwhere(labels == np.argmax(np.bincount(labels.ravel())[1:]) + 1)  # (row, col)
+    start = tuple(float(v) for v in cells[np.argmin(cells.sum(1))][::-1])
+    goal = tuple(float(v) for v in cells[np.argmax(cells.sum(1))][::-1])
+    assert reachable(free, start, goal)
+    return free, start, goal
+
+
+def _wall_query():
+    free = np.ones((48, 48), bool)
+    free[:, 23:25] = False
+    return free, (5.0, 5.0), (40.0, 40.0)
+
+
+def _check_shape(res: PlanResult, name: str, start, goal) -> None:
+    assert isinstance(res, PlanResult) and isinstance(res.status, Status)
+    assert res.planner == name
+    assert res.timings["total"] >= 0
+    path = np.asarray(res.path)
+    assert path.ndim == 2 and path.shape[1] == 2 and path.dtype == float
+    if res.status == Status.OK:
+        assert res.success and len(path) >= 2
+        assert tuple(path[0]) == tuple(start) and tuple(path[-1]) == tuple(goal)
+        assert np.isfinite(res.length_px)
+    else:
+        assert not res.success and len(path) == 0 and res.length_px == float("inf")
+        assert isinstance(res.info.get(REASON_KEY), str) and res.info[REASON_KEY]
+    json.dumps(res.to_dict())  # JSON-ready
+
+
+@pytest.mark.parametrize("name", planner_names())
+def test_connected_problem_gives_a_valid_path(planners, name):
+    free, start, goal = _forest_query()
+    region = np.ones_like(free)  # masked planners get the whole map as their mask
+    res = planners[name].plan(free, start, goal, region=region, stop=QUICK)
+    _check_shape(res, name, start, goal)
+    assert res.status == Status.OK, res.info
+    assert validate_path(free, res.path, start, goal).ok
+
+
+@pytest.mark.parametrize("name", planner_names())
+def test_disconnected_problem_is_no_path(planners, name):
+    free, start, goal = _wall_query()
+    res = planners[name].plan(free, start, goal, region=np.ones_like(free), stop=QUICK)
+    _check_shape(res, name, start, goal)
+    assert res.status == Status.NO_PATH
+
+
+@pytest.mark.parametrize("name", planner_names())
+def test_start_equal_to_goal(planners, name):
+    free, start, _ = _forest_query()
+    res = planners[name].plan(free, start, start, region=np.ones_like(free), stop=QUICK)
+    _check_shape(res, name, start, start)
+    assert res.status == Status.OK and res.length_px == 0.0
+
+
+@pytest.mark.parametrize("name", planner_names())
+def test_bad_inputs(planners, name):
+    free, start, goal = _forest_query()
+    blocked = tuple(float(v) for v in np.argwhere(~free)[0][::-1])
+    for s, g, which in ((blocked, goal, "start"), (start, (500.0, 3.0), "goal"),
+                        ((float("nan"), 1.0), goal, "start")):
+        res = planners[name].plan(free, s, g, stop=QUICK)
+        assert res.status == Status.INVALID and which in res.info[REASON_KEY]
+        _check_shape(res, name, s, g)
+        with pytest.raises(InvalidPointError, match=which):
+            plan(free, s, g, planner=planners[name])
+    with pytest.raises(ConfigError, match="region"):
+        planners[name].plan(free, start, goal, region=np.ones((3, 3), bool))
+
+
+@pytest.mark.parametrize("name", planner_names())
+def test_stop_conditions_are_honoured(planners, name):
+    """An iteration cap of one: a planner either finishes within it or reports TIMEOUT."""
+    n = 321  # a 1-px serpentine of ~26,000 free px: more than one chunk of exact search
+    free = np.zeros((n, n), bool)
+    free[1::4, 1:n - 1] = True
+    for i, r in enumerate(range(1, n - 4, 4)):
+        free[r:r + 5, n - 2 if i % 2 == 0 else 1] = True
+    start, goal = (1.0, 1.0), (float(n - 2), float(n - 4))
+    problem = Problem(free, start, goal, region=np.ones_like(free))
+    res = planners[name].solve(problem, iterations(1))
+    _check_shape(res, name, start, goal)
+    assert res.status in (Status.OK, Status.TIMEOUT)
+    if res.status == Status.OK:
+        assert validate_path(free, res.path, start, goal).ok
+    if name in ("astar", "anyangle") or name.startswith(("rrtstar", "informed")):
+        assert res.status == Status.TIMEOUT  # neither a full search nor RRT* fits in one step
+    res = planners[name].solve(problem, time_limit(0.05) | iterations(10**9))
+    _check_shape(res, name, start, goal)
+    assert res.status in (Status.OK, Status.TIMEOUT)
+    assert res.timings["total"] < 0.05 + 1.0  # returns promptly after the budget
+
+
+def test_status_is_a_string_with_one_definition():
+    assert Status.OK == "ok" and str(Status.TIMEOUT) == "timeout"
+    assert json.dumps({"s": Status.NO_PATH}) == '{"s": "no_path"}'
+    assert {s.value for s in Status} == {"ok", "no_path", "timeout", "invalid_input"}

@@ -1,0 +1,1 @@
+"""ROS node tests (a package, so its conftest does not shadow tests/conftest.py)."""

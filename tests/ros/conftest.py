@@ -1,0 +1,20 @@
+"""ROS tests: real rclpy over DDS, kept on this machine.
+
+Every test here (and the node processes they start) runs with ROS_AUTOMATIC_DISCOVERY_RANGE=
+LOCALHOST and its own ROS_DOMAIN_ID, so no DDS traffic leaves the machine and parallel ROS users
+on other domains are not disturbed. Without the [ros] extra the tests skip; in CI (CI=true) a
+missing rclpy is an error instead, so CI cannot pass without running them.
+"""
+import os
+
+ROS_DOMAIN_ID = "57"
+os.environ["ROS_DOMAIN_ID"] = ROS_DOMAIN_ID
+os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+
+if os.environ.get("CI", "").lower() == "true":
+    try:
+        import nav_msgs.srv  # noqa: F401
+        import rclpy  # noqa: F401
+    except ImportError as e:
+        raise RuntimeError(f"CI must run the ROS tests, but {e.name} is missing: install the "
+                           f"[ros] extra (see the README's test line)") from e

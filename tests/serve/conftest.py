@@ -1,0 +1,72 @@
+"""HTTP service tests: in-process API tests, a live loopback server for the browser and load
+tests, and schema fuzzing.
+
+Without the [serve] extra or a Chromium the tests skip; in CI (CI=true) they are required, so a
+missing dependency fails the run instead of passing it silently.
+"""
+import os
+import shutil
+import socket
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+SERVE_MODULES = ("fastapi", "uvicorn", "httpx2", "python_multipart", "playwright", "schemathesis")
+
+
+def chromium_path() -> str | None:
+    """The system Chromium (Debian's package): $CPRPN_CHROMIUM, else chromium on PATH."""
+    env = os.environ.get("CPRPN_CHROMIUM")
+    if env:
+        return env if Path(env).is_file() else None
+    return shutil.which("chromium") or shutil.which("chromium-browser")
+
+
+if os.environ.get("CI", "").lower() == "true":
+    import importlib
+
+    for _name in SERVE_MODULES:
+        try:
+            importlib.import_module(_name)
+        except ImportError as e:
+            raise RuntimeError(f"CI must run the HTTP service tests, but {e.name} is missing: "
+                               f"install the [serve] and [test] extras (the README's test line)"
+                               ) from e
+    if chromium_path() is None:
+        raise RuntimeError("CI must run the browser test, but no chromium was found: "
+                           "apt-get install -y chromium (the README's test line)")
+
+
+@pytest.fixture(scope="session")
+def chromium() -> str:
+    """Path of the system Chromium; skips without one (CI errors at import instead)."""
+    path = chromium_path()
+    if path is None:
+        pytest.skip("no chromium found (apt-get install -y chromium)")
+    return path
+
+
+@pytest.fixture(scope="session")
+def live_server():
+    """The service on 127.0.0.1 (an ephemeral port) in a background thread; yields its URL."""
+    pytest.importorskip("fastapi")
+    uvicorn = pytest.importorskip("uvicorn")
+    from cprpn.serve import Limits, create_app
+
+    app = create_app(Limits(request_timeout_s=60.0), warm=True)
+    sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    sock.bind(("127.0.0.1", 0))
+    port = sock.getsockname()[1]
+    server = uvicorn.Server(uvicorn.Config(app, log_level="warning", lifespan="on"))
+    thread = threading.Thread(target=server.run, kwargs={"sockets": [sock]}, daemon=True)
+    thread.start()
+    deadline = time.monotonic() + 30
+    while not server.started:
+        assert time.monotonic() < deadline and thread.is_alive(), "the test server did not start"
+        time.sleep(0.02)
+    yield f"http://127.0.0.1:{port}"
+    server.should_exit = True
+    thread.join(timeout=10)
+    sock.close()

@@ -1,0 +1,56 @@
+"""Shared pieces of the trainer tests: two tiny datasets, a fast run config, weight comparison."""
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+
+import pytest
+import torch
+
+from cprpn.data.build import build_dataset
+from cprpn.models.checkpoint import load_checkpoint
+from cprpn.models.cprpn import CONFIGS
+from cprpn.train import TrainConfig
+
+# tiny model with stochastic depth, so the resume tests also cover the torch RNG stream
+MODEL = CONFIGS["tiny"].replace(drop_path=0.2).to_dict()
+
+
+@pytest.fixture(scope="session")
+def model_cfg() -> dict:
+    """The model config every trainer test trains."""
+    return MODEL
+
+
+@pytest.fixture(scope="session")
+def data(tmp_path_factory) -> dict[str, str]:
+    """16 training samples in 2 shards (8 steps per epoch at batch 2) and 4 validation samples."""
+    root = tmp_path_factory.mktemp("trainsets")
+    kw = dict(size_px=64, envs_per_shard=2, halfwidth_px=3.0, progress=False)
+    build_dataset(root / "train", n_envs=4, pairs_per_env=4, **kw)
+    build_dataset(root / "val", n_envs=2, pairs_per_env=2, seed_offset=100_000, **kw)
+    return {"train": str(root / "train"), "val": str(root / "val")}
+
+
+@pytest.fixture
+def make_cfg(data) -> Callable[..., TrainConfig]:
+    """``make_cfg(out, **overrides)``: a fast, single-threaded run on ``data``."""
+    def make(out: Path, **kw) -> TrainConfig:
+        base = dict(data=[data["train"]], val_data=[data["val"]], out=str(out), model=MODEL,
+                    batch_size=2, epochs=2, threads=1, progress=False, log_every_steps=1,
+                    topo_every=3, checkpoint_every_minutes=0, plot_every_minutes=None)
+        base.update(kw)
+        return TrainConfig(**base)
+    return make
+
+
+@pytest.fixture(scope="session")
+def assert_identical() -> Callable[..., None]:
+    """``assert_identical(a, b)``: equal tensor dicts, bit for bit; a path stands for the
+    checkpoint's weights."""
+    def check(a: dict[str, torch.Tensor] | Path, b: dict[str, torch.Tensor] | Path) -> None:
+        a, b = (load_checkpoint(x)["state_dict"] if isinstance(x, Path) else x for x in (a, b))
+        assert a.keys() == b.keys()
+        for k in a:
+            assert torch.equal(a[k], b[k]), f"{k} differs"
+    return check
