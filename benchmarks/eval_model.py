@@ -113,7 +113,7 @@ def main() -> None:
                     "ratio": res.length_px / pb.ref_length if ok and pb.ref_length else float("nan"),
                     "inference_s": t_inf, "planner_s": t_plan, "e2e_s": t_inf + t_plan})
         out["suites"][suite] = {}
-        print(f"\n{suite}: {len(rows[rules[0][0]])} problems, backend {planner.session.backend}")
+        print(f"\n{suite}: {len(rows[rules[0][0]])} problems, backend {planner.predictor.session.backend}")
         print("rule      thr(med) conn%  rung0%  no-full-map%  overall%  region(mean/med)  path-recall  ratio(med)  "
               "inf/plan/e2e med (ms)")
         for label, rule in rules:

@@ -221,6 +221,9 @@ def _problem_rows(problems: dict) -> list[list]:
             scale = " (training scale)" if p.large else ""
             key = (p.suite, f"forest {p.source['density']} {p.source['size_px']} px{scale}, seeds "
                             f"{min(q.source['seed'] for q in problems.values() if q.suite == p.suite)}+")
+        elif p.source["kind"] == "family":
+            first = min(q.source["seed"] for q in problems.values() if q.suite == p.suite)
+            key = (p.suite, f"family {p.source['family']} {p.source['size_px']} px, seeds {first}+")
         else:
             key = (p.suite, p.meta.get("map", Path(p.source["path"]).name))
         groups.setdefault(key, []).append(p)
@@ -260,7 +263,8 @@ def write_report(out: str | os.PathLike, compare: list[str | os.PathLike] = ()) 
 
     suites = list(dict.fromkeys(p.suite for p in problems.values()))
     sizes = large_sizes(problems)
-    t1_suites = [s for s in suites if s not in sizes]  # Table I is the paper's 480 px protocol
+    # Table I is the paper's 480 px protocol: not the large maps, not the procedural families
+    t1_suites = [s for s in suites if s not in sizes and not s.startswith(S.FAMILY_PREFIX)]
     t1_suite = "dense" if "dense" in t1_suites else (t1_suites[0] if t1_suites else None)
     h1, t1 = table1(rows, t1_suite, skipped, methods_info) if t1_suite else (TABLE1_HEADER, [])
     if t1_suite:
@@ -381,7 +385,8 @@ _PROTOCOL = """## Protocol and files
   was built; `mem_mode` in `results.csv` says which. `build MB` = resident growth of building
   the planner in its worker, first imports of its modules (torch, OMPL, numba code) included.
 - Problems: see `cprpn.bench.suites` for the seeded rules; dense/sparse use the held-out
-  `test-dense` / `test-sparse` seed ranges, disjoint from training.
+  `test-dense` / `test-sparse` seed ranges, disjoint from training; the `family-NAME` suites
+  use the `test-dense` range in each procedural family (training uses `train`).
 - Files: `results.jsonl` (every record, with paths), `results.csv` (same without paths),
   `summary.csv` (every number above), `table1.*`, `table2.*`, `problems.jsonl`, `fig_*.png`.
 

@@ -27,6 +27,16 @@ Suites and their documented rules:
   memory of a 7680 px map to its masks). The reference is any-angle (Theta*) only: a 7680 px map
   costs ~2 GB and seconds per exact search, the pair rule already guarantees a path, and the
   8-connected length (``grid_length``) is left empty.
+- ``family-NAME`` (one per procedural family of :mod:`cprpn.maps.families`: ``family-indoor``,
+  ``family-maze``, ...; ``families`` names them all): held-out generated maps of ``size_px``
+  (default 480, like the forest suites' ``--size``) at 0.05 m/px, environment seeds of the
+  ``test-dense`` split [200_000, ...), map ``generate(NAME, seed, (size, size))`` (through the
+  dataset builder's :func:`cprpn.data.build.env_map`). The family's name is mixed into its
+  random stream, so these maps share no stream with the dense forests of the same seeds, and
+  a family's training data (built from the ``train`` split [0, 100_000)) never holds them.
+  Pairs and references exactly as in the forest suites (the first ``pairs_per_map`` of the 25
+  pairs the builder draws, A* + Theta*), so the bench poses the queries of ``cprpn
+  build-dataset --family NAME --split test-dense``. Robot radius 0.1 m (2 px).
 - ``real`` (every map under the shared maps folder) and any ``--suite-dir`` folder: each ROS
   ``.yaml`` and Moving AI ``.map`` file, sorted by path. Per map, ``ceil(n / maps)`` seeded pairs
   (the same sampling rule, generator seeded by ``(bench seed, crc32 of the map's relative
@@ -52,10 +62,15 @@ import numpy as np
 
 from cprpn.errors import ConfigError
 from cprpn.fsutil import atomic_open
+from cprpn.maps.families import FAMILIES
 from cprpn.maps.grid import ROBOT_RADIUS_M  # the one default (0.1 m), owned by maps.grid
 
 FOREST_SUITES = {"dense": "test-dense", "sparse": "test-sparse"}
-SUITE_NAMES = ("dense", "sparse", "real", "large")
+FAMILY_PREFIX = "family-"              # suite "family-NAME": held-out maps of family NAME
+FAMILY_GROUP = "families"              # names every family suite
+FAMILY_SPLIT = "test-dense"            # the family suites' environment seeds (training: "train")
+FAMILY_SUITES = tuple(FAMILY_PREFIX + f for f in FAMILIES)
+SUITE_NAMES = ("dense", "sparse", "real", "large", FAMILY_GROUP, *FAMILY_SUITES)
 LARGE = "large"
 LARGE_SIZES_PX = (1920, 3840, 7680)   # default map sides of the large suite
 LARGE_QUICK_SIZES_PX = (256, 512)     # --quick
@@ -75,7 +90,8 @@ class Problem:
 
     suite: str
     id: str
-    source: dict                  # {"kind": "forest", "seed", "density", "size_px"} or {"kind": "file", "path"}
+    source: dict                  # {"kind": "forest", "seed", "density", "size_px"},
+    #                               {"kind": "family", "family", "seed", "size_px"} or {"kind": "file", "path"}
     inflation_px: float
     start: tuple[float, float]
     goal: tuple[float, float]
@@ -112,17 +128,21 @@ class SuiteSpec:
     """How to build one suite; the whole spec is stored in bench.json so a resume can check it."""
 
     name: str
-    kind: str                  # "forest", "large" (forest at the training scale) or "dir"
+    kind: str                  # "forest", "large" (forest at the training scale), "family" or "dir"
     n: int
     seed: int = 0
     density: str | None = None  # forest and large only
-    size_px: int = 480          # forest and large only
-    pairs_per_map: int = 1      # forest and large only
+    size_px: int = 480          # forest, large and family only
+    pairs_per_map: int = 1      # forest, large and family only
     directory: str | None = None  # dir only
     max_side_px: int | None = None  # dir only: skip maps larger than this (quick mode)
+    family: str | None = None   # family only: the maps.families name
 
     def to_dict(self) -> dict:
-        return asdict(self)
+        d = asdict(self)
+        if d["family"] is None:  # the other suites' specs stay as before (old folders resume)
+            del d["family"]
+        return d
 
 
 def default_maps_dir() -> Path | None:
@@ -165,6 +185,10 @@ def suite_specs(names: list[str], n: int, *, quick: bool = False, seed: int = 0,
             specs.append(SuiteSpec("real", "dir", n, seed, directory=str(d.resolve()), max_side_px=max_side))
         elif name == LARGE:
             specs += _large_specs(large_sizes, large_n, quick, seed, pairs_per_map)
+        elif name == FAMILY_GROUP or name in FAMILY_SUITES:
+            for suite in FAMILY_SUITES if name == FAMILY_GROUP else (name,):
+                if not any(s.name == suite for s in specs):  # "families family-maze": once
+                    specs.append(_family_spec(suite, n, seed, size, pairs_per_map))
         else:
             raise ConfigError(f"unknown suite {name!r}; choose from {', '.join(SUITE_NAMES)} "
                               "or add a folder with --suite-dir")
@@ -177,6 +201,17 @@ def suite_specs(names: list[str], n: int, *, quick: bool = False, seed: int = 0,
             name = f"{name}-{len(specs)}"
         specs.append(SuiteSpec(name, "dir", n, seed, directory=str(p.resolve()), max_side_px=max_side))
     return specs
+
+
+def _family_spec(suite: str, n: int, seed: int, size_px: int, pairs_per_map: int) -> SuiteSpec:
+    from cprpn.maps.families import MIN_SIDE_PX
+
+    if size_px < MIN_SIDE_PX:
+        raise ConfigError(f"--size must be at least {MIN_SIDE_PX} px for the family suites, "
+                          f"got {size_px}")
+    return SuiteSpec(suite, "family", n, seed, size_px=size_px,
+                     pairs_per_map=max(1, int(pairs_per_map)),
+                     family=suite.removeprefix(FAMILY_PREFIX))
 
 
 def _large_specs(sizes: list[int] | None, n: int | None, quick: bool, seed: int,
@@ -243,6 +278,10 @@ def _build_free(source_json: str, inflation_px: float) -> np.ndarray:
     src = json.loads(source_json)
     if src["kind"] == "forest":
         grid = _forest_grid(src["seed"], src["density"], src["size_px"], src.get("keep_scale", False))
+    elif src["kind"] == "family":
+        from cprpn.data.build import env_map
+
+        grid = env_map(src["seed"], src["family"], None, src["size_px"])
     elif src["kind"] == "file":
         grid = load_map(src["path"])
     else:
@@ -259,8 +298,9 @@ def _free_cached(source_json: str, inflation_px: float) -> np.ndarray:
 
 
 def problem_resolution(problem: Problem) -> float | None:
-    """Metres per pixel of the problem's map: the forests' 0.05 m, or what the map file says."""
-    if problem.source.get("kind") == "forest":
+    """Metres per pixel of the problem's map: the forests' and families' 0.05 m, or what the map
+    file says."""
+    if problem.source.get("kind") in ("forest", "family"):
         from cprpn.maps.forest import RESOLUTION_M
 
         return RESOLUTION_M
@@ -324,27 +364,47 @@ def _pairs(free: np.ndarray, rng: np.random.Generator, n: int, draw: int | None 
     return [(tuple(map(float, s)), tuple(map(float, g))) for s, g in out]
 
 
-def _forest_problems(spec: SuiteSpec) -> list[Problem]:
+def _split_problems(spec: SuiteSpec, split_name: str, source_of, meta: dict | None = None) -> list[Problem]:
+    """The forest and family suites' shared rule: environment ``k`` is seed ``split.start + k``
+    and its pairs are the first ``pairs_per_map`` of the builder's draw; ``source_of(seed,
+    split)`` returns the environment's map source and inflation (px)."""
     from cprpn.data.build import PAIRS_PER_ENV
     from cprpn.data.splits import PAIR_SALT, check_split_capacity, get_split
 
-    split = get_split(FOREST_SUITES[spec.density])
+    split = get_split(split_name)
     n_maps = math.ceil(spec.n / spec.pairs_per_map)
     check_split_capacity(split.name, n_maps)
-    inflation_px = None
     problems: list[Problem] = []
     for k in range(n_maps):
         seed = split.start + k
-        grid = _forest_grid(seed, split.density, spec.size_px)
-        inflation_px = ROBOT_RADIUS_M / grid.resolution
-        source = {"kind": "forest", "seed": seed, "density": split.density, "size_px": spec.size_px}
+        source, inflation_px = source_of(seed, split)
         free = _free_cached(json.dumps(source, sort_keys=True), float(inflation_px))
         rng = np.random.default_rng([seed, PAIR_SALT])
         want = min(spec.pairs_per_map, spec.n - len(problems))
         for j, (s, g) in enumerate(_pairs(free, rng, want, PAIRS_PER_ENV)):  # the builder's draw
             problems.append(_problem(spec.name, f"{spec.name}/{seed}/{j}", source, inflation_px,
-                                     free, s, g, {"env_seed": seed, "pair": j, "split": split.name}))
+                                     free, s, g, {"env_seed": seed, "pair": j, "split": split.name,
+                                                  **(meta or {})}))
     return problems
+
+
+def _forest_problems(spec: SuiteSpec) -> list[Problem]:
+    def source_of(seed: int, split):
+        grid = _forest_grid(seed, split.density, spec.size_px)
+        return ({"kind": "forest", "seed": seed, "density": split.density, "size_px": spec.size_px},
+                ROBOT_RADIUS_M / grid.resolution)
+
+    return _split_problems(spec, FOREST_SUITES[spec.density], source_of)
+
+
+def _family_problems(spec: SuiteSpec) -> list[Problem]:
+    from cprpn.maps.forest import RESOLUTION_M
+
+    def source_of(seed: int, split):  # every family draws at the forests' 0.05 m/px
+        return ({"kind": "family", "family": spec.family, "seed": seed, "size_px": spec.size_px},
+                ROBOT_RADIUS_M / RESOLUTION_M)
+
+    return _split_problems(spec, FAMILY_SPLIT, source_of, {"family": spec.family})
 
 
 def _large_pairs(free: np.ndarray, rng: np.random.Generator, n: int, min_dist_px: float) -> list:
@@ -456,7 +516,8 @@ def build_problems(specs: list[SuiteSpec]) -> list[Problem]:
     """Every problem of every suite, in a fixed order (deterministic for a given spec list)."""
     out: list[Problem] = []
     for spec in specs:
-        build = {"forest": _forest_problems, "large": _large_problems}.get(spec.kind, _dir_problems)
+        build = {"forest": _forest_problems, "large": _large_problems,
+                 "family": _family_problems}.get(spec.kind, _dir_problems)
         out.extend(build(spec))
     ids = [p.id for p in out]
     if len(set(ids)) != len(ids):

@@ -7,6 +7,7 @@
     cprpn bench report runs/bench                         # re-render the report only
     cprpn bench --suite dense sparse large --large-n 20 --methods cprpn astar anyangle informed-rrtstar
                                                           # Table I + the scaling table
+    cprpn bench --suite families --n 100 --methods cprpn astar anyangle  # per-family suites
     cprpn bench --suite dense --contention 2 --out runs/bench-busy   # beside 2 busy processes
     cprpn bench report runs/bench --compare runs/bench-busy          # quiet vs contention
 """
@@ -31,14 +32,16 @@ def register(subparsers) -> None:
 
     p = subparsers.add_parser(
         "bench", help="benchmark every planner on the same problems; writes a report",
-        description="Run methods on held-out forest suites and real maps, then write a report "
+        description="Run methods on held-out forest and procedural-family suites and real maps, "
+                    "then write a report "
                     "folder (Markdown + PNG + CSV/JSONL) with Table I beside the paper's numbers. "
                     "Subcommands: 'merge DIR... --out DIR' joins shard folders, 'report DIR' "
                     "re-renders a report.")
     p.add_argument("--suite", nargs="+", default=None, choices=list(SUITE_NAMES), metavar="SUITE",
                    help=f"suites to run ({', '.join(SUITE_NAMES)}; default: dense, sparse and real "
                         "(where its maps are found); large = forests at the training scale, one "
-                        "suite per --sizes")
+                        "suite per --sizes; family-NAME = held-out maps of a procedural family "
+                        "(--size px), families = every family-NAME")
     p.add_argument("--suite-dir", nargs="+", default=[], metavar="DIR",
                    help="extra suites: every .yaml/.map map in each folder")
     p.add_argument("--maps-dir", default=None, metavar="DIR",
@@ -68,7 +71,7 @@ def register(subparsers) -> None:
                         "no-aux, no-deconv line up with the paper's rows)")
     p.add_argument("--seed", type=int, default=0, help="seed of the real-map pair sampling")
     p.add_argument("--size", type=int, default=None, metavar="PX",
-                   help="forest map size (default 480, --quick 128)")
+                   help="forest and family map size (default 480, --quick 128)")
     p.add_argument("--sizes", type=int, nargs="+", default=None, metavar="PX",
                    help="map sides of the large suite (default "
                         f"{' '.join(map(str, LARGE_SIZES_PX))}; --quick "
@@ -81,8 +84,8 @@ def register(subparsers) -> None:
                         "stops itself; recorded in bench.json (default 0: quiet). Use its own "
                         "--out, then 'bench report QUIET --compare BUSY'")
     p.add_argument("--pairs-per-map", type=int, default=1,
-                   help="start/goal pairs per forest environment, large suite too (default 1: "
-                        "one map per problem)")
+                   help="start/goal pairs per forest or family environment, large suite too "
+                        "(default 1: one map per problem)")
     p.add_argument("--halfwidth", type=float, default=10.0,
                    help="half-width (px) of the ground-truth corridor of the oracle methods")
     p.add_argument("--examples", type=int, default=2, help="example problems drawn per suite")

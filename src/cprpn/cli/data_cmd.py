@@ -21,20 +21,24 @@ def _shard_arg(text: str) -> tuple[int, int]:
 
 
 def register(subparsers) -> None:
-    from cprpn.data.build import ENVS_PER_SHARD, PAIRS_PER_ENV
+    from cprpn.data.build import ENVS_PER_SHARD, FOREST, PAIRS_PER_ENV
     from cprpn.data.encoding import CORRIDOR_HALFWIDTH_PX
+    from cprpn.maps.families import FAMILIES
     from cprpn.maps.forest import MAP_SIZE_PX
 
     b = subparsers.add_parser(
         "build-dataset", help="build (or resume) the ground-truth corridor dataset",
-        description="Generate forest maps, start/goal pairs, any-angle optimal paths and corridor "
-                    "masks into sharded .npz files. Re-running the same command resumes.")
+        description="Generate maps (the paper's forests or a procedural family), start/goal pairs, "
+                    "any-angle optimal paths and corridor masks into sharded .npz files. "
+                    "Re-running the same command resumes.")
     b.add_argument("--out", required=True, type=Path, help="dataset folder")
     b.add_argument("--n-envs", required=True, type=int, help="number of environments")
     b.add_argument("--pairs", type=int, default=None,
                    help=f"start/goal pairs per environment ({PAIRS_PER_ENV})")
+    b.add_argument("--family", choices=(FOREST, *FAMILIES), default=FOREST,
+                   help=f"map family ({FOREST}: the paper's forests, by --density)")
     b.add_argument("--density", choices=("dense", "sparse"), default=None,
-                   help="forest density (default: the split's, else dense)")
+                   help="forest density (forests only; default: the split's, else dense)")
     seeds = b.add_mutually_exclusive_group()
     seeds.add_argument("--split", choices=("train", "val", "test-dense", "test-sparse"),
                        help="take environment seeds from this split's range")
@@ -68,7 +72,7 @@ def register(subparsers) -> None:
 
 
 def _build(args) -> int:
-    from cprpn.data.build import build_dataset
+    from cprpn.data.build import FOREST, build_dataset
     from cprpn.data.splits import check_split_capacity, get_split
 
     density = args.density
@@ -76,11 +80,12 @@ def _build(args) -> int:
         split = get_split(args.split)
         check_split_capacity(split.name, args.n_envs)
         offset = split.start
-        density = density or split.density
+        if args.family == FOREST:  # a split's density is its forests'; families have none
+            density = density or split.density
     else:
         offset = 0 if args.seed_offset is None else args.seed_offset
-    rep = build_dataset(args.out, args.n_envs, pairs_per_env=args.pairs, density=density or "dense",
-                        seed_offset=offset, workers=args.workers, shard=args.shard,
+    rep = build_dataset(args.out, args.n_envs, pairs_per_env=args.pairs, family=args.family,
+                        density=density, seed_offset=offset, workers=args.workers, shard=args.shard,
                         envs_per_shard=args.envs_per_shard, halfwidth_px=args.halfwidth,
                         size_px=args.size, progress=not args.no_progress)
     print(f"{rep.out_dir}: built {rep.shards_built} shard(s), skipped {rep.shards_skipped} complete; "

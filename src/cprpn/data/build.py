@@ -1,9 +1,12 @@
-"""Ground-truth dataset build: forest maps, start/goal pairs, optimal paths, corridors.
+"""Ground-truth dataset build: maps (forests or a procedural family), start/goal pairs, optimal
+paths, corridors.
 
 For each environment seed (see data.splits):
-1. map: ``random_forest(seed, density, size_px, 0.05 m/px)``, inflated by the robot radius
-   (``maps.grid.ROBOT_RADIUS_M``, 2 px); the inflated map is the planning map and the network's
-   input.
+1. map: ``random_forest(seed, density, size_px, 0.05 m/px)`` (``family="forest"``, the default),
+   or ``maps.families.generate(family, seed, (size_px, size_px))`` for a procedural family (the
+   family is mixed into its random stream, so one seed range serves every family); inflated by
+   the robot radius (``maps.grid.ROBOT_RADIUS_M``, 2 px); the inflated map is the planning map
+   and the network's input.
 2. pairs: start and goal uniform over free pixels (pixel centres), accepted when the goal is
    reachable from the start and at least ``min_dist_px`` away (default a quarter of the longer
    map side, 120 px at 480: MPT has no minimum and its trivial near pairs teach nothing). Pairs
@@ -48,13 +51,14 @@ from cprpn.data.shards import (FORMAT_NAME, FORMAT_VERSION, EnvRecord, Sample, f
                               manifest_lock, read_manifest, shard_name, write_manifest, write_shard)
 from cprpn.errors import ConfigError, CprpnError, DatasetError
 from cprpn.maps.forest import MAP_SIZE_PX, RESOLUTION_M  # 480 px at 0.05 m/px
-from cprpn.maps.grid import ROBOT_RADIUS_M
+from cprpn.maps.grid import ROBOT_RADIUS_M, OccupancyGrid
 from cprpn.search.connectivity import free_components  # 4-connected labels, exact for our moves
 
 MIN_DIST_FRACTION = 0.25  # default minimum start-goal distance, as a fraction of max(H, W)
 PAIR_DRAW_ROUNDS = 50    # candidate draws per pair requested before an env settles for fewer
 PAIRS_PER_ENV = 25       # start/goal pairs per environment (the paper's 2,500 envs x 25 pairs)
 ENVS_PER_SHARD = 20      # environments per shard file (about 0.5 MB)
+FOREST = "forest"        # the paper's forests (by density); any other family is maps.families'
 
 Pair = tuple[tuple[float, float], tuple[float, float]]
 
@@ -97,17 +101,44 @@ def sample_pairs(free: np.ndarray, rng: np.random.Generator, n: int,
     return out
 
 
-def make_env(env_seed: int, density: str = "dense", pairs: int = PAIRS_PER_ENV,
+def _check_family(family: str, density: str | None) -> str | None:
+    """The density a build of ``family`` uses: the given one (default dense) for forests, None
+    for the procedural families, which have no density (giving one is a ConfigError)."""
+    from cprpn.maps.families import FAMILIES
+
+    if family == FOREST:
+        return "dense" if density is None else density
+    if family not in FAMILIES:
+        raise ConfigError(f"unknown map family {family!r}; choose from "
+                          f"{', '.join([FOREST, *FAMILIES])}")
+    if density is not None:
+        raise ConfigError(f"density {density!r} applies to forests only, not to family {family!r}")
+    return None
+
+
+def env_map(env_seed: int, family: str = FOREST, density: str | None = None,
+            size_px: int = MAP_SIZE_PX) -> OccupancyGrid:
+    """The map (not inflated) of environment ``env_seed`` in ``family``."""
+    density = _check_family(family, density)
+    if family == FOREST:
+        from cprpn.maps.forest import random_forest
+        return random_forest(int(env_seed), density=density, size_px=size_px,
+                             resolution=RESOLUTION_M)
+    from cprpn.maps.families import generate
+    return generate(family, int(env_seed), (size_px, size_px))
+
+
+def make_env(env_seed: int, density: str | None = None, pairs: int = PAIRS_PER_ENV,
              halfwidth_px: float | None = None, size_px: int = MAP_SIZE_PX,
-             min_dist_px: float | None = None) -> tuple[EnvRecord, dict]:
+             min_dist_px: float | None = None, family: str = FOREST) -> tuple[EnvRecord, dict]:
     """Generate environment ``env_seed`` and its samples; also return per-env statistics
-    (``halfwidth_px`` None: the corridor default, ``encoding.CORRIDOR_HALFWIDTH_PX``)."""
-    from cprpn.maps.forest import random_forest
+    (``halfwidth_px`` None: the corridor default, ``encoding.CORRIDOR_HALFWIDTH_PX``; ``density``
+    None: dense for forests, none for the other families)."""
     from cprpn.search.anyangle import theta_star
     from cprpn.search.astar import astar
     from cprpn.search.geometry import path_collision_free, polyline_length
 
-    grid = random_forest(int(env_seed), density=density, size_px=size_px, resolution=RESOLUTION_M)
+    grid = env_map(env_seed, family, density, size_px)
     occupied = grid.occupied
     free = grid.inflate(ROBOT_RADIUS_M).free
     labels = free_components(free)[0]
@@ -140,11 +171,11 @@ def make_env(env_seed: int, density: str = "dense", pairs: int = PAIRS_PER_ENV,
     return EnvRecord(int(env_seed), occupied, free, samples), stats
 
 
-def make_env_samples(env_seed: int, density: str = "dense", pairs: int = PAIRS_PER_ENV,
+def make_env_samples(env_seed: int, density: str | None = None, pairs: int = PAIRS_PER_ENV,
                      halfwidth: float | None = None, size_px: int = MAP_SIZE_PX,
-                     min_dist_px: float | None = None) -> list[Sample]:
+                     min_dist_px: float | None = None, family: str = FOREST) -> list[Sample]:
     """Ground-truth samples of environment ``env_seed`` (see module docstring)."""
-    return make_env(env_seed, density, pairs, halfwidth, size_px, min_dist_px)[0].samples
+    return make_env(env_seed, density, pairs, halfwidth, size_px, min_dist_px, family)[0].samples
 
 
 # ---------------------------------------------------------------------------------- the build
@@ -163,19 +194,25 @@ class BuildReport:
     samples_per_s: float
 
 
-def _generator_versions() -> dict:
+def _generator_versions(family: str = FOREST) -> dict:
     import cprpn
     from cprpn.maps import forest
     versions = {"cprpn": cprpn.__version__, "numpy": np.__version__}
     versions["forest"] = int(getattr(forest, "FOREST_VERSION", 0))
+    if family != FOREST:
+        from cprpn.maps.families import FAMILIES_VERSION
+        versions["families"] = FAMILIES_VERSION
     return versions
 
 
-def _build_params(n_envs: int, pairs_per_env: int, density: str, seed_offset: int,
+def _build_params(n_envs: int, pairs_per_env: int, density: str | None, seed_offset: int,
                   envs_per_shard: int, halfwidth_px: float, size_px: int,
-                  min_dist_px: float | None) -> dict:
-    return {
-        "n_envs": int(n_envs), "pairs_per_env": int(pairs_per_env), "density": str(density),
+                  min_dist_px: float | None, family: str = FOREST) -> dict:
+    # A forest build has no "family" key, so folders built before the families resume as before.
+    extra = {} if family == FOREST else {"family": str(family)}
+    return extra | {
+        "n_envs": int(n_envs), "pairs_per_env": int(pairs_per_env),
+        "density": None if density is None else str(density),
         "seed_offset": int(seed_offset), "envs_per_shard": int(envs_per_shard),
         "halfwidth_px": float(halfwidth_px), "size_px": int(size_px),
         "resolution_m": RESOLUTION_M, "robot_radius_m": ROBOT_RADIUS_M,
@@ -194,7 +231,7 @@ def _build_shard(out_dir: str, index: int, params: dict, versions: dict) -> dict
     envs, totals = [], {}
     for seed in seeds:
         env, st = make_env(seed, params["density"], params["pairs_per_env"], params["halfwidth_px"],
-                           params["size_px"], params["min_dist_px"])
+                           params["size_px"], params["min_dist_px"], params.get("family", FOREST))
         envs.append(env)
         for k, v in st.items():
             totals[k] = totals.get(k, 0) + v
@@ -289,15 +326,18 @@ def _is_complete(out: Path, man: dict, index: int) -> bool:
 
 
 def build_dataset(out_dir: str | os.PathLike, n_envs: int, pairs_per_env: int | None = None,
-                  density: str = "dense", seed_offset: int = 0, workers: int = 1,
+                  density: str | None = None, seed_offset: int = 0, workers: int = 1,
                   shard: tuple[int, int] = (0, 1), envs_per_shard: int | None = None,
                   halfwidth_px: float | None = None, size_px: int | None = None,
-                  progress: bool = True, min_dist_px: float | None = None) -> BuildReport:
+                  progress: bool = True, min_dist_px: float | None = None,
+                  family: str = FOREST) -> BuildReport:
     """Build (or resume) the dataset in ``out_dir``; see the module docstring.
 
     None means the default: ``PAIRS_PER_ENV`` pairs, ``ENVS_PER_SHARD`` environments per shard,
-    the corridor half-width ``encoding.CORRIDOR_HALFWIDTH_PX``, the forest size ``MAP_SIZE_PX``.
+    the corridor half-width ``encoding.CORRIDOR_HALFWIDTH_PX``, the forest size ``MAP_SIZE_PX``,
+    dense forests. ``family`` is "forest" (by ``density``) or a ``maps.families`` family.
     """
+    density = _check_family(family, density)
     pairs_per_env = PAIRS_PER_ENV if pairs_per_env is None else pairs_per_env
     envs_per_shard = ENVS_PER_SHARD if envs_per_shard is None else envs_per_shard
     halfwidth_px = CORRIDOR_HALFWIDTH_PX if halfwidth_px is None else halfwidth_px
@@ -311,13 +351,18 @@ def build_dataset(out_dir: str | os.PathLike, n_envs: int, pairs_per_env: int | 
             raise ConfigError(f"{name} must be an integer >= {lo}, got {v!r}")
     if not (math.isfinite(halfwidth_px) and halfwidth_px >= 0):
         raise ConfigError(f"halfwidth must be >= 0 px, got {halfwidth_px!r}")
+    if family != FOREST:
+        from cprpn.maps.families import MIN_SIDE_PX
+        if size_px < MIN_SIDE_PX:
+            raise ConfigError(f"size_px must be >= {MIN_SIDE_PX} for family {family!r}, "
+                              f"got {size_px!r}")
     i, n = _parse_shard(shard)
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
         raise ConfigError(f"{out}: exists and is not a folder; the dataset goes into a folder")
     params = _build_params(n_envs, pairs_per_env, density, seed_offset, envs_per_shard,
-                           halfwidth_px, size_px, min_dist_px)
-    versions = _generator_versions()
+                           halfwidth_px, size_px, min_dist_px, family)
+    versions = _generator_versions(family)
     out.mkdir(parents=True, exist_ok=True)
     man = _open_manifest(out, params, versions)
 
@@ -381,5 +426,5 @@ def dataset_summary(root: str | os.PathLike) -> dict:
             "expected_shards": math.ceil(man["params"]["n_envs"] / man["params"]["envs_per_shard"])}
 
 
-__all__ = ["BuildReport", "build_dataset", "make_env", "make_env_samples", "sample_pairs",
-           "default_min_dist", "dataset_summary"]
+__all__ = ["BuildReport", "build_dataset", "env_map", "make_env", "make_env_samples",
+           "sample_pairs", "default_min_dist", "dataset_summary"]

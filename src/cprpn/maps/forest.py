@@ -102,21 +102,7 @@ def random_forest(seed: int, density: str = "dense", size_px: int = MAP_SIZE_PX,
     sq_centres = lo + (hi - lo) * sq[:, :2]                                  # (m, [x, y])
     angles = sq[:, 2] * (math.pi / 2)  # a square repeats every quarter turn
 
-    occupied = np.zeros((size, size), dtype=bool)
-
-    def circle_test(dx: np.ndarray, dy: np.ndarray, k: slice) -> np.ndarray:
-        return dx * dx + dy * dy <= radius * radius
-
-    # cos/sin once over all squares (a vector libm call's last bit may depend on the array length)
-    cos, sin = np.cos(angles)[:, None, None], np.sin(angles)[:, None, None]
-
-    def square_test(dx: np.ndarray, dy: np.ndarray, k: slice) -> np.ndarray:
-        a = cos[k] * dx + sin[k] * dy
-        b = cos[k] * dy - sin[k] * dx
-        return (np.abs(a) <= half_side) & (np.abs(b) <= half_side)
-
-    _stamp(occupied, circles, radius, circle_test)
-    _stamp(occupied, sq_centres, half_side * math.sqrt(2), square_test)
+    occupied = draw_forest((size, size), circles, radius, sq_centres, half_side, angles)
 
     meta = {
         "source": f"random_forest(seed={int(seed)}, density={density!r}, size_px={size}"
@@ -130,6 +116,33 @@ def random_forest(seed: int, density: str = "dense", size_px: int = MAP_SIZE_PX,
                                        angles]),
     }
     return OccupancyGrid(occupied, float(resolution), (0.0, 0.0), meta)
+
+
+def draw_forest(shape: tuple[int, int], circles: np.ndarray, radius: float, squares: np.ndarray,
+                half_side: float, angles: np.ndarray) -> np.ndarray:
+    """A new (H, W) bool map with the given circles and turned squares blocked.
+
+    The forest's one drawing rule (a pixel is blocked when its centre lies inside or on an
+    obstacle; see the module docstring), shared with the procedural forest family
+    (``maps.families``). Coordinates are in the corner frame: ``circles`` and ``squares`` are
+    (n, [x, y]) centres, pixel (r, c) has its centre at (c + 0.5, r + 0.5).
+    """
+    occupied = np.zeros(shape, dtype=bool)
+
+    def circle_test(dx: np.ndarray, dy: np.ndarray, k: slice) -> np.ndarray:
+        return dx * dx + dy * dy <= radius * radius
+
+    # cos/sin once over all squares (a vector libm call's last bit may depend on the array length)
+    cos, sin = np.cos(angles)[:, None, None], np.sin(angles)[:, None, None]
+
+    def square_test(dx: np.ndarray, dy: np.ndarray, k: slice) -> np.ndarray:
+        a = cos[k] * dx + sin[k] * dy
+        b = cos[k] * dy - sin[k] * dx
+        return (np.abs(a) <= half_side) & (np.abs(b) <= half_side)
+
+    _stamp(occupied, circles, radius, circle_test)
+    _stamp(occupied, squares, half_side * math.sqrt(2), square_test)
+    return occupied
 
 
 STAMP_CHUNK = 256  # obstacles tested per batch: bounds the (n, K, K) temporaries to a few MB
