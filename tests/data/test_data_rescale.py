@@ -100,3 +100,20 @@ def test_training_views_match_the_predictor(tmp_path):
     val = CorridorDataset(tmp_path / "d", net_scale=(2.0, 3.0), net_size=48)
     assert all(val.scale_of(i) == 2.0 for i in range(len(val)))  # no augmentation: k = lo
     assert plain[0]["input"].shape == (2, 96, 96)
+
+
+def test_plan_png_draws_the_coarse_view_on_the_map(half_res_ckpt, tmp_path):
+    """`cprpn plan --png` with weights that see the map coarser than its pixels."""
+    from cprpn.cli import main
+    from cprpn.maps.io import save_map
+
+    grid = random_forest(3, "sparse", size_px=96)
+    save_map(grid, tmp_path / "m.yaml")
+    free = grid.inflate().free
+    cells = np.argwhere(free)
+    s, g = cells[0][::-1], cells[-1][::-1]
+    png = tmp_path / "p.png"
+    rc = main(["plan", "--map", str(tmp_path / "m.yaml"), "--start", f"{s[0]},{s[1]}",
+               "--goal", f"{g[0]},{g[1]}", "--planner", "cprpn", "--weights", str(half_res_ckpt),
+               "--png", str(png)])
+    assert rc == 0 and png.stat().st_size > 1000

@@ -175,7 +175,7 @@ def _picture(png: Path, grid, problem, planner, result, region, name: str) -> No
     prob = None
     if name == "cprpn" and region is None and not result.info.get("fast_path"):
         proposal = planner.propose(problem)
-        prob, region = proposal.prob, proposal.region
+        prob, region = proposal.prob_on_map(), proposal.region
     render(png, grid.free, region=region, prob=prob,
            path=result.path if result.success else None, start=problem.start, goal=problem.goal,
            resolution=grid.resolution, title=f"{name}: {result.status}")
