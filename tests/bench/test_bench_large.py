@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from cprpn.bench import problem_maps
 from cprpn.bench import suites as S
 from cprpn.cli import main
 from cprpn.data.splits import split_of_seed
@@ -61,7 +62,7 @@ def test_large_spec_defaults_and_bad_sizes() -> None:
 
 
 def test_free_mask_cache_is_bounded_by_bytes(monkeypatch) -> None:
-    monkeypatch.setattr(S, "FREE_CACHE_BYTES", 300_000)  # room for one 512 px mask, not two
+    monkeypatch.setattr(problem_maps, "FREE_CACHE_BYTES", 300_000)  # room for one 512 px mask, not two
     S._FREE.clear()
     srcs = [json.dumps({"kind": "forest", "seed": s, "density": "dense", "size_px": 512,
                         "keep_scale": True}, sort_keys=True) for s in (1, 2)]
