@@ -119,10 +119,11 @@ def run(args: argparse.Namespace) -> int:
     from cprpn.fsutil import atomic_write_json
     from cprpn.maps.grid import ROBOT_RADIUS_M
     from cprpn.maps.io import load_map, load_region_mask
-    from cprpn.planning.api import default_planner, plan, plan_report
+    from cprpn.planning.api import default_planner, plan_report
     from cprpn.planning.base import strict_json
     from cprpn.planning.metrics import reference_length
     from cprpn.planning.registry import get_planner
+    from cprpn.planning.service import plan_with_proposal
     from cprpn.planning.smooth import smooth
 
     out = output_file(args.out, "--out") if args.out else None
@@ -148,7 +149,10 @@ def run(args: argparse.Namespace) -> int:
         reference = reference_length(grid.free, problem.start, problem.goal)
     stop = stop_from_args(args, name, reference)
     planner = get_planner(name, **kwargs)
-    result = plan(grid, start, goal, planner=planner, region=region, stop=stop)
+    if png is not None:  # the picture needs the corridor: keep it instead of predicting again
+        result, shown = plan_with_proposal(planner, problem, stop)
+    else:
+        result, shown = planner.solve(problem, stop), None
     if args.smooth and result.success:
         raw = result.length_px
         result.path = smooth(grid.free, result.path)
@@ -162,20 +166,19 @@ def run(args: argparse.Namespace) -> int:
     if out is not None:
         atomic_write_json(out, report)
     if png is not None:
-        _picture(png, grid, problem, planner, result, region, name)
+        _picture(png, grid, problem, result, region, name, shown)
     print(summary(result, grid.resolution, reference))
     return EXIT_OK if result.success else EXIT_NO_PATH
 
 
-def _picture(png: Path, grid, problem, planner, result, region, name: str) -> None:
-    """Map, region, path, start and goal; for the learned planner the region it planned in (and
-    the network's probability), recomputed here because a result carries no masks."""
+def _picture(png: Path, grid, problem, result, region, name: str, shown) -> None:
+    """Map, region, path, start and goal; for the learned planner the region it planned in and
+    the network's probability (``shown``, from planning.service.plan_with_proposal)."""
     from cprpn.viz import render
 
     prob = None
-    if name == "cprpn" and region is None and not result.info.get("fast_path"):
-        proposal = planner.propose(problem)
-        prob, region = proposal.prob_on_map(), proposal.region
+    if region is None and shown is not None and shown.region is not None:
+        prob, region = shown.probability, shown.region
     render(png, grid.free, region=region, prob=prob,
            path=result.path if result.success else None, start=problem.start, goal=problem.goal,
            resolution=grid.resolution, title=f"{name}: {result.status}")

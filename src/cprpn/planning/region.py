@@ -47,7 +47,7 @@ from scipy.spatial import cKDTree
 from cprpn.errors import ConfigError
 from cprpn.maps.grid import point_cell
 from cprpn.planning.base import NO_PATH, OK, REASON_KEY, TIMEOUT, PlannerBase, PlanResult
-from cprpn.planning.exact import pin_endpoints
+from cprpn.planning.exact import pin_endpoints, stop_callback
 from cprpn.planning.problem import Problem
 from cprpn.planning.skeleton import SKELETONS, graph_route, skeleton_nodes
 from cprpn.planning.smooth import shortcut as shortcut_path
@@ -117,11 +117,10 @@ class RegionPlanner(PlannerBase):
         t0 = time.perf_counter()
         tm: dict[str, float] = defaultdict(float)
         free, start, goal, region = problem.free, problem.start, problem.goal, problem.region
-        progress = Progress(started=t0)
+        should_stop = stop_callback(stop, Progress(started=t0))  # None without a stop condition
 
         def expired() -> bool:
-            progress.iterations += 1
-            return stop is not None and bool(stop(progress))
+            return should_stop is not None and should_stop()
         with _stage(tm, "components"):
             r = free.copy() if region is None else region & free
             region_px = int(np.count_nonzero(r))
@@ -180,7 +179,7 @@ class RegionPlanner(PlannerBase):
             return done(TIMEOUT, None, None)
         info["rungs_tried"].append(3)
         with _stage(tm, "search"):
-            res = self._full_map_search(free, start, goal, should_stop=expired if stop is not None else None)
+            res = self._full_map_search(free, start, goal, should_stop=should_stop)
         if res.stopped:
             info[REASON_KEY] = "stop condition fired during the full-map search"
             return done(TIMEOUT, None, None)
