@@ -100,7 +100,7 @@ def main() -> None:
             cells = path_cells(np.asarray(pb.ref_path)) if pb.ref_path is not None else None
             for label, rule in rules:
                 t1 = time.perf_counter()
-                low, used = apply_rule(rule, view.free, prob, view.start, view.goal)
+                low, used = apply_rule(rule, view.free, prob, view.start, view.goal, view.strict)
                 region = upsample_mask(low, free.shape)  # as LearnedPlanner.propose does
                 res = planner.region_planner.solve(query.with_region(region))
                 t_plan = time.perf_counter() - t1

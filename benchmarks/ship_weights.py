@@ -32,20 +32,41 @@ def pick_rule(sweep: dict, min_success: float) -> str:
     return max(sweep, key=lambda k: (sweep[k]["no_full_map_pct"], -sweep[k]["region_mean_px"]))
 
 
+def _resolution(ck: dict) -> float:
+    """The network's metres per pixel: the training maps' (forests, 0.05 m) times the validation
+    downsampling factor of the run (train --net-scale LO HI validates at LO)."""
+    net_scale = ((ck.get("extra") or {}).get("train_config") or {}).get("net_scale") or [1.0, 1.0]
+    return RESOLUTION_M * float(net_scale[0])
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--ckpt", required=True, help="training checkpoint (last.pt / best.pt)")
-    ap.add_argument("--eval", required=True, help="eval_model.py --val-data JSON for this checkpoint")
+    ap.add_argument("--eval", help="eval_model.py --val-data JSON for this checkpoint (required unless "
+                    "--provisional)")
+    ap.add_argument("--provisional", action="store_true",
+                    help="no sweep yet: write the run's view (resolution, input cap) with the default "
+                         "region rule, so eval_model.py shows the network the view it trained on")
     ap.add_argument("--out", required=True, help="slim checkpoint to write")
     ap.add_argument("--min-success", type=float, default=97.0,
                     help="validation success without the full-map rung the rule must keep (%%)")
     ap.add_argument("--rule", help="use this rule label from the sweep instead of picking one")
     ap.add_argument("--max-input-side", type=int, default=DEFAULT_MAX_INPUT_SIDE,
                     help="longest side the network is shown (default %(default)s)")
+    ap.add_argument("--half", action="store_true",
+                    help="store the weights as float16 (the Table II ablation files that ship)")
     args = ap.parse_args()
 
     ck = load_checkpoint(args.ckpt)
     model = model_from_checkpoint(ck, args.ckpt)
+    if args.provisional:
+        meta = PlanningMeta(resolution_m=_resolution(ck), max_input_side=args.max_input_side)
+        save_checkpoint(args.out, model, extra={"source_checkpoint": str(args.ckpt)}, planning=meta.to_dict(),
+                        half=args.half)
+        print(f"wrote {args.out}: provisional (resolution {meta.resolution_m:g} m/px, default rule)")
+        return
+    if not args.eval:
+        raise SystemExit("--eval is required (or --provisional)")
     with open(args.eval) as f:
         ev = json.load(f)
     (suite, sweep), = ev["suites"].items()
@@ -68,12 +89,9 @@ def main() -> None:
         "chosen": label,
         "sweep": {k: {m: v[m] for m in _SWEEP_KEYS if m in v} for k, v in sweep.items()},
     }
-    # the network's metres per pixel: the training maps' (forests, 0.05 m) times the validation
-    # downsampling factor of the run (train --net-scale LO HI validates at LO)
-    net_scale = (extra_in.get("train_config") or {}).get("net_scale") or [1.0, 1.0]
-    meta = PlanningMeta(resolution_m=RESOLUTION_M * float(net_scale[0]), max_input_side=args.max_input_side,
+    meta = PlanningMeta(resolution_m=_resolution(ck), max_input_side=args.max_input_side,
                         region_rule=rule_from_dict(sweep[label]["rule"]), rule_selection=selection)
-    save_checkpoint(args.out, model, extra=extra, planning=meta.to_dict())
+    save_checkpoint(args.out, model, extra=extra, planning=meta.to_dict(), half=args.half)
     s = sweep[label]
     print(f"wrote {args.out}: rule {label}; validation conn {s['connectivity_pct']:.1f} %, "
           f"no-full-map {s['no_full_map_pct']:.1f} %, region {s['region_mean_px']:.0f} px")

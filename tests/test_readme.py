@@ -38,6 +38,13 @@ NOT_VERBATIM: dict[str, str | None] = {
     # about 3 minutes of benchmark
     "cprpn bench --suite dense sparse --n 100 --workers 1 --time-limit 5 --out out/bench-forest "
     "--fresh": PARSE_ONLY,
+    # about 2 minutes of benchmark (Table I and II with every learned baseline)
+    "cprpn bench --suite dense --n 50 --workers 1 --time-limit 5 --out out/bench-table1 --fresh "
+    "--methods cprpn rrtstar informed-rrtstar unet-rrtstar mpt-rrtstar mpt-irrtstar mpt-rrtstar-ee "
+    "mpnet mpnet-neural anyangle astar --ablation full=src/cprpn/weights/ablations/full.pt "
+    "no-aux=src/cprpn/weights/ablations/no-aux.pt "
+    "no-dat-no-aux=src/cprpn/weights/ablations/no-dat-no-aux.pt "
+    "no-deconv=src/cprpn/weights/ablations/no-deconv.pt": PARSE_ONLY,
 }
 TIMEOUT_S = 300
 ENV_ASSIGNMENT = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*=")

@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 import torch
 
+from cprpn.data.encoding import encode_input
 from cprpn.errors import ConfigError
 from cprpn.models import CONFIGS, ModelConfig, build_model
 from cprpn.models.checkpoint import default_weights_path, load_checkpoint, model_from_checkpoint
@@ -88,8 +89,8 @@ def test_shipped_model_at_480_is_unchanged_by_the_cap():
         pytest.skip("no shipped weights")
     ck = load_checkpoint(path)
     rng = np.random.default_rng(0)
-    x = np.stack([rng.random((480, 480)) > 0.2, np.zeros((480, 480))]).astype(np.float32)
-    x[1, 20:52, 20:52], x[1, 420:452, 420:452] = -1.0, 1.0
+    free = rng.random((480, 480)) > 0.2
+    x = encode_input(free, (36.0, 36.0), (436.0, 436.0), channels=ck["config"]["in_chans"])
     probs = []
     for cap in (None, 10 ** 6):
         config = dict(ck["config"]) if cap is None else {**ck["config"], "deform_max_side": cap}

@@ -118,7 +118,7 @@ from cprpn.models.export import InferenceSession
 from cprpn.models.memory import estimate_peak_bytes
 side = int(sys.argv[1])
 sess = InferenceSession(load_default_model(), threads=1)
-x = np.zeros((2, side, side), np.float32)
+x = np.zeros((sess.model.config.in_chans, side, side), np.float32)
 x[0] = 1.0
 probe = MemoryProbe()
 base = probe.before()

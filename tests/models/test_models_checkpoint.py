@@ -46,6 +46,18 @@ def test_round_trip_identical_outputs(model, tmp_path):
     assert not list(path.parent.glob("*.tmp"))  # atomic write left no temp file
 
 
+def test_half_precision_file_loads_as_float32(model, tmp_path):
+    full, half = save_checkpoint(tmp_path / "f.pt", model), save_checkpoint(tmp_path / "h.pt", model, half=True)
+    assert half.stat().st_size < 0.7 * full.stat().st_size
+    key = next(k for k, v in model.state_dict().items() if v.is_floating_point())
+    assert torch.load(half, weights_only=True)["state_dict"][key].dtype == torch.float16
+    loaded = load_model(half)
+    assert all(p.dtype == torch.float32 for p in loaded.parameters())
+    x = torch.rand(1, 2, 64, 64, generator=torch.Generator().manual_seed(2))
+    with torch.no_grad():
+        torch.testing.assert_close(loaded(x), model(x), rtol=0, atol=2e-2)
+
+
 def test_missing_file(tmp_path):
     with pytest.raises(WeightsError, match="does not exist"):
         load_model(tmp_path / "nope.pt")

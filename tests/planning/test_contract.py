@@ -27,14 +27,29 @@ from cprpn.planning.validate import validate_path
 from cprpn.search.connectivity import free_components, reachable
 
 QUICK = first_solution() | time_limit(3.0)  # for the sampling planners; exact ones finish first
+# incomplete by design (MPNet without its classical fallback): on a tiny untrained model it may
+# give up on a connected problem; every other rule of the contract still holds for it
+INCOMPLETE = {"mpnet-neural"}
+
+
+class _Planners(dict):
+    """name -> planner; a baseline whose module is not there skips its tests."""
+
+    def __missing__(self, name):
+        pytest.skip(f"planner {name!r}: its module is not available")
 
 
 @pytest.fixture(scope="module")
-def planners(tiny_ckpt):
-    """Every registered planner, built once (the learned one on a tiny random checkpoint)."""
-    return {name: get_planner(name, **({"weights": tiny_ckpt, "backend": "inference_mode"}
-                                       if name == "cprpn" else {}))
-            for name in planner_names()}
+def planners(tiny_ckpt, tiny_baseline_kwargs):
+    """Every registered planner, built once (the learned one on a tiny random checkpoint, the
+    learned baselines on tiny models)."""
+    out = _Planners()
+    for name in planner_names():
+        kw = {"weights": tiny_ckpt, "backend": "inference_mode"} if name == "cprpn" \
+            else tiny_baseline_kwargs(name)
+        if kw is not None:
+            out[name] = get_planner(name, **kw)
+    return out
 
 
 def _forest_query():
@@ -76,6 +91,9 @@ def test_connected_problem_gives_a_valid_path(planners, name):
     region = np.ones_like(free)  # masked planners get the whole map as their mask
     res = planners[name].plan(free, start, goal, region=region, stop=QUICK)
     _check_shape(res, name, start, goal)
+    if name in INCOMPLETE and res.status != Status.OK:
+        assert res.status == Status.TIMEOUT, res.info
+        return
     assert res.status == Status.OK, res.info
     assert validate_path(free, res.path, start, goal).ok
 

@@ -7,7 +7,6 @@ from pathlib import Path
 import pytest
 import torch
 
-from cprpn.data.build import build_dataset
 from cprpn.models.checkpoint import load_checkpoint
 from cprpn.models.cprpn import CONFIGS
 from cprpn.train import TrainConfig
@@ -23,13 +22,9 @@ def model_cfg() -> dict:
 
 
 @pytest.fixture(scope="session")
-def data(tmp_path_factory) -> dict[str, str]:
+def data(tmp_path_factory, build_tiny_sets) -> dict[str, str]:
     """16 training samples in 2 shards (8 steps per epoch at batch 2) and 4 validation samples."""
-    root = tmp_path_factory.mktemp("trainsets")
-    kw = dict(size_px=64, envs_per_shard=2, halfwidth_px=3.0, progress=False)
-    build_dataset(root / "train", n_envs=4, pairs_per_env=4, **kw)
-    build_dataset(root / "val", n_envs=2, pairs_per_env=2, seed_offset=100_000, **kw)
-    return {"train": str(root / "train"), "val": str(root / "val")}
+    return build_tiny_sets(tmp_path_factory.mktemp("trainsets"), 4, 4, 2, 2)
 
 
 @pytest.fixture

@@ -39,6 +39,9 @@ class MethodSpec:
     stop: str = "limit"               # "limit": stop at --time-limit; "target": MPT's protocol,
                                       # cost <= (1 + delta) x the any-angle reference or the limit
     network: bool = False             # takes --weights/--backend and the per-worker threads
+    net_options: tuple[str, ...] = ("weights", "backend", "threads")  # which of those it takes
+                                      # (the learned baselines load their own weights, so they
+                                      # take only the threads; CP-RPN's --weights are not theirs)
     warmup: str = "first"             # "first": warm up on a worker's first problem; "shape":
                                       # also on the first problem of every new map shape (a
                                       # network backend may compile per input shape)
@@ -65,6 +68,7 @@ class MethodSpec:
 _RRT = {"stop": "target", "kind": "sampling"}  # MPT's protocol: stop at the reference (+5 %) or the limit
 _NET = {"network": True, "warmup": "shape", "warmup_runs": 3}
 _NET_KEYS = ("weights", "backend", "threads")  # constructor options of the learned planner
+_BASELINE = {**_NET, "net_options": ("threads",)}
 
 METHODS: dict[str, MethodSpec] = {}
 
@@ -92,6 +96,22 @@ for _spec in (
                description="RRT* inside the ground-truth corridor (oracle region)", **_RRT),
     MethodSpec("cprpn-rrtstar", "rrtstar-masked", region="cprpn", stop="target", kind="learned",
                description="RRT* inside the CP-RPN predicted region (MPT-RRT*'s protocol)", **_NET),
+    # the learned baselines (cprpn.baselines; weights in weights/baselines/, trained with
+    # `cprpn train-baseline`): MPT's protocol, their own mask, no CP-RPN weights
+    MethodSpec("unet-rrtstar", "unet-rrtstar", paper_row="UNet-RRT*", kind="learned", stop="target",
+               description="U-Net patch mask + RRT* inside it (MPT code base)", **_BASELINE),
+    MethodSpec("mpt-rrtstar", "mpt-rrtstar", paper_row="MPT-RRT*", kind="learned", stop="target",
+               description="Motion Planning Transformer mask + RRT* inside it", **_BASELINE),
+    MethodSpec("mpt-irrtstar", "mpt-irrtstar", paper_row="MPT-IRRT*", kind="learned", stop="target",
+               description="MPT mask + Informed RRT* inside it", **_BASELINE),
+    MethodSpec("mpt-rrtstar-ee", "mpt-rrtstar-ee", paper_row="MPT-RRT*-EE", kind="learned",
+               stop="target", description="MPT mask for 1 s, then the full map (same tree)",
+               **_BASELINE),
+    MethodSpec("mpnet", "mpnet", paper_row="MPNet", kind="learned",
+               description="MPNet: neural planning + replanning + classical fallback", **_BASELINE),
+    MethodSpec("mpnet-neural", "mpnet-neural", kind="learned",
+               description="MPNet without the classical fallback (neural success only)",
+               **_BASELINE),
 ):
     register_method(_spec)
 
@@ -145,8 +165,8 @@ class BuiltMethod:
         self.time_limit_s = time_limit_s
         self.halfwidth_px = halfwidth_px
         self.warmed_shapes: set[tuple[int, int]] = set()
-        net = {k: v for k, v in zip(_NET_KEYS, (weights, backend, threads)) if v is not None} \
-            if spec.network else {}
+        net = {k: v for k, v in zip(_NET_KEYS, (weights, backend, threads))
+               if v is not None and k in spec.net_options} if spec.network else {}
         try:
             if spec.region == "cprpn":
                 # the learned planner proposes the region (predictor + its rule); the network

@@ -23,6 +23,7 @@ COMMAND_MODULES = [
     "cprpn.cli.data_cmd",     # build-dataset, show
     "cprpn.cli.plan_cmd",     # plan
     "cprpn.cli.train_cmd",    # train
+    "cprpn.cli.baselines_cmd",  # train-baseline, export-baseline (UNet, MPT, MPNet)
     "cprpn.cli.demo_cmd",     # demo
     "cprpn.cli.bench_cmd",    # bench
     "cprpn.cli.serve_cmd",    # serve (HTTP service + viewer; [serve] extra)

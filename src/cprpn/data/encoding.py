@@ -1,13 +1,14 @@
 """Network input encoding and the ground-truth corridor (DESIGN §3).
 
-Input (MPT's convention): a float32 array of shape (2, H, W).
+Input (MPT's convention): a float32 array of shape (2, H, W) (or 3 channels, see below).
 - channel 0: the (inflated) map, 1.0 on free pixels and 0.0 on obstacles;
 - channel 1: the context map, 0.0 everywhere except a ``context_px`` x ``context_px`` square of
   -1.0 around the start and of +1.0 around the goal. For a point in pixel (r, c) the square covers
   rows ``r - context_px // 2 .. r - context_px // 2 + context_px - 1`` (likewise columns), i.e.
   exactly ``context_px`` pixels (MPT's slicing), clipped at the map border. Where the two squares
   overlap the goal wins (it is written last); with the dataset's minimum start-goal distance of
-  a quarter of the map side they never overlap in training data.
+  a quarter of the map side they never overlap in training data;
+- channel 2 (models with ``in_chans == 3`` only): the coarse cost-to-go hint (cprpn.data.hint).
 
 Ground truth: the corridor is every free pixel whose centre lies within ``halfwidth_px`` (exact
 Euclidean distance) of a pixel the path touches (supercover rasterisation, the same rule that
@@ -54,12 +55,22 @@ def context_map(shape: tuple[int, int], start, goal, context_px: int = 32) -> np
     return ctx
 
 
-def encode_input(free: np.ndarray, start, goal, context_px: int = 32) -> np.ndarray:
-    """(2, H, W) float32 network input: [free map (free = 1), start/goal context]."""
+INPUT_CHANNELS = (2, 3)  # [map, context] (the paper's) or [map, context, corridor hint]
+
+
+def encode_input(free: np.ndarray, start, goal, context_px: int = 32, channels: int = 2) -> np.ndarray:
+    """(channels, H, W) float32 network input: [free map (free = 1), start/goal context] and,
+    with ``channels=3``, the cost-to-go hint of :mod:`cprpn.data.hint`."""
+    if channels not in INPUT_CHANNELS:
+        raise CprpnError(f"network input has {INPUT_CHANNELS} channels, got {channels}")
     f = _check_free(free)
-    out = np.empty((2,) + f.shape, dtype=np.float32)
+    out = np.empty((channels,) + f.shape, dtype=np.float32)
     out[0] = f
     out[1] = context_map(f.shape, start, goal, context_px)
+    if channels == 3:
+        from cprpn.data.hint import corridor_hint
+
+        out[2] = corridor_hint(f, start, goal)
     return out
 
 

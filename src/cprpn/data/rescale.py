@@ -10,7 +10,10 @@ makes a path collide: it can only make the region less tight, which the ladder r
 
 Conventions: factor ``k`` >= 1 (maps coarser than the network's resolution are not upsampled);
 network pixel j covers map pixels [j·k − 0.5, (j+1)·k − 0.5]; a network pixel is free when at
-least half of the map pixels under it are (area average).
+least half of the map pixels under it are (area average). The *strict* view (``min_share`` =
+STRICT_SHARE) keeps only pixels whose whole map area is free: a walk through it is a walk at map
+resolution, so the region rule judges connectivity there first (walls thinner than the factor
+vanish from the ordinary view).
 """
 from __future__ import annotations
 
@@ -53,6 +56,9 @@ def downsample_mask(mask: np.ndarray, out_shape: tuple[int, int], min_share: flo
     src = np.ascontiguousarray(mask, dtype=bool).view(np.uint8) * np.uint8(255)
     avg = cv2.resize(src, (w, h), interpolation=cv2.INTER_AREA)
     return avg >= math.ceil(255 * min_share)
+
+
+STRICT_SHARE = 1.0  # the strict view: a pixel is free only when all the map under it is
 
 
 def downsample_target(mask: np.ndarray, out_shape: tuple[int, int], free_low: np.ndarray) -> np.ndarray:

@@ -84,11 +84,19 @@ class CorridorDataset(Dataset):
     (cprpn.data.rescale): downsampled by a factor k >= 1, drawn uniformly in [lo, hi] per
     (seed, epoch, item) with ``augment`` (the scale augmentation), else k = lo; the view is then
     padded with blocked pixels (or centre-cropped) to ``net_size`` so items batch together.
+
+    ``with_path`` adds ``path`` float32 (K, 2): the ground-truth any-angle path in the item's own
+    pixels (after augmentation and the network view), for baselines that learn waypoints (MPNet).
+    Its length differs per item, so such items need a collate that keeps a list. ``channels``:
+    the model's input channels (3 adds the corridor hint, see cprpn.data.hint).
     """
 
     def __init__(self, root_or_roots, augment: bool = False, seed: int = 0,
                  max_samples: int | None = None, context_px: int = 32, cache_shards: int = 2,
-                 net_scale: tuple[float, float] | None = None, net_size: int | None = None) -> None:
+                 net_scale: tuple[float, float] | None = None, net_size: int | None = None,
+                 with_path: bool = False, channels: int = 2) -> None:
+        self.with_path = bool(with_path)
+        self.channels = int(channels)
         if net_scale is not None:
             lo, hi = (float(v) for v in net_scale)
             if not 1.0 <= lo <= hi or net_size is None or int(net_size) < 32:
@@ -195,28 +203,34 @@ class CorridorDataset(Dataset):
 
     def __getitem__(self, i: int) -> dict[str, torch.Tensor]:
         s = self.get_sample(int(i))
-        free, mask, start, goal = s.free, s.mask, s.start, s.goal
+        free, mask, start, goal, path = s.free, s.mask, s.start, s.goal, s.path
         if self.net_scale is not None:
-            free, mask, start, goal = network_view(free, mask, start, goal, self.scale_of(i), self.net_size)
-        return {
-            "input": torch.from_numpy(encode_input(free, start, goal, self.context_px)),
+            v = network_view(free, mask, start, goal, self.scale_of(i), self.net_size, path=path)
+            free, mask, start, goal, path = v["free"], v["target"], v["start"], v["goal"], v["path"]
+        x = encode_input(free, start, goal, self.context_px, self.channels)
+        item = {
+            "input": torch.from_numpy(x),
             "target": torch.from_numpy(mask.astype(np.int64)),
             "free": torch.from_numpy(np.ascontiguousarray(free)),
             "start": torch.from_numpy(np.asarray(start, dtype=np.float32)),
             "goal": torch.from_numpy(np.asarray(goal, dtype=np.float32)),
         }
+        if self.with_path:
+            item["path"] = torch.from_numpy(np.asarray(path, dtype=np.float32).reshape(-1, 2))
+        return item
 
 
-def network_view(free: np.ndarray, mask: np.ndarray, start, goal, k: float, size: int):
-    """(free, target, start, goal) of a sample as the network sees it at factor ``k``, padded with
-    blocked pixels or centre-cropped on the start-goal midpoint to ``size`` x ``size``."""
+def network_view(free: np.ndarray, mask: np.ndarray, start, goal, k: float, size: int,
+                 path=None) -> dict[str, np.ndarray | None]:
+    """A sample as the network sees it at factor ``k``, padded with blocked pixels or
+    centre-cropped on the start-goal midpoint to ``size`` x ``size``: ``free``, ``target``,
+    ``start``, ``goal`` and ``path`` (``path`` given as (K, 2) map pixels: in the same view
+    pixels, clipped; else None)."""
     shape = network_shape(free.shape, k)
     f = downsample_mask(free, shape)
-    t = downsample_target(mask, shape, f)
+    views = {"free": f, "target": downsample_target(mask, shape, f)}
     s = np.array(to_network_point(start, free.shape, shape))
     g = np.array(to_network_point(goal, free.shape, shape))
-    out_f = np.zeros((size, size), bool)
-    out_t = np.zeros((size, size), bool)
     h, w = shape
     # offset of the view inside the output (pad) or of the output inside the view (crop)
     mid = (s + g) / 2
@@ -224,11 +238,18 @@ def network_view(free: np.ndarray, mask: np.ndarray, start, goal, k: float, size
     ox = (size - w) // 2 if w <= size else -int(np.clip(mid[0] - size / 2, 0, w - size))
     ys, xs = slice(max(oy, 0), max(oy, 0) + min(h, size)), slice(max(ox, 0), max(ox, 0) + min(w, size))
     yv, xv = slice(max(-oy, 0), max(-oy, 0) + min(h, size)), slice(max(-ox, 0), max(-ox, 0) + min(w, size))
-    out_f[ys, xs] = f[yv, xv]
-    out_t[ys, xs] = t[yv, xv]
+    out: dict[str, np.ndarray | None] = {}
+    for name, a in views.items():
+        o = np.zeros((size, size), bool)
+        o[ys, xs] = a[yv, xv]
+        out[name] = o
     shift = np.array([ox, oy], dtype=float)
-    s, g = np.clip(s + shift, 0, size - 1), np.clip(g + shift, 0, size - 1)
-    return out_f, out_t, s, g
+    out["start"], out["goal"] = np.clip(s + shift, 0, size - 1), np.clip(g + shift, 0, size - 1)
+    out["path"] = None
+    if path is not None:
+        pv = np.array([to_network_point(p, free.shape, shape) for p in np.asarray(path).reshape(-1, 2)])
+        out["path"] = np.clip(pv.reshape(-1, 2) + shift, 0, size - 1)
+    return out
 
 
 def open_dataset(root_or_roots, **kwargs) -> CorridorDataset:

@@ -41,7 +41,7 @@ CHECKPOINT_VERSION = 1
 _SCALARS = (str, int, float, bool, type(None))
 
 
-def _plain(value, where: str):
+def plain_value(value, where: str):
     """Check/convert ``extra`` content to what torch.load(weights_only=True) accepts."""
     if isinstance(value, np.generic):  # before the scalars: np.float64 subclasses float
         return value.item()
@@ -56,19 +56,20 @@ def _plain(value, where: str):
         for k, v in value.items():
             if not isinstance(k, (str, int)):
                 raise WeightsError(f"checkpoint extra{where}: key {k!r} must be a str or int")
-            out[k] = _plain(v, f"{where}[{k!r}]")
+            out[k] = plain_value(v, f"{where}[{k!r}]")
         return out
     if isinstance(value, (list, tuple)):
-        items = [_plain(v, f"{where}[{i}]") for i, v in enumerate(value)]
+        items = [plain_value(v, f"{where}[{i}]") for i, v in enumerate(value)]
         return items if isinstance(value, list) else tuple(items)
     raise WeightsError(f"checkpoint extra{where} has type {type(value).__name__}; only dicts, "
                        "lists, tuples, tensors, arrays, strings and numbers can be stored")
 
 
 def save_checkpoint(path: str | os.PathLike, model: CPRPN, *, extra: dict | None = None,
-                    planning: dict | None = None) -> Path:
+                    planning: dict | None = None, half: bool = False) -> Path:
     """Write config + weights (+ ``extra`` metadata, + the typed ``planning`` field) to ``path``
-    atomically; returns the path."""
+    atomically; returns the path. ``half`` stores floating tensors as float16 (half the file;
+    loading casts them back to the model's float32), for the ablation weights that ship."""
     if not isinstance(model, CPRPN):
         raise WeightsError(f"save_checkpoint needs a CPRPN model, got {type(model).__name__}")
     path = Path(path)
@@ -76,29 +77,40 @@ def save_checkpoint(path: str | os.PathLike, model: CPRPN, *, extra: dict | None
         "format": CHECKPOINT_FORMAT,
         "version": CHECKPOINT_VERSION,
         "config": model.config.to_dict(),
-        "state_dict": {k: v.detach().cpu().clone() for k, v in model.state_dict().items()},
-        "extra": _plain(dict(extra or {}), ""),
+        "state_dict": {k: _stored(v, half) for k, v in model.state_dict().items()},
+        "extra": plain_value(dict(extra or {}), ""),
     }
     if planning is not None:
-        payload["planning"] = _plain(dict(planning), "['planning']")
+        payload["planning"] = plain_value(dict(planning), "['planning']")
     with atomic_open(path) as fh:
         torch.save(payload, fh)
     return path
 
 
+def _stored(t: torch.Tensor, half: bool) -> torch.Tensor:
+    t = t.detach().cpu().clone()
+    return t.half() if half and t.is_floating_point() else t
+
+
+def read_weights_file(path: Path, what: str, map_location: str | torch.device = "cpu"):
+    """``torch.load`` of a weights file with tensors and plain data only; WeightsError with one
+    line when it is missing or unreadable (shared by CP-RPN and baseline checkpoints)."""
+    if not path.is_file():
+        raise WeightsError(f"{what} {path} does not exist" if not path.exists()
+                           else f"{what} {path} is not a file")
+    try:
+        return torch.load(path, map_location=map_location, weights_only=True)
+    except Exception:  # torch raises RuntimeError, pickle/zip errors, EOFError, ...
+        # torch's own message is long and suggests weights_only=False, which would run code
+        # from an untrusted file: say what is wrong, nothing more
+        raise WeightsError(f"{path} is not a cprpn {what} (the file is corrupt, truncated "
+                           f"or not one cprpn wrote)") from None
+
+
 def load_checkpoint(path: str | os.PathLike, map_location: str | torch.device = "cpu") -> dict:
     """Read and validate a checkpoint dict (format, version, config, state_dict, extra)."""
     path = Path(path)
-    if not path.is_file():
-        raise WeightsError(f"checkpoint {path} does not exist" if not path.exists()
-                           else f"checkpoint {path} is not a file")
-    try:
-        ck = torch.load(path, map_location=map_location, weights_only=True)
-    except Exception as exc:  # torch raises RuntimeError, pickle/zip errors, EOFError, ...
-        # torch's own message is long and suggests weights_only=False, which would run code
-        # from an untrusted file: say what is wrong, nothing more
-        raise WeightsError(f"{path} is not a cprpn checkpoint (the file is corrupt, truncated "
-                           f"or not one cprpn wrote)") from None
+    ck = read_weights_file(path, "checkpoint", map_location)
     if not isinstance(ck, dict) or ck.get("format") != CHECKPOINT_FORMAT:
         raise WeightsError(f"{path} is not a cprpn checkpoint (expected a dict with format="
                            f"{CHECKPOINT_FORMAT!r}; save one with cprpn.models.save_checkpoint)")
@@ -159,3 +171,28 @@ def load_default_model(map_location: str | torch.device = "cpu") -> CPRPN:
         raise WeightsError(f"no shipped CP-RPN weights at {path}; train a model and save it "
                            "there (or pass a checkpoint path explicitly)")
     return load_model(path, map_location)
+
+
+def widen_input(model: CPRPN, source: CPRPN) -> None:
+    """Load ``source``'s weights into ``model`` that takes more input channels (fine-tuning a
+    2-channel checkpoint into a model with the corridor hint).
+
+    Tensors that grew keep their old values in the leading slice; a convolution's new input
+    columns start at zero, so the widened model computes exactly what ``source`` did until
+    training gives the new channel weight (the new depthwise rows keep their fresh initialisation
+    and feed only those zero columns).
+    """
+    if model.config.in_chans < source.config.in_chans:
+        raise ConfigError("widen_input: the model must take at least the source's input channels")
+    new, old = model.state_dict(), source.state_dict()
+    for k, v in old.items():
+        t = new[k]
+        if t.shape == v.shape:
+            t.copy_(v)
+            continue
+        if t.dim() != v.dim() or any(a < b for a, b in zip(t.shape, v.shape)):
+            raise ConfigError(f"widen_input: {k} cannot grow from {tuple(v.shape)} to {tuple(t.shape)}")
+        if t.dim() == 4 and t.shape[1] > v.shape[1]:  # conv input columns: new ones start at 0
+            t[:, v.shape[1]:] = 0
+        t[tuple(slice(0, n) for n in v.shape)] = v
+    model.load_state_dict(new)

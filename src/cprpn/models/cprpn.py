@@ -53,7 +53,7 @@ def _tuple4(name: str, value, kind: type) -> tuple:
 class ModelConfig:
     """Every hyperparameter of a CP-RPN network; a checkpoint stores this to rebuild the model."""
 
-    in_chans: int = 2  # input channels: free map + start/goal context
+    in_chans: int = 2  # input channels: free map + start/goal context (+ corridor hint if 3)
     num_classes: int = 2  # output classes: 0 outside the corridor, 1 corridor
     dims: tuple[int, ...] = (32, 64, 128, 256)  # channels of stages 1-4 (strides 4, 8, 16, 32)
     depths: tuple[int, ...] = (2, 2, 4, 2)  # transformer blocks per stage
@@ -175,12 +175,16 @@ CONFIGS: dict[str, ModelConfig] = {
     # block costs about as much as the four stride-16 ones together), ND / ND / DD after it.
     # For the <= 80 ms inference target; see benchmarks/bench_inference.py for its numbers.
     "cpu-fast": _CPU.replace(depths=(1, 2, 2, 2), stage_types=("N", "ND", "ND", "DD")),
+    # "cpu" plus the coarse cost-to-go hint as a third input channel (cprpn.data.hint): the
+    # generalisation model of issue 11 (fine-tuned from "cpu" weights via widen_input).
+    "cpu-hint": _CPU.replace(in_chans=3),
     # Ablations of the paper's Table III, each one switch away from "cpu".
     "cpu-global": _CPU.replace(attention="global"),  # standard transformer instead of DAT
     "cpu-bilinear": _CPU.replace(decoder="bilinear"),  # no transposed convolutions
 }
 CONFIGS["tiny-global"] = CONFIGS["tiny"].replace(attention="global", window=4)
 CONFIGS["tiny-bilinear"] = CONFIGS["tiny"].replace(decoder="bilinear")
+CONFIGS["tiny-hint"] = CONFIGS["tiny"].replace(in_chans=3)
 
 
 def config_names() -> list[str]:

@@ -77,7 +77,7 @@ class LearnedPlanner(PlannerBase):
         t0 = time.perf_counter()
         prob, view = self.predictor.predict(problem)
         t1 = time.perf_counter()
-        region, cutoff = apply_rule(self.rule, view.free, prob, view.start, view.goal)
+        region, cutoff = apply_rule(self.rule, view.free, prob, view.start, view.goal, view.strict)
         region = upsample_mask(region, problem.shape)
         return Proposal(prob, region, cutoff, t1 - t0, time.perf_counter() - t1, view)
 

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from cprpn.data.encoding import encode_input
-from cprpn.data.rescale import downsample_mask, network_factor, network_shape, to_network_point
+from cprpn.data.rescale import STRICT_SHARE, downsample_mask, network_factor, network_shape, to_network_point
 from cprpn.errors import ConfigError, WeightsError
 from cprpn.maps.forest import RESOLUTION_M, ROBOT_RADIUS_M
 from cprpn.maps.grid import Point
@@ -78,6 +78,25 @@ class NetworkView:
     goal: Point
     factor: float                  # map pixels per network pixel (>= 1)
     map_shape: tuple[int, int]     # (H, W) of the map the view came from
+    strict: np.ndarray | None = None  # (h, w) bool: free only where all the map under it is
+
+
+def view_factor(problem: Problem, resolution_m: float, max_input_side: int | None) -> float:
+    """Map pixels per network pixel for a network trained at ``resolution_m`` m/px whose input
+    is capped at ``max_input_side``: one rule for every learned model (CP-RPN and the learned
+    baselines). A bare mask of unknown resolution is taken to be at 0.05 m/px, like a bare image."""
+    res = problem.resolution if problem.resolution is not None else DEFAULT_IMAGE_RESOLUTION
+    return network_factor(problem.shape, res, resolution_m, max_input_side)
+
+
+def view_at(problem: Problem, k: float) -> NetworkView:
+    """``problem`` downsampled by factor ``k`` (see cprpn.data.rescale): free mask and points."""
+    shape = network_shape(problem.shape, k)
+    free = downsample_mask(problem.free, shape)
+    strict = downsample_mask(problem.free, shape, min_share=STRICT_SHARE)
+    s = to_network_point(problem.start, problem.shape, shape)
+    g = to_network_point(problem.goal, problem.shape, shape)
+    return NetworkView(free, s, g, k, problem.shape, strict)
 
 
 class Predictor:
@@ -118,8 +137,7 @@ class Predictor:
         from cprpn.models.cprpn import PAD_MULTIPLE
         from cprpn.models.memory import estimate_peak_bytes
 
-        res = problem.resolution if problem.resolution is not None else DEFAULT_IMAGE_RESOLUTION
-        k = network_factor(problem.shape, res, self.meta.resolution_m, self.meta.max_input_side)
+        k = view_factor(problem, self.meta.resolution_m, self.meta.max_input_side)
         shape = network_shape(problem.shape, k)
         while shape[0] > 32 or shape[1] > 32:
             ph, pw = (n + (-n % PAD_MULTIPLE) for n in shape)
@@ -127,14 +145,11 @@ class Predictor:
                 break
             k *= _COARSEN
             shape = network_shape(problem.shape, k)
-        free = downsample_mask(problem.free, shape)
-        s = to_network_point(problem.start, problem.shape, shape)
-        g = to_network_point(problem.goal, problem.shape, shape)
-        return NetworkView(free, s, g, k, problem.shape)
+        return view_at(problem, k)
 
     def encode(self, view: NetworkView) -> np.ndarray:
-        """(2, h, w) float32 network input of a view."""
-        return encode_input(view.free, view.start, view.goal)
+        """(C, h, w) float32 network input of a view (C = the model's input channels)."""
+        return encode_input(view.free, view.start, view.goal, channels=self.model.config.in_chans)
 
     def predict(self, problem: Problem) -> tuple[np.ndarray, NetworkView]:
         """Corridor probability (h, w) float32 on the network's view, and that view."""

@@ -73,7 +73,15 @@ class ConnectingThreshold:
         object.__setattr__(self, "lo", lo)
         object.__setattr__(self, "hi", hi)
 
-    def choose(self, free: np.ndarray, prob: np.ndarray, start, goal) -> float:
+    def choose(self, free: np.ndarray, prob: np.ndarray, start, goal,
+               strict: np.ndarray | None = None) -> float:
+        """The cut-off; with ``strict`` (the view where a pixel is free only when the whole map
+        under it is) connectivity is judged there first: a region joined in the strict view is
+        joined at map resolution, where a wall thinner than the view's factor still stands."""
+        if strict is not None:
+            t = connecting_threshold(strict, prob, start, goal, self.lo, self.hi)
+            if t is not None:
+                return t
         t = connecting_threshold(free, prob, start, goal, self.lo, self.hi)
         return self.lo if t is None else t
 
@@ -87,9 +95,11 @@ class ConnectingThreshold:
 RegionRule = FixedThreshold | ConnectingThreshold
 
 
-def apply_rule(rule: RegionRule, free: np.ndarray, prob: np.ndarray, start, goal) -> tuple[np.ndarray, float]:
+def apply_rule(rule: RegionRule, free: np.ndarray, prob: np.ndarray, start, goal,
+               strict: np.ndarray | None = None) -> tuple[np.ndarray, float]:
     """(region mask, cut-off used): ``prob >= cutoff`` for the cut-off the rule picks."""
-    t = rule.choose(free, prob, start, goal)
+    t = rule.choose(free, prob, start, goal, strict) if isinstance(rule, ConnectingThreshold) \
+        else rule.choose(free, prob, start, goal)
     return prob >= t, t
 
 

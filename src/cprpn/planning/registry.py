@@ -18,6 +18,18 @@ PLANNERS: dict[str, tuple[str, str, dict]] = {
     "informed-rrtstar": ("cprpn.planning.sampling", "OMPLPlanner", {"algorithm": "informed-rrtstar", "masked": False}),
     "rrtstar-masked": ("cprpn.planning.sampling", "OMPLPlanner", {"algorithm": "rrtstar", "masked": True}),
     "informed-rrtstar-masked": ("cprpn.planning.sampling", "OMPLPlanner", {"algorithm": "informed-rrtstar", "masked": True}),
+    # learned baselines (cprpn.baselines): a predicted mask + OMPL, and MPNet
+    "unet-rrtstar": ("cprpn.baselines.masked", "MaskedPlanner",
+                     {"family": "unet", "algorithm": "rrtstar", "name": "unet-rrtstar"}),
+    "mpt-rrtstar": ("cprpn.baselines.masked", "MaskedPlanner",
+                    {"family": "mpt", "algorithm": "rrtstar", "name": "mpt-rrtstar"}),
+    "mpt-irrtstar": ("cprpn.baselines.masked", "MaskedPlanner",
+                     {"family": "mpt", "algorithm": "informed-rrtstar", "name": "mpt-irrtstar"}),
+    "mpt-rrtstar-ee": ("cprpn.baselines.masked", "MaskedPlanner",
+                       {"family": "mpt", "algorithm": "rrtstar", "explore": True,
+                        "name": "mpt-rrtstar-ee"}),
+    "mpnet": ("cprpn.baselines.mpnet_planner", "MPNetPlanner", {"fallback": True}),
+    "mpnet-neural": ("cprpn.baselines.mpnet_planner", "MPNetPlanner", {"fallback": False}),
 }
 
 

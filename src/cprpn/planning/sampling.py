@@ -107,12 +107,20 @@ class OMPLPlanner(PlannerBase):
 
     Masked planners need ``problem.region``; a start or goal outside it is not an error: a free
     disk of 2 px around each is added to the mask (``info["mask_patched"]``), as a mask predicted
-    from the start/goal context is meant to contain them.
+    from the start/goal context is meant to contain them. ``patch_endpoints=False`` keeps the mask
+    as given (MPT's rule: a mask that misses the start or goal is a failure, NO_PATH in the mask).
+
+    ``explore_after_s`` (masked only; MPT-RRT*-EE): grow the tree inside the mask for that long;
+    without an exact solution by then, the mask is lifted (the validity checker's array is swapped
+    for the full free map in place) and the *same* tree keeps growing on the full map until
+    ``stop``. The planner is then complete, so NO_PATH is judged on the full map. With the start
+    outside the mask the tree cannot grow there, and the full-map phase starts at once.
     """
 
     def __init__(self, algorithm: str = "rrtstar", masked: bool = False,
                  goal_tolerance_px: float = 2.0, range_px: float | None = None, seed: int = 0,
-                 simplify: bool = False) -> None:
+                 simplify: bool = False, patch_endpoints: bool = True,
+                 explore_after_s: float | None = None) -> None:
         if algorithm not in ALGORITHMS:
             raise ConfigError(f"unknown OMPL algorithm {algorithm!r}; choose one of: {', '.join(ALGORITHMS)}")
         _check_number("goal_tolerance_px", goal_tolerance_px, positive=True)
@@ -126,6 +134,12 @@ class OMPLPlanner(PlannerBase):
         self.range_px = range_px
         self.seed = int(seed)
         self.simplify = bool(simplify)
+        self.patch_endpoints = bool(patch_endpoints)
+        if explore_after_s is not None:
+            _check_number("explore_after_s", explore_after_s, positive=True)
+            if not self.masked:
+                raise ConfigError("explore_after_s needs a masked planner")
+        self.explore_after_s = explore_after_s
         self.name = algorithm + ("-masked" if masked else "")
 
     def default_stop(self) -> StopCondition:
@@ -140,16 +154,24 @@ class OMPLPlanner(PlannerBase):
         free, start, goal = problem.free, problem.start, problem.goal
         info: dict = {"seed": self.seed}
         allowed, region_px = self._allowed(free, start, goal, problem.region, info)
-        if not reachable(allowed, start, goal):  # exact under the supercover rule: a proof
-            info["no_path_scope"] = "mask" if self.masked else "map"
-            info[REASON_KEY] = "start and goal are not connected" + (" inside the mask" if self.masked else "")
+        explore = self.explore_after_s is not None
+        scope = allowed if not explore else free  # EE is complete: judged on the full map
+        outside = [n for n, p in (("start", start), ("goal", goal)) if not scope[point_cell(p)]]
+        if outside:  # only an unpatched mask can miss them (the Problem checked ``free``)
+            info["no_path_scope"] = "mask"
+            info[REASON_KEY] = f"{' and '.join(outside)} outside the mask"
+            return self._result(NO_PATH, t0, {}, info, region_px)
+        if not reachable(scope, start, goal):  # exact under the supercover rule: a proof
+            info["no_path_scope"] = "mask" if self.masked and not explore else "map"
+            info[REASON_KEY] = "start and goal are not connected" + \
+                (" inside the mask" if info["no_path_scope"] == "mask" else "")
             return self._result(NO_PATH, t0, {}, info, region_px)
 
         target = stop.cost_target()
         if target is not None:
             info["target_length"] = float(target)
         timings: dict[str, float] = {}
-        if math.dist(start, goal) <= self.goal_tolerance_px and line_of_sight(allowed, start, goal):
+        if math.dist(start, goal) <= self.goal_tolerance_px and line_of_sight(scope, start, goal):
             # RRT* only tests new vertices against the goal, so it would never notice that the
             # start already satisfies it; the straight hop is optimal anyway
             info.update(time_to_first_s=0.0, time_to_target_s=0.0, final_cost=0.0, iterations=0,
@@ -160,13 +182,13 @@ class OMPLPlanner(PlannerBase):
                 info["target_reached"] = True
             return self._result(OK, t0, timings, info, region_px, path)
 
-        path, stats = self._solve(allowed, start, goal, stop, t0)
+        path, stats = self._solve(allowed, start, goal, stop, t0, full=free if explore else None)
         timings.update(stats.pop("timings"))
         info.update(stats)
         if path is None:
             info.setdefault(REASON_KEY, "stop condition fired before any solution")
             return self._result(TIMEOUT, t0, timings, info, region_px)
-        if not path_collision_free(allowed, path):  # cannot happen with the exact validator
+        if not path_collision_free(scope, path):  # cannot happen with the exact validator
             info[REASON_KEY] = "planner path failed the collision post-check"
             return self._result(INVALID, t0, timings, info, region_px)
         info["length_px"] = path_length(path)
@@ -190,16 +212,23 @@ class OMPLPlanner(PlannerBase):
         mask = mask.astype(bool, copy=False)
         region_px = int(np.count_nonzero(mask & free))  # same count as RegionPlanner: region ∩ free
         patched = False
-        for p in (start, goal):
+        for p in (start, goal) if self.patch_endpoints else ():
             if not mask[point_cell(p)]:
                 mask = mask | _disk_around(free.shape, p, _START_GOAL_DISK_PX)
                 patched = True
         info["mask_patched"] = patched
         return np.ascontiguousarray(free & mask), region_px
 
-    def _solve(self, allowed: np.ndarray, start, goal, stop: StopCondition, t0: float):
-        """Run OMPL until ``stop``; returns ((N, 2) path or None, stats with a "timings" entry)."""
+    def _solve(self, allowed: np.ndarray, start, goal, stop: StopCondition, t0: float,
+               full: np.ndarray | None = None):
+        """Run OMPL until ``stop``; returns ((N, 2) path or None, stats with a "timings" entry).
+
+        With ``full`` (explore mode) the checks read a private copy of ``allowed`` that is
+        overwritten with ``full`` when the masked phase ends without a solution.
+        """
         t_setup = time.perf_counter()
+        if full is not None:
+            allowed = allowed.copy()  # the validity checkers' array; lifted in place below
         _seed_ompl(self.seed)
         h, w = allowed.shape
         space = ob.RealVectorStateSpace(2)
@@ -258,7 +287,8 @@ class OMPLPlanner(PlannerBase):
                 events["target"] = time.perf_counter() - t_start
             progress.iterations += 1
             progress.best_cost = cost + tol if math.isfinite(cost) else math.inf  # worst case
-            return bool(stop(progress))
+            events["stopped"] = bool(stop(progress))
+            return events["stopped"]
 
         ptc = ob.PlannerTerminationCondition(poll)
         limit = stop.time_limit_s()
@@ -266,7 +296,19 @@ class OMPLPlanner(PlannerBase):
             remaining = max(limit - (time.perf_counter() - t0), 1e-3)
             ptc = ob.plannerOrTerminationCondition(ptc, ob.timedPlannerTerminationCondition(remaining))
         t_setup = t_start - t_setup
-        planner.solve(ptc)
+        explored = None
+        if full is None:
+            planner.solve(ptc)
+        else:
+            r, c = point_cell(start)
+            if allowed[r, c]:  # masked phase (an invalid start would be dropped by OMPL for good)
+                planner.solve(ob.plannerOrTerminationCondition(
+                    ptc, ob.timedPlannerTerminationCondition(float(self.explore_after_s))))
+            over = limit is not None and time.perf_counter() - t0 >= limit
+            if not pdef.hasExactSolution() and not events.get("stopped") and not over:
+                explored = time.perf_counter() - t_start
+                allowed[...] = full  # same tree, same checkers: the mask is lifted
+                planner.solve(ptc)
         t_plan = time.perf_counter() - t_start
 
         cost = planner.bestCost().value()
@@ -284,6 +326,8 @@ class OMPLPlanner(PlannerBase):
             "vertices": int(data.numVertices()), "motion_checks": validator.checks,
             "timings": {"setup": t_setup, "plan": t_plan},
         }
+        if full is not None:
+            stats["explored_after_s"] = explored  # None: solved (or stopped) inside the mask
         if target is not None:
             stats["target_reached"] = False
         if not solved:
@@ -296,7 +340,7 @@ class OMPLPlanner(PlannerBase):
             stats["timings"]["simplify"] = time.perf_counter() - t_simp
         pts = np.array([[omp_path.getState(i)[0], omp_path.getState(i)[1]]
                         for i in range(omp_path.getStateCount())], dtype=float)
-        path = _close_to_goal(allowed, pts, start, goal)
+        path = _close_to_goal(allowed if full is None else full, pts, start, goal)
         if path is None:
             stats["reason"] = "no path vertex near the goal sees the exact goal"
         return path, stats

@@ -122,7 +122,8 @@ class Trainer:
         """Datasets, config.json, and the run's length in steps."""
         cfg, d = self.cfg, self.d
         # Every rank reads every folder; the sample order is shared (epoch_order).
-        view = {"net_scale": cfg.net_scale, "net_size": cfg.net_size}
+        view = {"net_scale": cfg.net_scale, "net_size": cfg.net_size,
+                "channels": resolve_config(cfg.model).in_chans}
         self.train_ds = CorridorDataset(cfg.data, augment=cfg.augment, seed=cfg.seed,
                                         max_samples=cfg.max_train_samples,
                                         cache_shards=max(2, cfg.shard_group), **view)
@@ -162,13 +163,16 @@ class Trainer:
 
     def _load_init_weights(self) -> None:
         """Fine-tune: weights only, fresh optimiser and schedule."""
-        from cprpn.models.checkpoint import load_model
+        from cprpn.models.checkpoint import load_model, widen_input
 
         init = load_model(self.cfg.init_weights)
-        if init.config != self.model.config:
+        if init.config == self.model.config:
+            self.model.load_state_dict(init.state_dict())
+        elif init.config.replace(in_chans=self.model.config.in_chans) == self.model.config:
+            widen_input(self.model, init)  # e.g. the shipped 2-channel weights -> a hint model
+        else:
             raise ConfigError(f"--init-weights {self.cfg.init_weights} holds a different model "
                               f"config than --model {self.cfg.model!r}; pass the matching --model")
-        self.model.load_state_dict(init.state_dict())
         self.say(f"initialised from {self.cfg.init_weights}")
 
     def _wrap_and_announce(self) -> None:
