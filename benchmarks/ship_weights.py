@@ -16,8 +16,7 @@ import argparse
 import json
 
 from cprpn.models.checkpoint import load_checkpoint, model_from_checkpoint, save_checkpoint
-from cprpn.maps.forest import RESOLUTION_M
-from cprpn.planning.predictor import DEFAULT_MAX_INPUT_SIDE, PlanningMeta
+from cprpn.planning.predictor import DEFAULT_MAX_INPUT_SIDE, PlanningMeta, trained_resolution_m
 from cprpn.planning.region_rule import rule_from_dict
 
 _SWEEP_KEYS = ("connectivity_pct", "in_region_pct", "no_full_map_pct", "region_mean_px",
@@ -33,10 +32,8 @@ def pick_rule(sweep: dict, min_success: float) -> str:
 
 
 def _resolution(ck: dict) -> float:
-    """The network's metres per pixel: the training maps' (forests, 0.05 m) times the validation
-    downsampling factor of the run (train --net-scale LO HI validates at LO)."""
-    net_scale = ((ck.get("extra") or {}).get("train_config") or {}).get("net_scale") or [1.0, 1.0]
-    return RESOLUTION_M * float(net_scale[0])
+    """The network's metres per pixel, from the run's --net-scale."""
+    return trained_resolution_m(((ck.get("extra") or {}).get("train_config") or {}).get("net_scale"))
 
 
 def main() -> None:

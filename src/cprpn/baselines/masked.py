@@ -32,13 +32,12 @@ from cprpn.data.rescale import upsample_mask
 from cprpn.errors import ConfigError
 from cprpn.maps.grid import point_cell
 from cprpn.planning.base import OK, PlannerBase, PlanResult
-from cprpn.planning.predictor import view_at, view_factor
+from cprpn.planning.predictor import DEFAULT_THREADS, view_at, view_factor
 from cprpn.planning.problem import Problem
 from cprpn.planning.sampling import OMPLPlanner
 from cprpn.planning.stop import StopCondition
 
 EXPLORE_AFTER_S = 1.0   # MPT-RRT*-EE: seconds in the mask before the full map (MPT --explore)
-DEFAULT_THREADS = 1     # intra-op threads of inference, as CP-RPN's predictor
 _BACKENDS = (None, "auto", "eager", "inference_mode")  # the baselines run in eager torch
 
 

@@ -39,21 +39,18 @@ import torch
 from torch import nn
 
 from cprpn.baselines.mpnet import MPNet, denormalise, normalise
-from cprpn.data.rescale import downsample_mask, network_factor, network_shape, to_network_point
+from cprpn.baselines.checkpoint import DEFAULT_PLANNING
+from cprpn.data.rescale import downsample_mask, network_shape, to_network_point
 from cprpn.errors import ConfigError, WeightsError
 from cprpn.maps.grid import point_cell
-from cprpn.maps.io import DEFAULT_IMAGE_RESOLUTION
 from cprpn.planning.base import INVALID, NO_PATH, OK, REASON_KEY, TIMEOUT, PlannerBase, PlanResult
 from cprpn.planning.exact import pin_endpoints
-from cprpn.planning.predictor import DEFAULT_THREADS
+from cprpn.planning.predictor import DEFAULT_THREADS, view_factor
 from cprpn.planning.problem import Problem
 from cprpn.planning.stop import Progress, StopCondition
 from cprpn.planning.validate import validate_path
 from cprpn.search.connectivity import free_components, reachable
 from cprpn.search.geometry import FAR, los
-
-DEFAULT_RESOLUTION_M = 0.1    # network metres per pixel when a bare model is given
-DEFAULT_MAX_INPUT_SIDE = 320  # longest view side when a bare model is given
 
 Point = tuple[float, float]
 
@@ -66,8 +63,7 @@ class _View:
     """The network's view of a problem: padded square free map and the point transforms."""
 
     def __init__(self, problem: Problem, resolution_m: float, max_side: int, min_side: int) -> None:
-        res = problem.resolution if problem.resolution is not None else DEFAULT_IMAGE_RESOLUTION
-        self.factor = network_factor(problem.shape, res, resolution_m, max_side)
+        self.factor = view_factor(problem, resolution_m, max_side)
         self.map_shape = problem.shape
         self.shape = network_shape(problem.shape, self.factor)
         h, w = self.shape
@@ -205,8 +201,8 @@ class MPNetPlanner(PlannerBase):
         for m in self.model.modules():  # MPNet never leaves training mode: dropout stays on
             if isinstance(m, nn.Dropout):
                 m.train()
-        self.resolution_m = float(resolution_m or planning.get("resolution_m", DEFAULT_RESOLUTION_M))
-        self.max_input_side = int(max_input_side or planning.get("max_input_side", DEFAULT_MAX_INPUT_SIDE))
+        self.resolution_m = float(resolution_m or planning.get("resolution_m", DEFAULT_PLANNING["resolution_m"]))
+        self.max_input_side = int(max_input_side or planning.get("max_input_side", DEFAULT_PLANNING["max_input_side"]))
         self.fallback = bool(fallback)
         self.seed = int(seed)
         self.max_steps, self.replan_rounds, self.replan_steps = max_steps, replan_rounds, replan_steps

@@ -38,7 +38,7 @@ from cprpn.baselines.checkpoint import (
 )
 from cprpn.errors import ConfigError, WeightsError
 from cprpn.fsutil import atomic_open, atomic_write, atomic_write_json
-from cprpn.maps.forest import RESOLUTION_M
+from cprpn.planning.predictor import trained_resolution_m
 from cprpn.strict import strict_from_dict
 from cprpn.train.sampling import _ListSampler, epoch_order, rank_indices
 from cprpn.train.schedule import lr_factor
@@ -350,7 +350,6 @@ def export_run(run: str | Path, out: str | Path) -> Path:
              "val_data": tc["val_data"], "seed": tc["seed"], "net_scale": list(tc["net_scale"]),
              "net_size": tc["net_size"], "recipe": ck["recipe"], "last_val": val,
              "threads": tc["threads"], "torch": str(torch.__version__)}
-    # the view at the dataset's lower scale: forests at 0.05 m/px, downsampled net_scale[0] x
-    planning = {**DEFAULT_PLANNING, "resolution_m": RESOLUTION_M * float(tc["net_scale"][0])}
+    planning = {**DEFAULT_PLANNING, "resolution_m": trained_resolution_m(tc["net_scale"])}
     save_baseline(out, ck["name"], ck["config"], model, extra={"planning": planning, "train": train})
     return Path(out)

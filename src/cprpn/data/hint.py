@@ -48,22 +48,19 @@ def _snap(free: np.ndarray, p: tuple[float, float]) -> tuple[float, float] | Non
 
 
 def corridor_hint(free: np.ndarray, start, goal) -> np.ndarray:
-    """(H, W) float32 hint in [0, 1] for a network view ``free`` (bool) and points in its pixels."""
-    hint = _hint_on(np.asarray(free, dtype=bool), start, goal)
-    return hint if hint is not None else np.zeros(np.shape(free), np.float32)
-
-
-def _hint_on(free: np.ndarray, start, goal) -> np.ndarray | None:
-    """The hint on one grid, or None when the grid does not join start and goal."""
+    """(H, W) float32 hint in [0, 1] for a network view ``free`` (bool) and points in its pixels;
+    all zero when the view does not join start and goal."""
     from cprpn.search.astar import distance_field
 
+    free = np.asarray(free, dtype=bool)
+    none = np.zeros(free.shape, np.float32)
     s, g = _snap(free, (float(start[0]), float(start[1]))), _snap(free, (float(goal[0]), float(goal[1])))
     if s is None or g is None:
-        return None
+        return none
     d_s = distance_field(free, s)
     d_star = d_s[int(g[1]), int(g[0])]
     if not np.isfinite(d_star):
-        return None
+        return none
     d_g = distance_field(free, g)
     excess = (d_s + d_g - d_star) / max(float(d_star), 1.0)
     hint = np.exp(-np.maximum(excess, 0.0) / HINT_TAU)  # inf -> 0

@@ -69,6 +69,13 @@ class PlanningMeta:
                 "rule_selection": self.rule_selection}
 
 
+def trained_resolution_m(net_scale) -> float:
+    """Metres per network pixel of weights trained with ``--net-scale LO HI`` (None: no rescale):
+    the training maps' 0.05 m times LO, the factor validation runs at. CP-RPN and the baselines
+    record it in their checkpoints from here."""
+    return RESOLUTION_M * float((net_scale or (1.0, 1.0))[0])
+
+
 @dataclass
 class NetworkView:
     """The problem as the network sees it (see cprpn.data.rescale)."""

@@ -49,7 +49,8 @@ class FixedThreshold:
     def __post_init__(self) -> None:
         object.__setattr__(self, "cutoff", _cutoff("threshold", self.cutoff, closed=True))
 
-    def choose(self, free: np.ndarray, prob: np.ndarray, start, goal) -> float:
+    def choose(self, free: np.ndarray, prob: np.ndarray, start, goal,
+               strict: np.ndarray | None = None) -> float:
         return self.cutoff
 
     def to_dict(self) -> dict:
@@ -98,8 +99,7 @@ RegionRule = FixedThreshold | ConnectingThreshold
 def apply_rule(rule: RegionRule, free: np.ndarray, prob: np.ndarray, start, goal,
                strict: np.ndarray | None = None) -> tuple[np.ndarray, float]:
     """(region mask, cut-off used): ``prob >= cutoff`` for the cut-off the rule picks."""
-    t = rule.choose(free, prob, start, goal, strict) if isinstance(rule, ConnectingThreshold) \
-        else rule.choose(free, prob, start, goal)
+    t = rule.choose(free, prob, start, goal, strict)
     return prob >= t, t
 
 
