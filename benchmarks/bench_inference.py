@@ -44,11 +44,14 @@ def steal_since(t0: tuple[int, int] | None) -> str:
     return f"hypervisor steal {100.0 * (t1[0] - t0[0]) / (t1[1] - t0[1]):.0f} %"
 
 
-def make_input(size: int, batch: int = 1, seed: int = 0) -> np.ndarray:
-    """A forest-like input: random discs as obstacles, start/goal squares in the context."""
+def make_input(size: int, batch: int = 1, seed: int = 0, channels: int = 2) -> np.ndarray:
+    """A forest-like input: random discs as obstacles, start/goal squares in the context (and,
+    for hint models, the hint channel of that map)."""
+    from cprpn.data.hint import corridor_hint
+
     rng = np.random.default_rng(seed)
     yy, xx = np.mgrid[:size, :size]
-    x = np.zeros((batch, 2, size, size), np.float32)
+    x = np.zeros((batch, channels, size, size), np.float32)
     for b in range(batch):
         free = np.ones((size, size), bool)
         for cx, cy in rng.uniform(0, size, (int(60 * (size / 480) ** 2) + 1, 2)):
@@ -56,6 +59,8 @@ def make_input(size: int, batch: int = 1, seed: int = 0) -> np.ndarray:
         x[b, 0] = free
         x[b, 1, 8:40, 8:40] = -1.0
         x[b, 1, -40:-8, -40:-8] = 1.0
+        if channels == 3:
+            x[b, 2] = corridor_hint(free, (24.0, 24.0), (size - 25.0, size - 25.0))
     return x
 
 
@@ -64,7 +69,7 @@ def time_backends(config: str, size: int, backends: list[str], reps: int,
     """Median/min latency (s) of predict_proba per backend, interleaved round-robin."""
     torch.manual_seed(seed)
     model = build_model(config).eval()
-    x = make_input(size)[0]
+    x = make_input(size, channels=model.config.in_chans)[0]
     cache = tempfile.mkdtemp(prefix="cprpn-bench-")
     sessions, out, ref = {}, {}, None
     for b in backends:
@@ -115,7 +120,7 @@ def train_cost(config: str, size: int, reps: int) -> tuple[int, float, float]:
     """(params, median s, min s) of forward + backward of a batch of 2 in train mode."""
     torch.manual_seed(0)
     model = build_model(config).train()
-    x = torch.from_numpy(make_input(size, batch=2))
+    x = torch.from_numpy(make_input(size, batch=2, channels=model.config.in_chans))
     target = torch.randint(0, 2, (2, size, size))
     ts = []
     for i in range(reps + 1):
@@ -151,7 +156,7 @@ def main() -> int:
         print(json.dumps(res))
         return 0
 
-    print(f"torch {torch.__version__}, {args.threads} threads, input 1x2x{args.size}x{args.size}, "
+    print(f"torch {torch.__version__}, {args.threads} threads, input 1xCx{args.size}x{args.size} (C = the config's in_chans), "
           f"{args.reps} interleaved reps; load average {os.getloadavg()[0]:.2f}")
     for config in args.configs:
         ticks = cpu_ticks()

@@ -1,4 +1,5 @@
-"""CP-RPN inference latency at 480 x 480 vs thread settings, quiet and beside busy processes.
+"""CP-RPN inference latency on a 480² forest (the shipped weights' view of it) vs thread settings,
+quiet and beside busy processes.
 
 Why: a robot computer is never idle. OpenMP threads that spin while waiting (the default policy)
 or a second intra-op thread that has to wait for a core held by another process can turn a
@@ -36,11 +37,12 @@ torch.set_num_threads(threads)
 torch.set_num_interop_threads(1)
 sys.path.insert(0, sys.argv[4])
 from bench_scaling_inference import make_problem
-from cprpn.data.encoding import encode_input
-from cprpn.models.checkpoint import load_default_model
-from cprpn.models.export import InferenceSession
-sess = InferenceSession(load_default_model())
-x = encode_input(*make_problem(480))
+from cprpn.planning.predictor import Predictor
+from cprpn.planning.problem import Problem
+pred = Predictor(threads=0)  # keep the threads set above
+sess = pred.session
+free, start, goal = make_problem(480)
+x = pred.encode(pred.view(Problem(free, start, goal, resolution=0.05)))  # what planning feeds it
 for _ in range(2):
     sess.predict_proba(x)
 times, t_end = [], time.perf_counter() + budget

@@ -34,13 +34,17 @@ def _map_of(problem_id: str) -> str:
 
 
 def per_map(rows: list[dict]) -> dict[str, dict]:
-    """map -> queries, reachable, in-region count, success count, e2e list, region px list."""
-    out: dict[str, dict] = defaultdict(lambda: {"n": 0, "reach": 0, "r0": 0, "ok": 0, "e2e": [], "px": []})
+    """map -> queries, reachable, in-region count, success count, e2e list, region px list,
+    peak RSS list (the worker's whole resident peak during each solve, MB)."""
+    out: dict[str, dict] = defaultdict(lambda: {"n": 0, "reach": 0, "r0": 0, "ok": 0, "e2e": [], "px": [],
+                                                "rss": []})
     for r in rows:
         m = out[_map_of(r["problem"])]
         m["n"] += 1
         m["ok"] += bool(r["correct"])
         m["e2e"].append(r["e2e_s"])
+        if r.get("mem_rss_peak_mb"):
+            m["rss"].append(float(r["mem_rss_peak_mb"]))
         if r["expected"] == "path":
             m["reach"] += 1
             m["r0"] += bool(r["in_region"])
@@ -51,7 +55,7 @@ def per_map(rows: list[dict]) -> dict[str, dict]:
 
 def table(main: dict[str, dict], compare: dict[str, dict[str, dict]]) -> str:
     head = ["map", "queries (reachable)", "in region (rung 0)"] + [f"rung 0: {k}" for k in compare] + \
-        ["correct", "e2e median s", "region px median"]
+        ["correct", "e2e median s", "e2e max s", "peak RSS MB (max)", "region px median"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     tot = defaultdict(int)
     for name in sorted(main):
@@ -62,14 +66,14 @@ def table(main: dict[str, dict], compare: dict[str, dict[str, dict]]) -> str:
             o = other.get(name)
             row.append(pct(o["r0"], o["reach"]) if o else "–")
             tot[k] += o["r0"] if o else 0
-        row += [f"{m['ok']}/{m['n']}", f"{np.median(m['e2e']):.3f}",
-                f"{np.median(m['px']):,.0f}" if m["px"] else "–"]
+        row += [f"{m['ok']}/{m['n']}", f"{np.median(m['e2e']):.3f}", f"{max(m['e2e']):.3f}",
+                f"{max(m['rss']):,.0f}" if m["rss"] else "–", f"{np.median(m['px']):,.0f}" if m["px"] else "–"]
         lines.append("| " + " | ".join(row) + " |")
         tot["r0"] += m["r0"]
         tot["reach"] += m["reach"]
     r = tot["reach"]
     summary = [f"all maps", "", f"{tot['r0']}/{r} ({100 * tot['r0'] / r:.1f} %)"] + \
-        [f"{tot[k]}/{r} ({100 * tot[k] / r:.1f} %)" for k in compare] + ["", "", ""]
+        [f"{tot[k]}/{r} ({100 * tot[k] / r:.1f} %)" for k in compare] + ["", "", "", "", ""]
     lines.append("| " + " | ".join(summary) + " |")
     return "\n".join(lines) + "\n"
 

@@ -48,6 +48,9 @@ def main() -> None:
     ap.add_argument("--min-success", type=float, default=97.0,
                     help="validation success without the full-map rung the rule must keep (%%)")
     ap.add_argument("--rule", help="use this rule label from the sweep instead of picking one")
+    ap.add_argument("--view-growth", type=float, default=1.0,
+                    help="growth of the view's side with the map's beyond a training-size map "
+                         "(PlanningMeta.view_growth; 1 = linear up to the cap)")
     ap.add_argument("--max-input-side", type=int, default=DEFAULT_MAX_INPUT_SIDE,
                     help="longest side the network is shown (default %(default)s)")
     ap.add_argument("--half", action="store_true",
@@ -57,7 +60,8 @@ def main() -> None:
     ck = load_checkpoint(args.ckpt)
     model = model_from_checkpoint(ck, args.ckpt)
     if args.provisional:
-        meta = PlanningMeta(resolution_m=_resolution(ck), max_input_side=args.max_input_side)
+        meta = PlanningMeta(resolution_m=_resolution(ck), max_input_side=args.max_input_side,
+                            view_growth=args.view_growth)
         save_checkpoint(args.out, model, extra={"source_checkpoint": str(args.ckpt)}, planning=meta.to_dict(),
                         half=args.half)
         print(f"wrote {args.out}: provisional (resolution {meta.resolution_m:g} m/px, default rule)")
@@ -87,7 +91,7 @@ def main() -> None:
         "sweep": {k: {m: v[m] for m in _SWEEP_KEYS if m in v} for k, v in sweep.items()},
     }
     meta = PlanningMeta(resolution_m=_resolution(ck), max_input_side=args.max_input_side,
-                        region_rule=rule_from_dict(sweep[label]["rule"]), rule_selection=selection)
+                        view_growth=args.view_growth, region_rule=rule_from_dict(sweep[label]["rule"]), rule_selection=selection)
     save_checkpoint(args.out, model, extra=extra, planning=meta.to_dict(), half=args.half)
     s = sweep[label]
     print(f"wrote {args.out}: rule {label}; validation conn {s['connectivity_pct']:.1f} %, "

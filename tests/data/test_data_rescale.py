@@ -117,3 +117,22 @@ def test_plan_png_draws_the_coarse_view_on_the_map(half_res_ckpt, tmp_path):
                "--goal", f"{g[0]},{g[1]}", "--planner", "cprpn", "--weights", str(half_res_ckpt),
                "--png", str(png)])
     assert rc == 0 and png.stat().st_size > 1000
+
+
+def test_view_growth_slows_the_view_beyond_a_training_size_map():
+    from cprpn.errors import ConfigError
+    from cprpn.planning.predictor import PlanningMeta, view_factor
+
+    def side(n, growth):
+        p = Problem(np.ones((n, n), bool), (0.0, 0.0), (1.0, 1.0), resolution=0.05)
+        return n / view_factor(p, 0.2, 320, growth)
+
+    assert side(480, 0.55) == side(480, 1.0) == 120  # a training-size map: unchanged
+    assert side(1920, 1.0) == 320 and round(side(1920, 0.55)) == 257  # 120 * 4 ** 0.55
+    assert side(3840, 0.55) == side(3840, 1.0) == 320  # the cap binds either way
+    assert side(240, 0.55) == 60  # smaller maps: the resolution rule alone
+    meta = PlanningMeta.from_dict({"resolution_m": 0.2, "view_growth": 0.55})
+    assert PlanningMeta.from_dict(meta.to_dict()) == meta and PlanningMeta.from_dict({}).view_growth == 1.0
+    for bad in (0.0, 1.5):
+        with pytest.raises(ConfigError, match="view_growth"):
+            PlanningMeta.from_dict({"view_growth": bad})

@@ -82,15 +82,17 @@ def test_config_field_default_validation_and_old_checkpoints():
     assert {m.max_side for m in model.modules() if isinstance(m, DeformableAttention2d)} == {3}
 
 
-def test_shipped_model_at_480_is_unchanged_by_the_cap():
-    """The cap sits at the natural 8 x 8 grid of every stage at 480: identical probabilities."""
+def test_shipped_model_at_its_training_view_is_unchanged_by_the_cap():
+    """The cap binds only above the view of a 480 px training map (240 px at 0.1 m/px, 120 at
+    0.2): there it changes nothing, so the weights compute what they were trained to."""
     path = default_weights_path()
     if not path.is_file():
         pytest.skip("no shipped weights")
     ck = load_checkpoint(path)
+    side = int(round(480 * 0.05 / ck["planning"]["resolution_m"]))
     rng = np.random.default_rng(0)
-    free = rng.random((480, 480)) > 0.2
-    x = encode_input(free, (36.0, 36.0), (436.0, 436.0), channels=ck["config"]["in_chans"])
+    free = rng.random((side, side)) > 0.2
+    x = encode_input(free, (9.0, 9.0), (side - 10.0, side - 10.0), channels=ck["config"]["in_chans"])
     probs = []
     for cap in (None, 10 ** 6):
         config = dict(ck["config"]) if cap is None else {**ck["config"], "deform_max_side": cap}

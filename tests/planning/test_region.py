@@ -264,3 +264,23 @@ def test_full_map_rung_can_be_interrupted(full_map_planner):
     done = planner._full_map_search(free, start, goal, should_stop=lambda: False)
     assert done.found and not done.stopped and tuple(done.path[0]) == start
     assert_valid(free, done.path, start, goal)
+
+
+@pytest.mark.parametrize("k", range(3))
+def test_anyangle_route_is_the_shortest_path_the_region_holds(k):
+    from cprpn.data.encoding import path_pixels
+
+    free, start, goal, ref, corridor = CASES[k]
+    whole = np.ones_like(free)  # the whole map as region: Theta* on it is the full-map optimum
+    fast = RegionPlanner(route="anyangle").plan(free, start, goal, whole)
+    skel = RegionPlanner().plan(free, start, goal, whole)
+    assert fast.status == OK and fast.rung == 0 and fast.info["route"] == "anyangle"
+    assert_valid(free, fast.path, start, goal)
+    assert fast.length_px <= ref.length + 1e-6
+    assert fast.length_px <= 1.002 * skel.length_px  # skeleton + shortcut can tie it (never beat it by more)
+    narrow = corridor & ~_disk(free.shape, _mid(ref.path, 0.5), 1)  # still joins start and goal
+    res = RegionPlanner(route="anyangle", shortcut=False).plan(free, start, goal, corridor)
+    assert res.rung == 0 and path_pixels(res.path, free.shape)[~corridor].sum() == 0
+    assert RegionPlanner(route="anyangle").plan(free, start, goal, narrow).status == OK
+    with pytest.raises(ConfigError):
+        RegionPlanner(route="voronoi-please")

@@ -15,7 +15,8 @@ where d_s, d_g are 8-connected distances from start and goal on the hint grid an
 unreachable (all 0 when the coarse grid does not join start and goal, so the network falls back
 to what the map alone says).
 
-The hint is computed on the network's view itself (~6 ms per distance field at 240², numba):
+The hint is computed on the network's view itself (numba; ~1.7 ms per distance field at the
+shipped model's 120² view, ~6 ms at 240²):
 a coarser grid would be 4x cheaper but cannot keep both thin walls and narrow doors (a 2-px wall
 vanishes under any occupancy rule that keeps a 2-px door open, and the other way round), and a
 hint that routes through a vanished wall teaches the network to distrust it.

@@ -45,17 +45,32 @@ def network_shape(shape: tuple[int, int], k: float) -> tuple[int, int]:
     return max(1, int(round(h / k))), max(1, int(round(w / k)))
 
 
-def downsample_mask(mask: np.ndarray, out_shape: tuple[int, int], min_share: float = 0.5) -> np.ndarray:
-    """Bool (h, w) view of a bool mask: a pixel is set when >= ``min_share`` of the area under it is.
+VIEW_SHARE = 0.5  # the ordinary view: a pixel is free when at least half the map under it is
+
+
+def free_share(mask: np.ndarray, out_shape: tuple[int, int]) -> np.ndarray:
+    """uint8 (h, w): the share of each view pixel's map area that ``mask`` covers, 0-255 (area
+    average). One pass serves every threshold of it (the ordinary and the strict view).
 
     Works on uint8 (one byte per map pixel), so a 7680² map costs 59 MB, not a float copy.
     """
     h, w = out_shape
-    if mask.shape == (h, w):
-        return np.ascontiguousarray(mask, dtype=bool)
     src = np.ascontiguousarray(mask, dtype=bool).view(np.uint8) * np.uint8(255)
-    avg = cv2.resize(src, (w, h), interpolation=cv2.INTER_AREA)
-    return avg >= math.ceil(255 * min_share)
+    if src.shape == (h, w):
+        return src
+    return cv2.resize(src, (w, h), interpolation=cv2.INTER_AREA)
+
+
+def share_at_least(share: np.ndarray, min_share: float) -> np.ndarray:
+    """Bool view pixels of a :func:`free_share` map covered at least ``min_share``."""
+    return share >= math.ceil(255 * min_share)
+
+
+def downsample_mask(mask: np.ndarray, out_shape: tuple[int, int], min_share: float = VIEW_SHARE) -> np.ndarray:
+    """Bool (h, w) view of a bool mask: a pixel is set when >= ``min_share`` of the area under it is."""
+    if mask.shape == tuple(out_shape):
+        return np.ascontiguousarray(mask, dtype=bool)
+    return share_at_least(free_share(mask, out_shape), min_share)
 
 
 STRICT_SHARE = 1.0  # the strict view: a pixel is free only when all the map under it is

@@ -196,3 +196,50 @@ def widen_input(model: CPRPN, source: CPRPN) -> None:
             t[:, v.shape[1]:] = 0
         t[tuple(slice(0, n) for n in v.shape)] = v
     model.load_state_dict(new)
+
+
+# Fields that change which blocks a stage has, or how densely deformable attention samples its
+# keys (strides hold no weights), but not the shape of any kept weight: a checkpoint can seed a
+# shallower model of the same widths through :func:`shrink_depth`.
+DEPTH_FIELDS = ("depths", "stage_types", "offset_strides", "deform_max_side", "drop_path")
+
+
+def shrink_depth(model: CPRPN, source: CPRPN) -> None:
+    """Load ``source``'s weights into ``model``, a shallower network of the same widths.
+
+    Why: a fast model trains in minutes when it starts from a trained deeper one (layer dropping,
+    as DistilBERT starts from every other teacher layer). Per stage, the model's blocks are matched
+    from the stage's end backwards to source blocks of the same attention kind, so a kept block
+    sees the features it was trained on as closely as the shallower stack allows; stem,
+    downsamplings, output norms and decoder copy one to one. ConfigError when a stage has a kind
+    the source stage lacks or any tensor differs in shape.
+    """
+    mc, sc = model.config, source.config
+    differs = [f for f in mc.to_dict() if f not in DEPTH_FIELDS and mc.to_dict()[f] != sc.to_dict()[f]]
+    if differs:
+        raise ConfigError(f"shrink_depth: the configs differ in {differs}; only {DEPTH_FIELDS} may")
+    rename: dict[str, str] = {}
+    for s, (new_kinds, old_kinds) in enumerate(zip(mc.block_kinds(), sc.block_kinds())):
+        i = len(old_kinds) - 1
+        for j in range(len(new_kinds) - 1, -1, -1):
+            while i >= 0 and old_kinds[i] != new_kinds[j]:
+                i -= 1
+            if i < 0:
+                raise ConfigError(f"shrink_depth: stage {s + 1} block {j + 1} ({new_kinds[j]}) has "
+                                  f"no source block left of that kind in {old_kinds}")
+            rename[f"encoder.stages.{s}.{j}."] = f"encoder.stages.{s}.{i}."
+            i -= 1
+    old = source.state_dict()
+    new = {}
+    for k, t in model.state_dict().items():
+        src = k
+        for a, b in rename.items():
+            if k.startswith(a):
+                src = b + k[len(a):]
+                break
+        v = old.get(src)
+        if v is None or v.shape != t.shape:
+            raise ConfigError(f"shrink_depth: {k} has no source tensor of shape {tuple(t.shape)} ({src})")
+        new[k] = v
+    model.load_state_dict(new)
+

@@ -178,6 +178,13 @@ CONFIGS: dict[str, ModelConfig] = {
     # "cpu" plus the coarse cost-to-go hint as a third input channel (cprpn.data.hint): the
     # generalisation model of issue 11 (fine-tuned from "cpu" weights via widen_input).
     "cpu-hint": _CPU.replace(in_chans=3),
+    # The fast model of issue 10: "cpu-hint" with 6 of its 10 blocks (N / D / ND / DD; the
+    # stride-4 stage, a quarter of the time, keeps one block), trained at 0.2 m per network pixel
+    # (a 480 px forest is a 120 px view). Deformable strides 4 / 2 / 1 / 1 give every
+    # deformable stage about 8 x 8 sampled keys at that view (the cap keeps larger views linear).
+    # Same widths as "cpu-hint", so its weights seed it (cprpn.models.checkpoint.shrink_depth).
+    "cpu-lite": _CPU.replace(in_chans=3, depths=(1, 1, 2, 2), stage_types=("N", "D", "ND", "DD"),
+                             offset_strides=(4, 2, 1, 1)),
     # Ablations of the paper's Table III, each one switch away from "cpu".
     "cpu-global": _CPU.replace(attention="global"),  # standard transformer instead of DAT
     "cpu-bilinear": _CPU.replace(decoder="bilinear"),  # no transposed convolutions

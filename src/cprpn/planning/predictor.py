@@ -16,9 +16,9 @@ from pathlib import Path
 import numpy as np
 
 from cprpn.data.encoding import encode_input
-from cprpn.data.rescale import STRICT_SHARE, downsample_mask, network_factor, network_shape, to_network_point
+from cprpn.data.rescale import STRICT_SHARE, VIEW_SHARE, free_share, network_factor, network_shape, share_at_least, to_network_point
 from cprpn.errors import ConfigError, WeightsError
-from cprpn.maps.forest import RESOLUTION_M, ROBOT_RADIUS_M
+from cprpn.maps.forest import MAP_SIZE_PX, RESOLUTION_M, ROBOT_RADIUS_M
 from cprpn.maps.grid import Point
 from cprpn.maps.io import DEFAULT_IMAGE_RESOLUTION
 from cprpn.planning.problem import Problem
@@ -36,6 +36,8 @@ class PlanningMeta:
     ``resolution_m``: metres per *network* pixel the weights were trained at (forests at their own
     0.05 m; a model trained on 2x downsampled forests has 0.1). ``inflation_m``: the robot radius
     of the training maps (0.1 m). ``max_input_side``: the longest side the network is shown.
+    ``view_growth``: how the view's side grows with the map's beyond a training-size map (see
+    :func:`view_factor`; 1 = linearly, at ``resolution_m``, up to the cap).
     ``region_rule``: the rule tuned on validation problems. ``rule_selection``: free-form record
     of how the rule was chosen (a sweep), for the model card.
     """
@@ -43,10 +45,11 @@ class PlanningMeta:
     resolution_m: float = RESOLUTION_M
     inflation_m: float = ROBOT_RADIUS_M
     max_input_side: int = DEFAULT_MAX_INPUT_SIDE
+    view_growth: float = 1.0
     region_rule: RegionRule = field(default_factory=lambda: rule_from_dict(None))
     rule_selection: dict = field(default_factory=dict)
 
-    _KEYS = ("resolution_m", "inflation_m", "max_input_side", "region_rule", "rule_selection")
+    _KEYS = ("resolution_m", "inflation_m", "max_input_side", "view_growth", "region_rule", "rule_selection")
 
     @classmethod
     def from_dict(cls, d: dict | None) -> PlanningMeta:
@@ -56,16 +59,18 @@ class PlanningMeta:
             raise ConfigError(f"unknown keys in the checkpoint's planning field: {sorted(unknown)}")
         side = int(d.get("max_input_side", DEFAULT_MAX_INPUT_SIDE))
         res = float(d.get("resolution_m", RESOLUTION_M))
-        if side < 32 or not res > 0:
-            raise ConfigError(f"planning field: max_input_side must be >= 32 and resolution_m > 0, "
-                              f"got {side}, {res}")
+        growth = float(d.get("view_growth", 1.0))
+        if side < 32 or not res > 0 or not 0 < growth <= 1:
+            raise ConfigError(f"planning field: max_input_side must be >= 32, resolution_m > 0 and "
+                              f"view_growth in (0, 1], got {side}, {res}, {growth}")
         return cls(resolution_m=res, inflation_m=float(d.get("inflation_m", ROBOT_RADIUS_M)),
-                   max_input_side=side, region_rule=rule_from_dict(d.get("region_rule")),
+                   max_input_side=side, view_growth=growth, region_rule=rule_from_dict(d.get("region_rule")),
                    rule_selection=dict(d.get("rule_selection") or {}))
 
     def to_dict(self) -> dict:
         return {"resolution_m": self.resolution_m, "inflation_m": self.inflation_m,
-                "max_input_side": self.max_input_side, "region_rule": self.region_rule.to_dict(),
+                "max_input_side": self.max_input_side, "view_growth": self.view_growth,
+                "region_rule": self.region_rule.to_dict(),
                 "rule_selection": self.rule_selection}
 
 
@@ -88,19 +93,34 @@ class NetworkView:
     strict: np.ndarray | None = None  # (h, w) bool: free only where all the map under it is
 
 
-def view_factor(problem: Problem, resolution_m: float, max_input_side: int | None) -> float:
+def view_factor(problem: Problem, resolution_m: float, max_input_side: int | None,
+                view_growth: float = 1.0) -> float:
     """Map pixels per network pixel for a network trained at ``resolution_m`` m/px whose input
     is capped at ``max_input_side``: one rule for every learned model (CP-RPN and the learned
-    baselines). A bare mask of unknown resolution is taken to be at 0.05 m/px, like a bare image."""
+    baselines). A bare mask of unknown resolution is taken to be at 0.05 m/px, like a bare image.
+
+    ``view_growth`` g < 1: beyond the view of a training-size map (v0 = the 480 px forests at
+    ``resolution_m``), a map whose view would be v px wide is seen at v0 * (v / v0) ** g px,
+    i.e. a little coarser than ``resolution_m``, until the cap. Why: exact search costs grow with
+    the map's area, so on mid-size maps (1920 px) the network's view must grow more slowly than
+    the map for the learned planner to stay within reach of A*, while large ones (3840 px and up)
+    reach the cap either way, where the view needs every pixel it can have to keep gaps open.
+    """
     res = problem.resolution if problem.resolution is not None else DEFAULT_IMAGE_RESOLUTION
-    return network_factor(problem.shape, res, resolution_m, max_input_side)
+    k = network_factor(problem.shape, res, resolution_m, max_input_side)
+    if view_growth < 1.0:
+        v0 = MAP_SIZE_PX * RESOLUTION_M / resolution_m  # the training maps' view side
+        v = max(problem.shape) * res / resolution_m     # this map's view side at resolution_m
+        if v > v0:
+            k = max(k, max(problem.shape) / (v0 * (v / v0) ** view_growth))
+    return k
 
 
 def view_at(problem: Problem, k: float) -> NetworkView:
     """``problem`` downsampled by factor ``k`` (see cprpn.data.rescale): free mask and points."""
     shape = network_shape(problem.shape, k)
-    free = downsample_mask(problem.free, shape)
-    strict = downsample_mask(problem.free, shape, min_share=STRICT_SHARE)
+    share = free_share(problem.free, shape)  # one area pass for both views
+    free, strict = share_at_least(share, VIEW_SHARE), share_at_least(share, STRICT_SHARE)
     s = to_network_point(problem.start, problem.shape, shape)
     g = to_network_point(problem.goal, problem.shape, shape)
     return NetworkView(free, s, g, k, problem.shape, strict)
@@ -144,7 +164,7 @@ class Predictor:
         from cprpn.models.cprpn import PAD_MULTIPLE
         from cprpn.models.memory import estimate_peak_bytes
 
-        k = view_factor(problem, self.meta.resolution_m, self.meta.max_input_side)
+        k = view_factor(problem, self.meta.resolution_m, self.meta.max_input_side, self.meta.view_growth)
         shape = network_shape(problem.shape, k)
         while shape[0] > 32 or shape[1] > 32:
             ph, pw = (n + (-n % PAD_MULTIPLE) for n in shape)

@@ -63,6 +63,7 @@ from cprpn.search.local import astar_in_window, local_astar
 _REFINE_MARGIN_PX = 4     # window margin of the local A* that repairs a blocked waypoint pair
 _MAX_REFINEMENTS = 64     # more repairs than this means the skeleton is unusable: next rung
 _DILATE_TILE_PX = 128     # tile side of the rung-1 dilation (cost follows the region's tiles)
+ROUTES = ("skeleton", "anyangle")  # RegionPlanner(route=...): how a path is found inside a region
 
 
 class RegionPlanner(PlannerBase):
@@ -78,6 +79,10 @@ class RegionPlanner(PlannerBase):
         pixels before skeletonising (0: off); obstacles stay out, so only noise is removed.
     shortcut / smooth: post-processing of the skeleton path (smoothing after shortcutting).
     allow_full_map: allow rung 3; full_map_planner: "anyangle" (Theta*) or "astar".
+    route: how a rung finds its path inside the region's component: "skeleton" (the paper's
+        Voronoi-style route: skeleton graph, local refinement, shortcutting) or "anyangle" (Lazy
+        Theta* on the component's crop: the shortest any-angle path the region holds, at a cost
+        that grows with the crop instead of the skeleton; see README "Planning").
     """
 
     name = "region"
@@ -85,7 +90,7 @@ class RegionPlanner(PlannerBase):
     def __init__(self, skeleton: str = "thin", dilation_steps: tuple[int, ...] = (2, 4, 8),
                  bridge_margin_px: int = 16, hookup_max_px: float = 48.0, fill_holes_px: int = 64,
                  shortcut: bool = True, smooth: bool = False, allow_full_map: bool = True,
-                 full_map_planner: str = "anyangle") -> None:
+                 full_map_planner: str = "anyangle", route: str = "skeleton") -> None:
         if skeleton not in SKELETONS:
             raise ConfigError(f"skeleton must be one of {', '.join(SKELETONS)}, got {skeleton!r}")
         steps = tuple(int(d) for d in dilation_steps)
@@ -95,6 +100,9 @@ class RegionPlanner(PlannerBase):
             raise ConfigError("bridge_margin_px, hookup_max_px and fill_holes_px must be >= 0")
         if full_map_planner not in ("anyangle", "astar"):
             raise ConfigError(f"full_map_planner must be 'anyangle' or 'astar', got {full_map_planner!r}")
+        if route not in ROUTES:
+            raise ConfigError(f"route must be one of {', '.join(ROUTES)}, got {route!r}")
+        self.route = route
         self.skeleton = skeleton
         self.dilation_steps = steps
         self.bridge_margin_px = int(bridge_margin_px)
@@ -124,7 +132,7 @@ class RegionPlanner(PlannerBase):
         with _stage(tm, "components"):
             r = free.copy() if region is None else region & free
             region_px = int(np.count_nonzero(r))
-        info: dict = {"skeleton": self.skeleton, "rungs_tried": [0]}
+        info: dict = {"route": self.route, "skeleton": self.skeleton, "rungs_tried": [0]}
 
         def done(status: str, path: np.ndarray | None, rung: int | None) -> PlanResult:
             tm["total"] = time.perf_counter() - t0
@@ -216,6 +224,11 @@ class RegionPlanner(PlannerBase):
             return self._postprocess(free, np.array([start, goal], dtype=float), tm, info)
         off = np.array([c0, r0], dtype=float)
         s_loc, g_loc = np.array(start) - off, np.array(goal) - off
+        if self.route == "anyangle":
+            with _stage(tm, "search"):
+                res = theta_star(comp, s_loc, g_loc)  # found: one component holds both
+                path = pin_endpoints(comp, res.path, s_loc, g_loc) + off
+            return self._postprocess(free, path, tm, info)
         with _stage(tm, "skeleton"):
             nodes = skeleton_nodes(comp, self.skeleton, local)
             if len(nodes) == 0:
