@@ -16,7 +16,7 @@ import argparse
 import json
 
 from cprpn.models.checkpoint import load_checkpoint, model_from_checkpoint, save_checkpoint
-from cprpn.planning.predictor import DEFAULT_MAX_INPUT_SIDE, PlanningMeta, trained_resolution_m
+from cprpn.planning.predictor import DEFAULT_MAX_INPUT_SIDE, DEFAULT_VIEW_GROWTH, PlanningMeta, trained_resolution_m
 from cprpn.planning.region_rule import rule_from_dict
 
 _SWEEP_KEYS = ("connectivity_pct", "in_region_pct", "no_full_map_pct", "region_mean_px",
@@ -48,7 +48,7 @@ def main() -> None:
     ap.add_argument("--min-success", type=float, default=97.0,
                     help="validation success without the full-map rung the rule must keep (%%)")
     ap.add_argument("--rule", help="use this rule label from the sweep instead of picking one")
-    ap.add_argument("--view-growth", type=float, default=1.0,
+    ap.add_argument("--view-growth", type=float, default=DEFAULT_VIEW_GROWTH,
                     help="growth of the view's side with the map's beyond a training-size map "
                          "(PlanningMeta.view_growth; 1 = linear up to the cap)")
     ap.add_argument("--max-input-side", type=int, default=DEFAULT_MAX_INPUT_SIDE,

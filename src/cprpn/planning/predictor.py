@@ -26,6 +26,7 @@ from cprpn.planning.region_rule import RegionRule, rule_from_dict
 
 DEFAULT_THREADS = 1  # intra-op threads of inference: robust beside other busy processes (README)
 DEFAULT_MAX_INPUT_SIDE = 1024  # px: the longest side the network sees unless the weights say otherwise
+DEFAULT_VIEW_GROWTH = 1.0      # the view grows linearly with the map (at the training resolution) up to the cap
 _COARSEN = 1.25                # factor by which the view shrinks while the memory estimate is too big
 
 
@@ -45,7 +46,7 @@ class PlanningMeta:
     resolution_m: float = RESOLUTION_M
     inflation_m: float = ROBOT_RADIUS_M
     max_input_side: int = DEFAULT_MAX_INPUT_SIDE
-    view_growth: float = 1.0
+    view_growth: float = DEFAULT_VIEW_GROWTH
     region_rule: RegionRule = field(default_factory=lambda: rule_from_dict(None))
     rule_selection: dict = field(default_factory=dict)
 
@@ -59,7 +60,7 @@ class PlanningMeta:
             raise ConfigError(f"unknown keys in the checkpoint's planning field: {sorted(unknown)}")
         side = int(d.get("max_input_side", DEFAULT_MAX_INPUT_SIDE))
         res = float(d.get("resolution_m", RESOLUTION_M))
-        growth = float(d.get("view_growth", 1.0))
+        growth = float(d.get("view_growth", DEFAULT_VIEW_GROWTH))
         if side < 32 or not res > 0 or not 0 < growth <= 1:
             raise ConfigError(f"planning field: max_input_side must be >= 32, resolution_m > 0 and "
                               f"view_growth in (0, 1], got {side}, {res}, {growth}")
@@ -94,7 +95,7 @@ class NetworkView:
 
 
 def view_factor(problem: Problem, resolution_m: float, max_input_side: int | None,
-                view_growth: float = 1.0) -> float:
+                view_growth: float = DEFAULT_VIEW_GROWTH) -> float:
     """Map pixels per network pixel for a network trained at ``resolution_m`` m/px whose input
     is capped at ``max_input_side``: one rule for every learned model (CP-RPN and the learned
     baselines). A bare mask of unknown resolution is taken to be at 0.05 m/px, like a bare image.
