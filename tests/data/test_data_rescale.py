@@ -136,3 +136,19 @@ def test_view_growth_slows_the_view_beyond_a_training_size_map():
     for bad in (0.0, 1.5):
         with pytest.raises(ConfigError, match="view_growth"):
             PlanningMeta.from_dict({"view_growth": bad})
+
+
+def test_view_side_snaps_to_the_padding_multiple_when_that_is_cheap(tmp_path):
+    path = tmp_path / "growth.pt"
+    save_checkpoint(path, build_model("tiny"), planning={"resolution_m": 0.2, "max_input_side": 320,
+                                                         "view_growth": 0.55})
+    from cprpn.planning.predictor import Predictor
+
+    pred = Predictor(path)
+
+    def side(n):
+        return max(pred.view(Problem(np.ones((n, n), bool), (0.0, 0.0), (1.0, 1.0), resolution=0.05)).free.shape)
+
+    assert side(1920) == 256  # 257 by the growth rule: a 288 px forward; 256 loses 0.4 %
+    assert side(480) == 120   # 96 would lose 20 %: kept
+    assert side(3840) == 320

@@ -28,6 +28,7 @@ DEFAULT_THREADS = 1  # intra-op threads of inference: robust beside other busy p
 DEFAULT_MAX_INPUT_SIDE = 1024  # px: the longest side the network sees unless the weights say otherwise
 DEFAULT_VIEW_GROWTH = 1.0      # the view grows linearly with the map (at the training resolution) up to the cap
 _COARSEN = 1.25                # factor by which the view shrinks while the memory estimate is too big
+_SNAP_LOSS = 0.05              # a view side may shrink this much to land on the network's padding multiple
 
 
 @dataclass(frozen=True)
@@ -159,14 +160,23 @@ class Predictor:
         return self.weights.name
 
     def view(self, problem: Problem) -> NetworkView:
-        """The network's view of ``problem``: resampled, capped, and coarsened until the memory
-        estimate of one forward fits the session's limit (so large maps plan instead of failing).
+        """The network's view of ``problem``: resampled, capped, its longer side snapped down to
+        the network's padding multiple when that costs under 5 % of the resolution, and coarsened
+        until the memory estimate of one forward fits the session's limit (so large maps plan
+        instead of failing).
         A bare mask of unknown resolution is taken to be at 0.05 m/px, like a bare image file."""
         from cprpn.models.cprpn import PAD_MULTIPLE
         from cprpn.models.memory import estimate_peak_bytes
 
         k = view_factor(problem, self.meta.resolution_m, self.meta.max_input_side, self.meta.view_growth)
         shape = network_shape(problem.shape, k)
+        side = max(shape)
+        snapped = side - side % PAD_MULTIPLE
+        if snapped < side and snapped >= (1 - _SNAP_LOSS) * side:
+            # the network pads to a multiple of 32: a 257 px side would cost a 288 px forward
+            # (25 % more pixels); 256 loses 0.4 % of the resolution
+            k = max(problem.shape) / snapped
+            shape = network_shape(problem.shape, k)
         while shape[0] > 32 or shape[1] > 32:
             ph, pw = (n + (-n % PAD_MULTIPLE) for n in shape)
             if estimate_peak_bytes(self.model.config, ph, pw) <= self.session.max_bytes:
