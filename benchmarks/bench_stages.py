@@ -20,10 +20,8 @@ import numpy as np
 
 from cprpn.bench.problem_maps import problem_free, problem_resolution
 from cprpn.bench.suites import build_problems, suite_specs
-from cprpn.data.rescale import upsample_mask
 from cprpn.planning.learned import LearnedPlanner, fast_path
 from cprpn.planning.problem import Problem
-from cprpn.planning.region_rule import apply_rule
 from cprpn.planning.registry import get_planner
 
 STAGES = ("view", "encode", "forward", "rule", "planner", "solve")
@@ -36,16 +34,15 @@ def _stages(lp: LearnedPlanner, pr: Problem) -> dict[str, float]:
     t1 = time.perf_counter()
     x = pv.encode(v)
     t2 = time.perf_counter()
-    prob = pv.session.predict_proba(x)
+    pv.session.predict_proba(x)
     t3 = time.perf_counter()
-    region, _ = apply_rule(lp.rule, v.free, prob, v.start, v.goal, v.strict)
-    region = upsample_mask(region, pr.shape)
+    proposal = lp.propose(pr)  # its rule_s: the rule + mapping the region back
     t4 = time.perf_counter()
-    lp.region_planner.solve(pr.with_region(region))
+    lp.region_planner.solve(pr.with_region(proposal.region))
     t5 = time.perf_counter()
     lp.solve(pr)
     t6 = time.perf_counter()
-    return dict(zip(STAGES, (t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4, t6 - t5)))
+    return dict(zip(STAGES, (t1 - t0, t2 - t1, t3 - t2, proposal.rule_s, t5 - t4, t6 - t5)))
 
 
 def _exact(planner, pr: Problem) -> float:

@@ -204,6 +204,13 @@ def widen_input(model: CPRPN, source: CPRPN) -> None:
 DEPTH_FIELDS = ("depths", "stage_types", "offset_strides", "deform_max_side", "drop_path")
 
 
+def differs_beyond_depth(a, b) -> list[str]:
+    """The config fields outside DEPTH_FIELDS in which ModelConfigs ``a`` and ``b`` differ (empty:
+    one can seed the other through :func:`shrink_depth`)."""
+    da, db = a.to_dict(), b.to_dict()
+    return [f for f in da if f not in DEPTH_FIELDS and da[f] != db[f]]
+
+
 def shrink_depth(model: CPRPN, source: CPRPN) -> None:
     """Load ``source``'s weights into ``model``, a shallower network of the same widths.
 
@@ -215,7 +222,7 @@ def shrink_depth(model: CPRPN, source: CPRPN) -> None:
     the source stage lacks or any tensor differs in shape.
     """
     mc, sc = model.config, source.config
-    differs = [f for f in mc.to_dict() if f not in DEPTH_FIELDS and mc.to_dict()[f] != sc.to_dict()[f]]
+    differs = differs_beyond_depth(mc, sc)
     if differs:
         raise ConfigError(f"shrink_depth: the configs differ in {differs}; only {DEPTH_FIELDS} may")
     rename: dict[str, str] = {}

@@ -163,14 +163,14 @@ class Trainer:
 
     def _load_init_weights(self) -> None:
         """Fine-tune: weights only, fresh optimiser and schedule."""
-        from cprpn.models.checkpoint import DEPTH_FIELDS, load_model, shrink_depth, widen_input
+        from cprpn.models.checkpoint import differs_beyond_depth, load_model, shrink_depth, widen_input
 
         init = load_model(self.cfg.init_weights)
         if init.config == self.model.config:
             self.model.load_state_dict(init.state_dict())
         elif init.config.replace(in_chans=self.model.config.in_chans) == self.model.config:
             widen_input(self.model, init)  # e.g. the shipped 2-channel weights -> a hint model
-        elif init.config.replace(**{f: getattr(self.model.config, f) for f in DEPTH_FIELDS}) == self.model.config:
+        elif not differs_beyond_depth(init.config, self.model.config):
             shrink_depth(self.model, init)  # e.g. the shipped weights -> the fast "cpu-lite" model
         else:
             raise ConfigError(f"--init-weights {self.cfg.init_weights} holds a different model "
