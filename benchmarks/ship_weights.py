@@ -16,7 +16,8 @@ import argparse
 import json
 
 from cprpn.models.checkpoint import load_checkpoint, model_from_checkpoint, save_checkpoint
-from cprpn.planning.predictor import DEFAULT_MAX_INPUT_SIDE, DEFAULT_VIEW_GROWTH, PlanningMeta, trained_resolution_m
+from cprpn.planning.predictor import (DEFAULT_MAX_COARSENING, DEFAULT_MAX_INPUT_SIDE, DEFAULT_VIEW_GROWTH, PlanningMeta,
+                                      trained_resolution_m)
 from cprpn.planning.region_rule import rule_from_dict
 
 _SWEEP_KEYS = ("connectivity_pct", "in_region_pct", "no_full_map_pct", "region_mean_px",
@@ -53,6 +54,9 @@ def main() -> None:
                          "(PlanningMeta.view_growth; 1 = linear up to the cap)")
     ap.add_argument("--max-input-side", type=int, default=DEFAULT_MAX_INPUT_SIDE,
                     help="longest side the network is shown (default %(default)s)")
+    ap.add_argument("--max-coarsening", type=float, default=DEFAULT_MAX_COARSENING,
+                    help="the cap never shows the map coarser than this many times the network's "
+                         "m/px (PlanningMeta.max_coarsening; default: no floor)")
     ap.add_argument("--half", action="store_true",
                     help="store the weights as float16 (the Table II ablation files that ship)")
     args = ap.parse_args()
@@ -61,7 +65,7 @@ def main() -> None:
     model = model_from_checkpoint(ck, args.ckpt)
     if args.provisional:
         meta = PlanningMeta(resolution_m=_resolution(ck), max_input_side=args.max_input_side,
-                            view_growth=args.view_growth)
+                            view_growth=args.view_growth, max_coarsening=args.max_coarsening)
         save_checkpoint(args.out, model, extra={"source_checkpoint": str(args.ckpt)}, planning=meta.to_dict(),
                         half=args.half)
         print(f"wrote {args.out}: provisional (resolution {meta.resolution_m:g} m/px, default rule)")
@@ -91,7 +95,8 @@ def main() -> None:
         "sweep": {k: {m: v[m] for m in _SWEEP_KEYS if m in v} for k, v in sweep.items()},
     }
     meta = PlanningMeta(resolution_m=_resolution(ck), max_input_side=args.max_input_side,
-                        view_growth=args.view_growth, region_rule=rule_from_dict(sweep[label]["rule"]), rule_selection=selection)
+                        view_growth=args.view_growth, max_coarsening=args.max_coarsening,
+                        region_rule=rule_from_dict(sweep[label]["rule"]), rule_selection=selection)
     save_checkpoint(args.out, model, extra=extra, planning=meta.to_dict(), half=args.half)
     s = sweep[label]
     print(f"wrote {args.out}: rule {label}; validation conn {s['connectivity_pct']:.1f} %, "

@@ -1,6 +1,8 @@
 """What the network sees: resampling rules, the predictor's view, and the training views."""
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 import torch
@@ -136,6 +138,28 @@ def test_view_growth_slows_the_view_beyond_a_training_size_map():
     for bad in (0.0, 1.5):
         with pytest.raises(ConfigError, match="view_growth"):
             PlanningMeta.from_dict({"view_growth": bad})
+
+
+def test_max_coarsening_is_a_floor_the_cap_yields_to():
+    from cprpn.errors import ConfigError
+    from cprpn.planning.predictor import PlanningMeta, view_factor
+
+    def factor(n, res, coarsening):
+        p = Problem(np.ones((n, n), bool), (0.0, 0.0), (1.0, 1.0), resolution=res)
+        return view_factor(p, 0.2, 320, 0.55, coarsening)
+
+    approx = pytest.approx
+    assert factor(7680, 0.05, math.inf) == 24 and factor(7680, 0.05, 3.0) == approx(12)  # 0.6 m/px: 640²
+    assert factor(3840, 0.05, 3.0) == approx(factor(3840, 0.05, math.inf)) == 12  # at the floor already
+    assert factor(1920, 0.05, 3.0) == factor(1920, 0.05, math.inf)  # finer than the floor: unchanged
+    assert factor(512, 1.0, math.inf) == 1.6 and factor(512, 1.0, 3.0) == 1.0  # 1 m/cell: its own pixels
+    assert factor(1024, 1.0, 3.0) == 1.6 and factor(15360, 0.05, 3.0) == 24  # never beyond 2 x the cap
+    meta = PlanningMeta.from_dict({"max_coarsening": 3})
+    assert meta.max_coarsening == 3.0 and PlanningMeta.from_dict(meta.to_dict()) == meta
+    assert PlanningMeta.from_dict({}).to_dict()["max_coarsening"] is None  # JSON-safe "no floor"
+    assert PlanningMeta.from_dict(PlanningMeta.from_dict({}).to_dict()).max_coarsening == math.inf
+    with pytest.raises(ConfigError, match="max_coarsening"):
+        PlanningMeta.from_dict({"max_coarsening": 0.5})
 
 
 def test_view_side_snaps_to_the_padding_multiple_when_that_is_cheap(tmp_path):

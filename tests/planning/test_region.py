@@ -204,8 +204,8 @@ def test_disconnected_is_no_path_and_bad_points_invalid():
     assert bad.status == INVALID and "start" in bad.info[REASON_KEY]
 
 
-def test_corner_cutting_skeleton_step_is_refined():
-    # a region whose only link is a diagonal pinch: the skeleton steps across a blocked corner
+def _pinch():
+    """A region whose only link is a diagonal pinch: the skeleton steps across a blocked corner."""
     free = np.ones((30, 30), dtype=bool)
     free[15, 14] = False
     free[14, 15] = False
@@ -214,9 +214,29 @@ def test_corner_cutting_skeleton_step_is_refined():
     region[15:25, 15:25] = True
     region[15, 15] = region[14, 14] = True
     region[13, 15:17] = region[14, 16] = True  # a 4-connected detour around the blocked corner
+    return free, region
+
+
+def test_corner_cutting_skeleton_step_is_refined():
+    free, region = _pinch()
     res = RegionPlanner(shortcut=False).plan(free, (6.0, 6.0), (24.0, 24.0), region)
     assert res.status == OK and res.rung == 0 and res.info["refined_segments"] >= 1
+    assert "route_fallback" not in res.info
     assert_valid(free, res.path, (6.0, 6.0), (24.0, 24.0))
+
+
+def test_skeleton_route_beyond_its_repair_budget_falls_back_to_theta_star_in_the_region(monkeypatch):
+    # a 7680² query's rung-2 bridge needed more than _MAX_REFINEMENTS repairs, and the ladder went
+    # on to a full-map search that ran out of time; the component holds a path, so search it
+    import cprpn.planning.region as region_mod
+
+    free, region = _pinch()
+    monkeypatch.setattr(region_mod, "_MAX_REFINEMENTS", 0)
+    res = RegionPlanner(shortcut=False).plan(free, (6.0, 6.0), (24.0, 24.0), region)
+    assert res.status == OK and res.rung == 0 and res.info["route_fallback"] == "anyangle"
+    assert_valid(free, res.path, (6.0, 6.0), (24.0, 24.0))
+    path_cells = np.floor(res.path + 0.5).astype(int)
+    assert region[path_cells[:, 1], path_cells[:, 0]].all()  # its vertices stay in the region
 
 
 def test_bad_options_raise():

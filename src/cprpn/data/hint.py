@@ -15,15 +15,16 @@ where d_s, d_g are 8-connected distances from start and goal on the hint grid an
 unreachable (all 0 when the coarse grid does not join start and goal, so the network falls back
 to what the map alone says).
 
-The hint is computed on the network's view itself (numba; ~1.7 ms per distance field at the
-shipped model's 120² view, ~6 ms at 240²):
+The hint is computed on the network's view itself (numba, Dial's buckets; ~0.7 ms per distance
+field at the shipped model's 120² view, ~3 ms at 240²):
 a coarser grid would be 4x cheaper but cannot keep both thin walls and narrow doors (a 2-px wall
 vanishes under any occupancy rule that keeps a 2-px door open, and the other way round), and a
 hint that routes through a vanished wall teaches the network to distrust it.
 
 Known limit: walls thinner than the view's factor vanish from the view itself (a view pixel is
-free when half the map under it is), so on a Moving AI maze with 1-px walls seen at factor 1.6 the
-hint runs through walls. The region rule judges connectivity on the strict view first
+free when half the map under it is), so on a map seen coarser than its pixels the hint can run
+through walls (a Moving AI maze with 1-px walls under the plain 320 px cap, factor 1.6; the
+shipped weights' ``max_coarsening`` now shows such 1 m/cell maps at their own pixels). The region rule judges connectivity on the strict view first
 (cprpn.planning.region_rule), which keeps such regions honest; a hint computed on the strict
 view was measured worse with weights trained on this one (MODEL.md) and needs its own training.
 """

@@ -10,6 +10,7 @@ way. Loading happens once, in the constructor.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -27,6 +28,8 @@ from cprpn.planning.region_rule import RegionRule, rule_from_dict
 DEFAULT_THREADS = 1  # intra-op threads of inference: robust beside other busy processes (README)
 DEFAULT_MAX_INPUT_SIDE = 1024  # px: the longest side the network sees unless the weights say otherwise
 DEFAULT_VIEW_GROWTH = 1.0      # the view grows linearly with the map (at the training resolution) up to the cap
+DEFAULT_MAX_COARSENING = math.inf  # no floor on the view's resolution: the cap always wins
+FLOOR_SIDE_RATIO = 2.0         # the resolution floor grows the view to at most this x the cap
 _COARSEN = 1.25                # factor by which the view shrinks while the memory estimate is too big
 _SNAP_LOSS = 0.05              # a view side may shrink this much to land on the network's padding multiple
 
@@ -40,6 +43,9 @@ class PlanningMeta:
     of the training maps (0.1 m). ``max_input_side``: the longest side the network is shown.
     ``view_growth``: how the view's side grows with the map's beyond a training-size map (see
     :func:`view_factor`; 1 = linearly, at ``resolution_m``, up to the cap).
+    ``max_coarsening``: the cap never makes the view coarser than this many times
+    ``resolution_m`` (a map already coarser is seen at its own pixels), as long as the view stays
+    within FLOOR_SIDE_RATIO x the cap; inf = no floor.
     ``region_rule``: the rule tuned on validation problems. ``rule_selection``: free-form record
     of how the rule was chosen (a sweep), for the model card.
     """
@@ -48,10 +54,12 @@ class PlanningMeta:
     inflation_m: float = ROBOT_RADIUS_M
     max_input_side: int = DEFAULT_MAX_INPUT_SIDE
     view_growth: float = DEFAULT_VIEW_GROWTH
+    max_coarsening: float = DEFAULT_MAX_COARSENING
     region_rule: RegionRule = field(default_factory=lambda: rule_from_dict(None))
     rule_selection: dict = field(default_factory=dict)
 
-    _KEYS = ("resolution_m", "inflation_m", "max_input_side", "view_growth", "region_rule", "rule_selection")
+    _KEYS = ("resolution_m", "inflation_m", "max_input_side", "view_growth", "max_coarsening", "region_rule",
+             "rule_selection")
 
     @classmethod
     def from_dict(cls, d: dict | None) -> PlanningMeta:
@@ -62,16 +70,20 @@ class PlanningMeta:
         side = int(d.get("max_input_side", DEFAULT_MAX_INPUT_SIDE))
         res = float(d.get("resolution_m", RESOLUTION_M))
         growth = float(d.get("view_growth", DEFAULT_VIEW_GROWTH))
-        if side < 32 or not res > 0 or not 0 < growth <= 1:
-            raise ConfigError(f"planning field: max_input_side must be >= 32, resolution_m > 0 and "
-                              f"view_growth in (0, 1], got {side}, {res}, {growth}")
+        coarsening = d.get("max_coarsening")  # None (JSON has no inf): no floor
+        coarsening = DEFAULT_MAX_COARSENING if coarsening is None else float(coarsening)
+        if side < 32 or not res > 0 or not 0 < growth <= 1 or not coarsening >= 1:
+            raise ConfigError(f"planning field: max_input_side must be >= 32, resolution_m > 0, "
+                              f"view_growth in (0, 1] and max_coarsening >= 1, got {side}, {res}, {growth}, "
+                              f"{coarsening}")
         return cls(resolution_m=res, inflation_m=float(d.get("inflation_m", ROBOT_RADIUS_M)),
-                   max_input_side=side, view_growth=growth, region_rule=rule_from_dict(d.get("region_rule")),
-                   rule_selection=dict(d.get("rule_selection") or {}))
+                   max_input_side=side, view_growth=growth, max_coarsening=coarsening,
+                   region_rule=rule_from_dict(d.get("region_rule")), rule_selection=dict(d.get("rule_selection") or {}))
 
     def to_dict(self) -> dict:
         return {"resolution_m": self.resolution_m, "inflation_m": self.inflation_m,
                 "max_input_side": self.max_input_side, "view_growth": self.view_growth,
+                "max_coarsening": self.max_coarsening if math.isfinite(self.max_coarsening) else None,
                 "region_rule": self.region_rule.to_dict(),
                 "rule_selection": self.rule_selection}
 
@@ -96,7 +108,8 @@ class NetworkView:
 
 
 def view_factor(problem: Problem, resolution_m: float, max_input_side: int | None,
-                view_growth: float = DEFAULT_VIEW_GROWTH) -> float:
+                view_growth: float = DEFAULT_VIEW_GROWTH,
+                max_coarsening: float = DEFAULT_MAX_COARSENING) -> float:
     """Map pixels per network pixel for a network trained at ``resolution_m`` m/px whose input
     is capped at ``max_input_side``: one rule for every learned model (CP-RPN and the learned
     baselines). A bare mask of unknown resolution is taken to be at 0.05 m/px, like a bare image.
@@ -107,6 +120,13 @@ def view_factor(problem: Problem, resolution_m: float, max_input_side: int | Non
     the map's area, so on mid-size maps (1920 px) the network's view must grow more slowly than
     the map for the learned planner to stay within reach of A*, while large ones (3840 px and up)
     reach the cap either way, where the view needs every pixel it can have to keep gaps open.
+
+    ``max_coarsening`` m: the cap yields where it would show the map coarser than m x
+    ``resolution_m`` (a map already coarser than that is seen at its own pixels), up to
+    FLOOR_SIDE_RATIO x the cap. Why: gaps narrower than half a view pixel vanish, so beyond some
+    coarseness the corridor goes round clusters of obstacles a robot can pass between, and thin
+    walls vanish (1 m/cell game maps at factor 1.6); the second, hard bound keeps the cost of
+    one forward bounded on any map (a 7680² forest: 640², where the cap alone gave 320²).
     """
     res = problem.resolution if problem.resolution is not None else DEFAULT_IMAGE_RESOLUTION
     k = network_factor(problem.shape, res, resolution_m, max_input_side)
@@ -115,6 +135,11 @@ def view_factor(problem: Problem, resolution_m: float, max_input_side: int | Non
         v = max(problem.shape) * res / resolution_m     # this map's view side at resolution_m
         if v > v0:
             k = max(k, max(problem.shape) / (v0 * (v / v0) ** view_growth))
+    if math.isfinite(max_coarsening):
+        floor = max(1.0, max_coarsening * resolution_m / res)
+        if max_input_side:
+            floor = max(floor, max(problem.shape) / (FLOOR_SIDE_RATIO * max_input_side))
+        k = min(k, floor)
     return k
 
 
@@ -168,7 +193,8 @@ class Predictor:
         from cprpn.models.cprpn import PAD_MULTIPLE
         from cprpn.models.memory import estimate_peak_bytes
 
-        k = view_factor(problem, self.meta.resolution_m, self.meta.max_input_side, self.meta.view_growth)
+        k = view_factor(problem, self.meta.resolution_m, self.meta.max_input_side, self.meta.view_growth,
+                        self.meta.max_coarsening)
         shape = network_shape(problem.shape, k)
         side = max(shape)
         snapped = side - side % PAD_MULTIPLE

@@ -12,7 +12,8 @@ This is the paper's "Path Generation" step. Given a region (the network's corrid
    skeleton's 8-neighbour graph (Euclidean step costs);
 4. local A* refinement wherever two consecutive waypoints do not see each other (a diagonal
    skeleton step past a blocked corner), in a small window, so the route the skeleton chose is
-   kept;
+   kept; a route that needs more than _MAX_REFINEMENTS repairs (a long 1-2 px bridge of rung 2)
+   is replaced by Lazy Theta* on the component (``info["route_fallback"]``);
 5. line-of-sight shortcutting with taut-string tightening (optional smoothing), then a final
    collision check with the shared line of sight.
 
@@ -61,7 +62,7 @@ from cprpn.search.geometry import first_blocked_segment, los, polyline_length
 from cprpn.search.local import astar_in_window, local_astar
 
 _REFINE_MARGIN_PX = 4     # window margin of the local A* that repairs a blocked waypoint pair
-_MAX_REFINEMENTS = 64     # more repairs than this means the skeleton is unusable: next rung
+_MAX_REFINEMENTS = 64     # more repairs than this: the skeleton route is unusable, Theta* on the component instead
 _DILATE_TILE_PX = 128     # tile side of the rung-1 dilation (cost follows the region's tiles)
 ROUTES = ("skeleton", "anyangle")  # RegionPlanner(route=...): how a path is found inside a region
 
@@ -225,10 +226,7 @@ class RegionPlanner(PlannerBase):
         off = np.array([c0, r0], dtype=float)
         s_loc, g_loc = np.array(start) - off, np.array(goal) - off
         if self.route == "anyangle":
-            with _stage(tm, "search"):
-                res = theta_star(comp, s_loc, g_loc)  # found: one component holds both
-                path = pin_endpoints(comp, res.path, s_loc, g_loc) + off
-            return self._postprocess(free, path, tm, info)
+            return self._anyangle_route(free, comp, s_loc, g_loc, off, tm, info)
         with _stage(tm, "skeleton"):
             nodes = skeleton_nodes(comp, self.skeleton, local)
             if len(nodes) == 0:
@@ -245,8 +243,16 @@ class RegionPlanner(PlannerBase):
         with _stage(tm, "refine"):
             path, n_fixed = _refine(free, chain + off, (r0, r1, c0, c1))
             info["refined_segments"] = n_fixed
-            if path is None:
-                return None
+        if path is None:  # the skeleton's route could not be repaired: search the component itself
+            info["route_fallback"] = "anyangle"
+            return self._anyangle_route(free, comp, s_loc, g_loc, off, tm, info)
+        return self._postprocess(free, path, tm, info)
+
+    def _anyangle_route(self, free, comp, s_loc, g_loc, off, tm, info) -> np.ndarray | None:
+        """Lazy Theta* on the component's crop ``comp`` (it holds both points, so it finds a path)."""
+        with _stage(tm, "search"):
+            res = theta_star(comp, s_loc, g_loc)
+            path = pin_endpoints(comp, res.path, s_loc, g_loc) + off
         return self._postprocess(free, path, tm, info)
 
     def _postprocess(self, free, path, tm, info) -> np.ndarray | None:
