@@ -57,6 +57,7 @@ def test_sigint_saves_and_resume_matches_straight_run(make_cfg, assert_identical
             time.sleep(0.01)
         os.kill(os.getpid(), signal.SIGINT)
 
+    before = signal.getsignal(signal.SIGINT)  # SIG_IGN when started in the background by a shell
     thread = threading.Thread(target=interrupt)
     thread.start()
     try:
@@ -69,7 +70,7 @@ def test_sigint_saves_and_resume_matches_straight_run(make_cfg, assert_identical
     err = capsys.readouterr()
     assert "SIGINT: stopping after this step" in err.err and "--resume" in err.out
     assert load_checkpoint(out / "last.pt")["extra"]["progress"]["step"] == k
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # handler restored
+    assert signal.getsignal(signal.SIGINT) is before  # handler restored
     resumed = train(cfg.replace(resume=True, max_steps=k + 2))
     assert resumed["step"] == k + 2
     train(cfg.replace(out=str(tmp_path / "straight"), max_steps=k + 2))
