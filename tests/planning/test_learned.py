@@ -167,3 +167,43 @@ def test_fast_paths_skip_the_network(tiny_ckpt):
         assert res.path.tolist() == [list(s), list(g)]
     res = planner.plan(free, (10.0, 30.0), (55.0, 30.0))  # the wall is in the way: the network runs
     assert res.success and "fast_path" not in res.info and res.timings["inference"] > 0
+
+
+def test_second_look_at_twice_the_resolution_when_the_region_holds_no_path():
+    # a held-out maze (the bench's family-maze/200002): its 2-px walls vanish from the shipped
+    # weights' 120² view, the region crosses them and the planner needs its ladder; at twice the
+    # resolution (240²) the walls stand and the path lies inside the region
+    from cprpn.data.build import env_map
+    from cprpn.maps.grid import inflate_mask
+
+    free = ~inflate_mask(env_map(200002, "maze", None, 480).occupied, 2.0)
+    problem = Problem(free, (9.0, 39.0), (464.0, 149.0), resolution=0.05)
+    planner = LearnedPlanner()
+    first = planner.propose(problem)
+    assert planner.finer_factor(problem, first) == pytest.approx(first.view.factor / 2)
+    assert planner.plan_in(problem.with_region(first.region), first).rung > 0
+    res = planner.solve(problem)
+    assert res.success and res.rung == 0 and res.info["finer_look_used"] and res.info["first_look_rung"] > 0
+    assert res.info["finer_look"] == pytest.approx(first.view.factor / 2)
+    assert res.info["network_input"] == [240, 240]
+    assert validate_path(free, res.path, problem.start, problem.goal).ok
+    no_look = LearnedPlanner(predictor=planner.predictor)  # same weights: a fast path never looks twice
+    assert "finer_look" not in no_look.solve(Problem(free, (9.0, 39.0), (10.0, 39.0))).info
+
+
+def test_second_look_stays_within_the_view_bound():
+    from cprpn.planning.learned import Proposal
+    from cprpn.planning.predictor import NetworkView
+
+    planner = LearnedPlanner()
+
+    def proposal(shape, factor):
+        view = NetworkView(np.ones((2, 2), bool), (0.0, 0.0), (1.0, 1.0), factor, shape)
+        return Proposal(np.zeros((2, 2), np.float32), np.zeros(shape, bool), 0.5, 0.0, 0.0, view)
+
+    assert planner.finer_factor(Problem(np.ones((480, 480), bool), (1, 1), (9, 9)), proposal((480, 480), 4.0)) == 2.0
+    small = Problem(np.ones((512, 512), bool), (1, 1), (9, 9), resolution=1.0)
+    assert planner.finer_factor(small, proposal((512, 512), 1.0)) is None  # at the map's own pixels
+    assert planner.finer_factor(small, proposal((512, 512), 1.6)) == 1.0   # never finer than the map
+    big = Problem(np.ones((7680, 7680), bool), (1, 1), (9, 9), resolution=0.05)
+    assert planner.finer_factor(big, proposal((7680, 7680), 12.0)) is None  # 1280² > 2 x the 320 cap

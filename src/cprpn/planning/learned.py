@@ -8,6 +8,14 @@ The paper's full pipeline behind the one planner contract, composed of parts wit
 
 Trivial queries never pay for the network: start == goal, or start sees goal (one straight,
 collision-free segment, which is optimal), return at once (``info["fast_path"]``).
+
+A second, finer look: when the region does not hold a path (the region planner needed its
+ladder), the network looks once more at FINER_LOOK times the resolution, as long as that view
+stays within the predictor's bound (twice the input cap), and its region is used when a path
+lies inside it (``info["finer_look"]``: its factor; ``finer_look_used``, ``first_look_rung``). Why: walls thinner than a view pixel vanish from the
+view (2-px maze walls at the 0.2 m view), the hint then runs through them and the corridor with
+it; at twice the resolution they stand. It costs a second forward only where the first failed
+(measured: none of 200 dense and sparse forests, 6 of 20 mazes).
 """
 from __future__ import annotations
 
@@ -17,15 +25,17 @@ from pathlib import Path
 
 import numpy as np
 
-from cprpn.data.rescale import upsample_mask, upsample_prob
+from cprpn.data.rescale import network_shape, upsample_mask, upsample_prob
 from cprpn.planning.base import OK, PlannerBase, PlanResult
-from cprpn.planning.predictor import NetworkView, Predictor
+from cprpn.planning.predictor import FLOOR_SIDE_RATIO, NetworkView, Predictor
 from cprpn.planning.problem import Problem
 from cprpn.planning.region import RegionPlanner
 from cprpn.planning.region_rule import connecting_threshold  # noqa: F401 (re-export)
 from cprpn.planning.region_rule import RegionRule, apply_rule, rule_from_options
 from cprpn.planning.stop import StopCondition
 from cprpn.search.geometry import line_of_sight
+
+FINER_LOOK = 2.0  # the second look sees the map at this many times the first view's resolution
 
 
 @dataclass
@@ -72,10 +82,11 @@ class LearnedPlanner(PlannerBase):
         self.rule: RegionRule = rule or asked or self.predictor.meta.region_rule
         self.region_planner = region_planner if region_planner is not None else RegionPlanner(**region_kwargs)
 
-    def propose(self, problem: Problem) -> Proposal:
-        """Probability, region and cut-off for ``problem`` (no planning)."""
+    def propose(self, problem: Problem, factor: float | None = None) -> Proposal:
+        """Probability, region and cut-off for ``problem`` (no planning); ``factor``: see
+        :meth:`Predictor.view`."""
         t0 = time.perf_counter()
-        prob, view = self.predictor.predict(problem)
+        prob, view = self.predictor.predict(problem, factor)
         t1 = time.perf_counter()
         region, cutoff = apply_rule(self.rule, view.free, prob, view.start, view.goal, view.strict)
         region = upsample_mask(region, problem.shape)
@@ -96,7 +107,29 @@ class LearnedPlanner(PlannerBase):
                               timings={"total": time.perf_counter() - t0},
                               info={"fast_path": "start sees goal", "weights": self.predictor.name}), None
         proposal = self.propose(problem)
-        return self.plan_in(problem.with_region(proposal.region), proposal, stop, t0), proposal
+        result = self.plan_in(problem.with_region(proposal.region), proposal, stop, t0)
+        finer = self.finer_factor(problem, proposal) if result.status == OK and result.rung != 0 else None
+        if finer is None:
+            return result, proposal
+        second = self.propose(problem, finer)
+        retry = self.plan_in(problem.with_region(second.region), second, stop, t0)
+        look = {"finer_look": second.view.factor, "first_look_rung": result.rung}  # scalars: bench records
+        if retry.status == OK and retry.rung == 0:
+            retry.info.update(look, finer_look_used=True)
+            return retry, second
+        result.timings["total"] = time.perf_counter() - t0  # the second look is paid for either way
+        result.info.update(look, finer_look_used=False)
+        return result, proposal
+
+    def finer_factor(self, problem: Problem, proposal: Proposal) -> float | None:
+        """The factor of the second look (FINER_LOOK x the resolution, never finer than the map),
+        or None when there is none: the first view was at the map's pixels, or the finer view
+        would exceed the predictor's bound (FLOOR_SIDE_RATIO x the input cap)."""
+        k = max(1.0, proposal.view.factor / FINER_LOOK)
+        bound = FLOOR_SIDE_RATIO * self.predictor.meta.max_input_side
+        if k >= proposal.view.factor or max(network_shape(problem.shape, k)) > bound:
+            return None
+        return k
 
     def plan_in(self, problem: Problem, proposal: Proposal, stop: StopCondition | None = None,
                 t0: float | None = None) -> PlanResult:

@@ -184,17 +184,17 @@ class Predictor:
     def name(self) -> str:
         return self.weights.name
 
-    def view(self, problem: Problem) -> NetworkView:
+    def view(self, problem: Problem, factor: float | None = None) -> NetworkView:
         """The network's view of ``problem``: resampled, capped, its longer side snapped down to
         the network's padding multiple when that costs under 5 % of the resolution, and coarsened
         until the memory estimate of one forward fits the session's limit (so large maps plan
-        instead of failing).
+        instead of failing). ``factor`` (map pixels per view pixel) replaces :func:`view_factor`'s.
         A bare mask of unknown resolution is taken to be at 0.05 m/px, like a bare image file."""
         from cprpn.models.cprpn import PAD_MULTIPLE
         from cprpn.models.memory import estimate_peak_bytes
 
-        k = view_factor(problem, self.meta.resolution_m, self.meta.max_input_side, self.meta.view_growth,
-                        self.meta.max_coarsening)
+        k = factor if factor is not None else view_factor(
+            problem, self.meta.resolution_m, self.meta.max_input_side, self.meta.view_growth, self.meta.max_coarsening)
         shape = network_shape(problem.shape, k)
         side = max(shape)
         snapped = side - side % PAD_MULTIPLE
@@ -215,7 +215,7 @@ class Predictor:
         """(C, h, w) float32 network input of a view (C = the model's input channels)."""
         return encode_input(view.free, view.start, view.goal, channels=self.model.config.in_chans)
 
-    def predict(self, problem: Problem) -> tuple[np.ndarray, NetworkView]:
+    def predict(self, problem: Problem, factor: float | None = None) -> tuple[np.ndarray, NetworkView]:
         """Corridor probability (h, w) float32 on the network's view, and that view."""
-        v = self.view(problem)
+        v = self.view(problem, factor)
         return self.session.predict_proba(self.encode(v)), v
