@@ -11,11 +11,13 @@ collision-free segment, which is optimal), return at once (``info["fast_path"]``
 
 A second, finer look: when the region does not hold a path (the region planner needed its
 ladder), the network looks once more at FINER_LOOK times the resolution, as long as that view
-stays within the predictor's bound (twice the input cap), and its region is used when a path
-lies inside it (``info["finer_look"]``: its factor; ``finer_look_used``, ``first_look_rung``). Why: walls thinner than a view pixel vanish from the
-view (2-px maze walls at the 0.2 m view), the hint then runs through them and the corridor with
-it; at twice the resolution they stand. It costs a second forward only where the first failed
-(measured: none of 200 dense and sparse forests, 6 of 20 mazes).
+stays within the predictor's bound (twice the input cap) and the stop condition has not fired,
+and its region is used when a path lies inside it (``info["finer_look"]``: its factor;
+``finer_look_used``, ``first_look_rung``; ``timings["first_look"]``). Why: walls thinner than
+a view pixel vanish from the view (2-px maze walls at the 0.2 m view), the hint then runs
+through them and the corridor with it; at twice the resolution they stand. It costs a second
+forward only where the first failed (measured: none of 200 dense and sparse forests, 6 of 20
+mazes).
 """
 from __future__ import annotations
 
@@ -32,7 +34,7 @@ from cprpn.planning.problem import Problem
 from cprpn.planning.region import RegionPlanner
 from cprpn.planning.region_rule import connecting_threshold  # noqa: F401 (re-export)
 from cprpn.planning.region_rule import RegionRule, apply_rule, rule_from_options
-from cprpn.planning.stop import StopCondition
+from cprpn.planning.stop import Progress, StopCondition
 from cprpn.search.geometry import line_of_sight
 
 FINER_LOOK = 2.0  # the second look sees the map at this many times the first view's resolution
@@ -109,13 +111,14 @@ class LearnedPlanner(PlannerBase):
         proposal = self.propose(problem)
         result = self.plan_in(problem.with_region(proposal.region), proposal, stop, t0)
         finer = self.finer_factor(problem, proposal) if result.status == OK and result.rung != 0 else None
-        if finer is None:
+        if finer is None or (stop is not None and stop(Progress(started=t0))):
             return result, proposal
         second = self.propose(problem, finer)
         retry = self.plan_in(problem.with_region(second.region), second, stop, t0)
         look = {"finer_look": second.view.factor, "first_look_rung": result.rung}  # scalars: bench records
         if retry.status == OK and retry.rung == 0:
             retry.info.update(look, finer_look_used=True)
+            retry.timings["first_look"] = result.timings["total"]
             return retry, second
         result.timings["total"] = time.perf_counter() - t0  # the second look is paid for either way
         result.info.update(look, finer_look_used=False)
