@@ -156,7 +156,8 @@ def main() -> int:
         print(json.dumps(res))
         return 0
 
-    print(f"torch {torch.__version__}, {args.threads} threads, input 1xCx{args.size}x{args.size} (C = the config's in_chans), "
+    print(f"torch {torch.__version__}, {args.threads} threads, input 1xCx{args.size}x{args.size} "
+          f"(C = the config's in_chans), "
           f"{args.reps} interleaved reps; load average {os.getloadavg()[0]:.2f}")
     for config in args.configs:
         ticks = cpu_ticks()

@@ -73,7 +73,8 @@ def table(main: dict[str, dict], compare: dict[str, dict[str, dict]]) -> str:
         tot["reach"] += m["reach"]
     r = tot["reach"]
     summary = [f"all maps", "", f"{tot['r0']}/{r} ({100 * tot['r0'] / r:.1f} %)"] + \
-        [f"{tot[k]}/{r} ({100 * tot[k] / r:.1f} %)" for k in compare] + ["", "", "", "", ""]
+        [f"{tot[k]}/{r} ({100 * tot[k] / r:.1f} %)" for k in compare]
+    summary += [""] * (len(head) - len(summary))
     lines.append("| " + " | ".join(summary) + " |")
     return "\n".join(lines) + "\n"
 

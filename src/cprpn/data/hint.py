@@ -24,8 +24,9 @@ hint that routes through a vanished wall teaches the network to distrust it.
 Known limit: walls thinner than the view's factor vanish from the view itself (a view pixel is
 free when half the map under it is), so on a map seen coarser than its pixels the hint can run
 through walls (a Moving AI maze with 1-px walls under the plain 320 px cap, factor 1.6; the
-shipped weights' ``max_coarsening`` now shows such 1 m/cell maps at their own pixels). The region rule judges connectivity on the strict view first
-(cprpn.planning.region_rule), which keeps such regions honest; a hint computed on the strict
+shipped weights' ``max_coarsening`` now shows such 1 m/cell maps at their own pixels). The
+region rule judges connectivity on the strict view first (cprpn.planning.region_rule), which
+keeps such regions honest; a hint computed on the strict
 view was measured worse with weights trained on this one (MODEL.md) and needs its own training.
 """
 from __future__ import annotations

@@ -29,7 +29,7 @@ import numpy as np
 
 from cprpn.data.rescale import network_shape, upsample_mask, upsample_prob
 from cprpn.planning.base import OK, PlannerBase, PlanResult
-from cprpn.planning.predictor import FLOOR_SIDE_RATIO, NetworkView, Predictor
+from cprpn.planning.predictor import NetworkView, Predictor
 from cprpn.planning.problem import Problem
 from cprpn.planning.region import RegionPlanner
 from cprpn.planning.region_rule import connecting_threshold  # noqa: F401 (re-export)
@@ -127,10 +127,9 @@ class LearnedPlanner(PlannerBase):
     def finer_factor(self, problem: Problem, proposal: Proposal) -> float | None:
         """The factor of the second look (FINER_LOOK x the resolution, never finer than the map),
         or None when there is none: the first view was at the map's pixels, or the finer view
-        would exceed the predictor's bound (FLOOR_SIDE_RATIO x the input cap)."""
+        would exceed the predictor's bound (``PlanningMeta.max_view_side``)."""
         k = max(1.0, proposal.view.factor / FINER_LOOK)
-        bound = FLOOR_SIDE_RATIO * self.predictor.meta.max_input_side
-        if k >= proposal.view.factor or max(network_shape(problem.shape, k)) > bound:
+        if k >= proposal.view.factor or max(network_shape(problem.shape, k)) > self.predictor.meta.max_view_side:
             return None
         return k
 

@@ -17,7 +17,8 @@ from pathlib import Path
 import numpy as np
 
 from cprpn.data.encoding import encode_input
-from cprpn.data.rescale import STRICT_SHARE, VIEW_SHARE, free_share, network_factor, network_shape, share_at_least, to_network_point
+from cprpn.data.rescale import (STRICT_SHARE, VIEW_SHARE, free_share, network_factor, network_shape, share_at_least,
+                                to_network_point)
 from cprpn.errors import ConfigError, WeightsError
 from cprpn.maps.forest import MAP_SIZE_PX, RESOLUTION_M, ROBOT_RADIUS_M
 from cprpn.maps.grid import Point
@@ -78,7 +79,13 @@ class PlanningMeta:
                               f"{coarsening}")
         return cls(resolution_m=res, inflation_m=float(d.get("inflation_m", ROBOT_RADIUS_M)),
                    max_input_side=side, view_growth=growth, max_coarsening=coarsening,
-                   region_rule=rule_from_dict(d.get("region_rule")), rule_selection=dict(d.get("rule_selection") or {}))
+                   region_rule=rule_from_dict(d.get("region_rule")),
+                   rule_selection=dict(d.get("rule_selection") or {}))
+
+    @property
+    def max_view_side(self) -> float:
+        """The longest view side any look may use (the floor's and the second look's bound)."""
+        return max_view_side(self.max_input_side)
 
     def to_dict(self) -> dict:
         return {"resolution_m": self.resolution_m, "inflation_m": self.inflation_m,
@@ -105,6 +112,11 @@ class NetworkView:
     factor: float                  # map pixels per network pixel (>= 1)
     map_shape: tuple[int, int]     # (H, W) of the map the view came from
     strict: np.ndarray | None = None  # (h, w) bool: free only where all the map under it is
+
+
+def max_view_side(max_input_side: int) -> float:
+    """FLOOR_SIDE_RATIO x the cap: the longest side the resolution floor may grow a view to."""
+    return FLOOR_SIDE_RATIO * max_input_side
 
 
 def view_factor(problem: Problem, resolution_m: float, max_input_side: int | None,
@@ -138,7 +150,7 @@ def view_factor(problem: Problem, resolution_m: float, max_input_side: int | Non
     if math.isfinite(max_coarsening):
         floor = max(1.0, max_coarsening * resolution_m / res)
         if max_input_side:
-            floor = max(floor, max(problem.shape) / (FLOOR_SIDE_RATIO * max_input_side))
+            floor = max(floor, max(problem.shape) / max_view_side(max_input_side))
         k = min(k, floor)
     return k
 
@@ -193,8 +205,9 @@ class Predictor:
         from cprpn.models.cprpn import PAD_MULTIPLE
         from cprpn.models.memory import estimate_peak_bytes
 
+        m = self.meta
         k = factor if factor is not None else view_factor(
-            problem, self.meta.resolution_m, self.meta.max_input_side, self.meta.view_growth, self.meta.max_coarsening)
+            problem, m.resolution_m, m.max_input_side, m.view_growth, m.max_coarsening)
         shape = network_shape(problem.shape, k)
         side = max(shape)
         snapped = side - side % PAD_MULTIPLE

@@ -62,7 +62,7 @@ from cprpn.search.geometry import first_blocked_segment, los, polyline_length
 from cprpn.search.local import astar_in_window, local_astar
 
 _REFINE_MARGIN_PX = 4     # window margin of the local A* that repairs a blocked waypoint pair
-_MAX_REFINEMENTS = 64     # more repairs than this: the skeleton route is unusable, Theta* on the component instead
+_MAX_REFINEMENTS = 64     # more repairs than this: the skeleton route is unusable, Theta* instead
 _DILATE_TILE_PX = 128     # tile side of the rung-1 dilation (cost follows the region's tiles)
 ROUTES = ("skeleton", "anyangle")  # RegionPlanner(route=...): how a path is found inside a region
 
