@@ -22,7 +22,10 @@ from cprpn.cli import build_parser
 
 SHARED_MAPS = default_maps_dir()
 
-README = Path(__file__).resolve().parents[1] / "README.md"
+ROOT = Path(__file__).resolve().parents[1]
+README = ROOT / "README.md"
+CI_SCRIPT = ROOT / ".ci" / "run"
+MAX_LINES = 250  # the README is the way in; tables, experiments and history live in docs/
 PARSE_ONLY = "parse"  # check the command line against the real parser, do not run it
 # installing is what made this test run; installing again needs the network, root and minutes
 INSTALL_PREFIXES = ("pip install ", "apt-get ")
@@ -89,6 +92,36 @@ def test_extraction_finds_the_documented_commands():
     assert "cprpn demo" in cmds and len(_blocks("python")) >= 1
     # every exception is still in the README (a stale entry would hide a changed command)
     assert set(NOT_VERBATIM) <= set(cmds)
+
+
+def ci_test_line() -> str:
+    """The command line .ci/run runs: the line after its ``# README test line:`` comment."""
+    lines = CI_SCRIPT.read_text(encoding="utf-8").splitlines()
+    marker = next(i for i, line in enumerate(lines) if line.strip() == "# README test line:")
+    return lines[marker + 1].strip()
+
+
+def test_readme_is_short():
+    n = len(README.read_text(encoding="utf-8").splitlines())
+    assert n <= MAX_LINES, f"README.md has {n} lines (at most {MAX_LINES}): move detail to docs/"
+
+
+def test_ci_runs_the_readme_test_line():
+    """CI runs exactly the README's test line, and the README's first block has both set-up lines."""
+    line = ci_test_line()
+    first_block = _blocks("bash")[0]
+    assert line in first_block.splitlines(), f".ci/run runs {line!r}, which the README does not show"
+    assert first_block.splitlines()[0].startswith("pip install . && cprpn demo")
+    assert line.endswith("&& pytest") and "'.[test,ros,serve]'" in line
+
+
+def test_examples_write_under_out():
+    """What the README's commands write goes under out/ (git-ignored), never the repository root."""
+    for cmd in shell_commands():
+        argv = shlex.split(cmd)
+        for opt in ("--out", "--png"):
+            if opt in argv:
+                assert argv[argv.index(opt) + 1].startswith("out/"), cmd
 
 
 @pytest.mark.slow

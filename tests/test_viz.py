@@ -68,3 +68,51 @@ def test_render_prob_and_several_paths(tmp_path):
     with pytest.raises(CprpnError):
         render(tmp_path / "c.xyz", free)
     assert not (tmp_path / "c.png").exists()
+
+
+def _render_peak(tmp_path, n: int) -> tuple[float, tuple[int, int]]:
+    """Traced peak bytes of one render of an n x n map with probability, region, path, start
+    and goal, and the picture's size."""
+    import tracemalloc
+
+    free = np.ones((n, n), dtype=bool)
+    free[n // 4: n // 2, n // 4: n // 2] = False
+    prob = np.zeros((n, n), np.float32)
+    prob[n // 3: n // 2, :] = 0.8
+    path = np.array([[5.0, n * 0.4], [n - 5.0, n * 0.45]])
+    tracemalloc.start()
+    try:
+        out = render(tmp_path / f"m{n}.png", free, prob=prob, region=prob >= 0.5, path=path,
+                     start=path[0], goal=path[-1], resolution=0.05, title="big")
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    with Image.open(out) as im:
+        return peak, im.size
+
+
+def test_a_picture_costs_its_pixels_not_the_maps(tmp_path):
+    """Issue 19: a 6000² picture took 5.8 GB and 21 s (an RGB float image of the whole map). The
+    layers are averaged down to the drawn size first: a 3000² map costs what an 800² one does,
+    plus at most two byte-per-cell copies, and gives a picture of the usual size."""
+    render(tmp_path / "warm.png", np.ones((40, 40), bool), prob=np.zeros((40, 40)),
+           region=np.ones((40, 40), bool), path=[(1, 1), (30, 30)], start=(1, 1), goal=(30, 30),
+           resolution=0.05, title="warm-up")  # matplotlib's one-time caches are not the picture's
+    small, small_size = _render_peak(tmp_path, 800)
+    big, big_size = _render_peak(tmp_path, 3000)
+    assert big <= small + 2 * 3000 * 3000, (small / 2**20, big / 2**20)
+    assert big < 160 * 2**20  # was over 1.2 GB
+    assert big_size == small_size and max(big_size) < 1000
+
+
+def test_one_palette_for_every_viewer():
+    """The CLI pictures' colours, as CSS hex, in one dict the HTTP viewer can serve as is."""
+    import re
+
+    from cprpn import viz
+
+    hexes = [v for k, v in viz.COLOURS.items() if not k.endswith("alpha") and k != "paths"]
+    hexes += viz.COLOURS["paths"]
+    assert all(re.fullmatch(r"#[0-9a-f]{6}", h) for h in hexes), hexes
+    assert viz.COLOURS["start"] == viz.START_RGB and viz.COLOURS["paths"][0] == viz.PATH_COLOURS[0]
+    assert viz.COLOURS["obstacle"] == "#" + "".join(f"{round(255 * c):02x}" for c in viz.OBSTACLE_RGB)

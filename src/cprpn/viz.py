@@ -8,6 +8,14 @@ A legend below the map names every mark, so the picture reads without the consol
 Obstacles are dark, free space light. Matplotlib's Agg canvas is used directly (no pyplot, no
 display, no global state), and the file is written through ``cprpn.fsutil.atomic_path``.
 Pixel centres sit at integer coordinates, so a path in (x, y) pixel points lands on its pixels.
+
+A picture costs what its output pixels cost, not what the map's do: the map and its layers are
+area-averaged (OpenCV ``INTER_AREA``) down to the drawn size before any colour is computed, so a
+6000 x 6000 map is drawn from a 720 x 720 raster (one uint8 copy of a layer at a time at the
+map's size, never an RGB float image of it).
+
+The colours below are the one palette of the CLI pictures; ``COLOURS`` gives them as CSS hex
+strings for other viewers (the HTTP viewer) to mirror.
 """
 from __future__ import annotations
 
@@ -30,7 +38,28 @@ PATH_COLOURS = ("#e8590c", "#7048e8", "#0ca678", "#d6336c", "#1c7ed6", "#f59f00"
 START_RGB = "#2f9e44"
 GOAL_RGB = "#e03131"
 TARGET_LONG_SIDE_PX = 720  # default picture size: the map's longer side is drawn this many px
+MAX_DRAWN_SIDE_PX = 1600   # the raster drawn never has more pixels than this along its longer side
+CROP_PAD_FRACTION = 0.03   # crop=True keeps this much of the view's longer side around what is shown
 DPI = 100
+
+
+def _css(colour) -> str:
+    """A colour of this module ("#rrggbb" or an (r, g, b) tuple in [0, 1]) as "#rrggbb"."""
+    if isinstance(colour, str):
+        return colour
+    return "#" + "".join(f"{round(255 * c):02x}" for c in colour)
+
+
+# The palette as CSS colours, for viewers that draw what the CLI pictures draw (the HTTP
+# viewer): probability 0 is the free colour, 1 is "probability"; alphas are fractions.
+COLOURS: dict[str, object] = {
+    "obstacle": _css(OBSTACLE_RGB), "free": _css(FREE_RGB),
+    "probability": _css(PROB_RGB), "probability_alpha": PROB_ALPHA,
+    "region": _css(REGION_RGB), "region_alpha": REGION_ALPHA, "region_edge": _css(REGION_EDGE_RGB),
+    "paths": [_css(c) for c in PATH_COLOURS], "start": _css(START_RGB), "goal": _css(GOAL_RGB),
+}
+
+Window = tuple[int, int, int, int]  # rows r0:r1, columns c0:c1 of the map that are drawn
 
 
 def _mask(name: str, a, shape: tuple[int, int]) -> np.ndarray:
@@ -49,6 +78,13 @@ def _as_path(name: str, p) -> np.ndarray:
     return a
 
 
+def _free(free) -> np.ndarray:
+    f = np.asarray(free, dtype=bool)
+    if f.ndim != 2 or f.size == 0:
+        raise CprpnError(f"free map must be a non-empty 2-D array, got shape {f.shape}")
+    return f
+
+
 def prob_colormap(cmap: str | None = None):
     """The probability colours: ``cmap`` by name, or (None) a ramp from the free colour at 0 to
     PROB_RGB at 1, so that low probability never looks like something other than free space."""
@@ -60,76 +96,159 @@ def prob_colormap(cmap: str | None = None):
     return LinearSegmentedColormap.from_list("cprpn_prob", [FREE_RGB, PROB_RGB])
 
 
+def drawn_size(window: Window, scale: float) -> tuple[int, int]:
+    """(rows, cols) of the raster drawn for ``window`` at ``scale`` output px per map px: the
+    window itself when it is not larger than the output, else the output's pixel size (at most
+    MAX_DRAWN_SIDE_PX along the longer side)."""
+    vh, vw = window[1] - window[0], window[3] - window[2]
+    k = min(1.0, scale, MAX_DRAWN_SIDE_PX / max(vh, vw))
+    return max(1, round(vh * k)), max(1, round(vw * k))
+
+
+def _fraction(mask: np.ndarray, window: Window, size: tuple[int, int]) -> np.ndarray:
+    """Share of True cells of ``mask[window]`` under each drawn pixel, float32 of ``size``."""
+    r0, r1, c0, c1 = window
+    m = mask[r0:r1, c0:c1]
+    if m.shape == size:
+        return m.astype(np.float32)
+    import cv2
+
+    grey = m.astype(np.uint8)  # the one map-sized copy, freed on return
+    grey *= 255
+    return cv2.resize(grey, (size[1], size[0]), interpolation=cv2.INTER_AREA).astype(np.float32) / 255
+
+
+def _values(a: np.ndarray, window: Window, size: tuple[int, int]) -> np.ndarray:
+    """``a[window]`` area-averaged to ``size`` (float32), NaN as 0, clipped to [0, 1]."""
+    r0, r1, c0, c1 = window
+    v = np.asarray(a)[r0:r1, c0:c1]
+    v = v if v.dtype == np.float32 else v.astype(np.float32)
+    if v.shape != size:
+        import cv2
+
+        v = cv2.resize(v, (size[1], size[0]), interpolation=cv2.INTER_AREA)
+    return np.clip(np.nan_to_num(v), 0.0, 1.0)
+
+
 def compose_rgb(free: np.ndarray, region: np.ndarray | None = None,
-                prob: np.ndarray | None = None, cmap: str | None = None) -> np.ndarray:
-    """(H, W, 3) float image: obstacles dark, free light, prob shaded over free, region tinted
-    (the tint only without ``prob``; render outlines the region in either case)."""
-    f = np.asarray(free, dtype=bool)
-    if f.ndim != 2 or f.size == 0:
-        raise CprpnError(f"free map must be a non-empty 2-D array, got shape {f.shape}")
-    img = np.empty(f.shape + (3,), dtype=np.float64)
-    img[:] = OBSTACLE_RGB
-    img[f] = FREE_RGB
+                prob: np.ndarray | None = None, cmap: str | None = None, *,
+                window: Window | None = None, size: tuple[int, int] | None = None) -> np.ndarray:
+    """(h, w, 3) float32 image: obstacles dark, free light, prob shaded over free, region tinted
+    (the tint only without ``prob``; render outlines the region in either case).
+
+    ``window`` (rows r0:r1, cols c0:c1; default the whole map) is drawn at ``size`` (default its
+    own): each drawn pixel mixes the colours by the share of its map cells that are free / in the
+    region, so a large map is coloured at the picture's size, not at its own.
+    """
+    f = _free(free)
+    window = window or (0, f.shape[0], 0, f.shape[1])
+    size = size or (window[1] - window[0], window[3] - window[2])
+    ff = _fraction(f, window, size)[..., None]
+    img = (1 - ff) * np.asarray(OBSTACLE_RGB, np.float32) + ff * np.asarray(FREE_RGB, np.float32)
     if prob is not None:
-        p = np.clip(np.nan_to_num(_mask("prob", prob, f.shape).astype(float)), 0.0, 1.0)
-        shade = prob_colormap(cmap)(p)[..., :3]
-        img[f] = (1 - PROB_ALPHA) * img[f] + PROB_ALPHA * shade[f]
+        p = _values(_mask("prob", prob, f.shape), window, size)
+        shade = prob_colormap(cmap)(p)[..., :3].astype(np.float32)
+        img = img + ff * PROB_ALPHA * (shade - np.asarray(FREE_RGB, np.float32))
     if region is not None and prob is None:
-        r = _mask("region", region, f.shape).astype(bool)
-        img[r] = (1 - REGION_ALPHA) * img[r] + REGION_ALPHA * np.asarray(REGION_RGB)
-    return img
+        rf = _fraction(_mask("region", region, f.shape).astype(bool, copy=False), window, size)
+        a = (REGION_ALPHA * rf)[..., None]
+        img = (1 - a) * img + a * np.asarray(REGION_RGB, np.float32)
+    return img.astype(np.float32, copy=False)
+
+
+def crop_window(free: np.ndarray, points: list[np.ndarray]) -> Window:
+    """The part of the map worth drawing: the bounding box of its free cells and of ``points``
+    ((N, 2) x, y arrays), padded by CROP_PAD_FRACTION; the whole map when nothing is free.
+    A ROS map is mostly unknown margin around the mapped area; this drops it."""
+    f = _free(free)
+    h, w = f.shape
+    rows, cols = np.flatnonzero(f.any(axis=1)), np.flatnonzero(f.any(axis=0))
+    if not len(rows):
+        return 0, h, 0, w
+    r0, r1, c0, c1 = float(rows[0]), float(rows[-1]), float(cols[0]), float(cols[-1])
+    for p in points:
+        if len(p):
+            c0, c1 = min(c0, p[:, 0].min()), max(c1, p[:, 0].max())
+            r0, r1 = min(r0, p[:, 1].min()), max(r1, p[:, 1].max())
+    pad = max(2.0, CROP_PAD_FRACTION * max(r1 - r0, c1 - c0))
+    return (max(0, int(np.floor(r0 - pad))), min(h, int(np.ceil(r1 + pad)) + 1),
+            max(0, int(np.floor(c0 - pad))), min(w, int(np.ceil(c1 + pad)) + 1))
 
 
 def render(out_path: str | os.PathLike, free: np.ndarray, *, region: np.ndarray | None = None,
            prob: np.ndarray | None = None, path: np.ndarray | None = None,
            paths: dict[str, np.ndarray] | None = None, start=None, goal=None,
            title: str | None = None, scale: float | None = None, cmap: str | None = None,
-           resolution: float | None = None) -> Path:
+           resolution: float | None = None, crop: bool = False) -> Path:
     """Draw a map and its overlays to ``out_path`` (format from the suffix: .png, .svg, .pdf...).
 
     ``scale`` is output pixels per map pixel; by default the longer side becomes
     ``TARGET_LONG_SIDE_PX`` px (so small maps are enlarged and 480 px maps drawn at 1.5x).
-    ``resolution`` (metres per pixel) adds a scale bar. Returns the written path.
+    ``resolution`` (metres per pixel) adds a scale bar. ``crop`` draws only the map's free part
+    and the marks (see :func:`crop_window`) instead of the whole image. Returns the written path.
     """
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
     from matplotlib.lines import Line2D
 
-    img = compose_rgb(free, region, prob, cmap)
-    h, w = img.shape[:2]
-    if scale is None:
-        scale = TARGET_LONG_SIDE_PX / max(h, w)
-    if not np.isfinite(scale) or scale <= 0:
-        raise CprpnError(f"scale must be > 0, got {scale}")
+    f = _free(free)
+    h, w = f.shape
+    if region is not None:
+        region = _mask("region", region, f.shape).astype(bool, copy=False)
+    if prob is not None:
+        prob = _mask("prob", prob, f.shape)
     named: list[tuple[str | None, np.ndarray]] = []
     if path is not None:
         named.append((None, _as_path("path", path)))
     for k, p in (paths or {}).items():
         named.append((str(k), _as_path(f"path {k!r}", p)))
+    marks = []
+    for pt, label in ((start, "start"), (goal, "goal")):
+        if pt is not None:
+            xy = np.asarray(pt, dtype=float).reshape(-1)
+            if xy.size != 2:
+                raise CprpnError(f"{label} must be an (x, y) point, got {pt!r}")
+            marks.append(xy.reshape(1, 2))
+    window = crop_window(f, [p for _, p in named] + marks) if crop else (0, h, 0, w)
+    r0, r1, c0, c1 = window
+    vh, vw = r1 - r0, c1 - c0
+    if scale is None:
+        scale = TARGET_LONG_SIDE_PX / max(vh, vw)
+    if not np.isfinite(scale) or scale <= 0:
+        raise CprpnError(f"scale must be > 0, got {scale}")
+    size = drawn_size(window, scale)
+    img = compose_rgb(f, region, prob, cmap, window=window, size=size)
 
     top = 0.34 if title else 0.08          # inches for the title
     right = 0.85 if prob is not None else 0.08  # inches for the colour bar
     bottom = 0.08 + LEGEND_STRIP_IN         # inches for the legend
-    fig_w, fig_h = w * scale / DPI + 0.08 + right, h * scale / DPI + bottom + top
+    fig_w, fig_h = vw * scale / DPI + 0.08 + right, vh * scale / DPI + bottom + top
     fig = Figure(figsize=(fig_w, fig_h), dpi=DPI)
     FigureCanvasAgg(fig)
-    ax = fig.add_axes((0.08 / fig_w, bottom / fig_h, w * scale / DPI / fig_w, h * scale / DPI / fig_h))
-    ax.imshow(img, interpolation="nearest", extent=(-0.5, w - 0.5, h - 0.5, -0.5))
-    ax.set_xlim(-0.5, w - 0.5)
-    ax.set_ylim(h - 0.5, -0.5)
+    ax = fig.add_axes((0.08 / fig_w, bottom / fig_h, vw * scale / DPI / fig_w, vh * scale / DPI / fig_h))
+    # axes coordinates stay map pixels whatever raster is drawn: paths need no rescaling
+    extent = (c0 - 0.5, c1 - 0.5, r1 - 0.5, r0 - 0.5)
+    ax.imshow(img, interpolation="nearest", extent=extent)
+    ax.set_xlim(c0 - 0.5, c1 - 0.5)
+    ax.set_ylim(r1 - 0.5, r0 - 0.5)
     ax.set_axis_off()
     # Line and marker sizes follow the drawn map size, not the map's pixel count.
-    side_in = max(h, w) * scale / DPI
+    side_in = max(vh, vw) * scale / DPI
     lw = float(np.clip(side_in * 0.5, 1.2, 4.0))
     ms = float(np.clip(side_in * 1.6, 5.0, 14.0))
     handles = []
-    if region is not None:  # outline of region ∩ free, closed along the map border too
-        r = np.asarray(region, dtype=bool) & np.asarray(free, dtype=bool)
-        if r.any():
-            ax.contour(np.arange(-1, w + 1), np.arange(-1, h + 1), np.pad(r, 1).astype(np.float32),
-                       levels=[0.5], colors=[REGION_EDGE_RGB], linewidths=max(1.0, lw * 0.45), zorder=2)
+    if region is not None:  # outline of region ∩ free, closed along the border too
+        inside = np.logical_and(region, f)
+        count = int(np.count_nonzero(inside))
+        if count:
+            share = np.pad(_fraction(inside, window, size), 1)
+            del inside
+            ys = r0 - 0.5 + (np.arange(-1, size[0] + 1) + 0.5) * (vh / size[0])
+            xs = c0 - 0.5 + (np.arange(-1, size[1] + 1) + 0.5) * (vw / size[1])
+            ax.contour(xs, ys, share, levels=[0.5], colors=[REGION_EDGE_RGB],
+                       linewidths=max(1.0, lw * 0.45), zorder=2)
         handles.append(Line2D([], [], color=REGION_EDGE_RGB, lw=max(1.0, lw * 0.45),
-                              label=f"region ({int(np.count_nonzero(r)):,} px)"))
+                              label=f"region ({count:,} px)"))
     for j, (label, p) in enumerate(named):
         if len(p) == 0:
             continue
@@ -137,29 +256,27 @@ def render(out_path: str | os.PathLike, free: np.ndarray, *, region: np.ndarray 
         (line,) = ax.plot(p[:, 0], p[:, 1], "-", color=colour, lw=lw, solid_capstyle="round",
                           solid_joinstyle="round", label=label or "path", zorder=3)
         handles.append(line)
-    for pt, colour, label in ((start, START_RGB, "start"), (goal, GOAL_RGB, "goal")):
-        if pt is None:
-            continue
-        xy = np.asarray(pt, dtype=float).reshape(-1)
-        if xy.size != 2:
-            raise CprpnError(f"{label} must be an (x, y) point, got {pt!r}")
-        ax.plot([xy[0]], [xy[1]], "o", color=colour, ms=ms, mec="white", mew=max(1.0, lw * 0.5),
-                zorder=4, clip_on=False)
+    for pt, colour in ((start, START_RGB), (goal, GOAL_RGB)):
+        if pt is not None:
+            xy = np.asarray(pt, dtype=float).reshape(-1)
+            ax.plot([xy[0]], [xy[1]], "o", color=colour, ms=ms, mec="white", mew=max(1.0, lw * 0.5),
+                    zorder=4, clip_on=False)
     extra = [Line2D([], [], ls="", marker="o", color=c, mec="white", label=n)
              for pt, c, n in ((start, START_RGB, "start"), (goal, GOAL_RGB, "goal")) if pt is not None]
-    map_right = (0.08 + w * scale / DPI) / fig_w
+    map_right = (0.08 + vw * scale / DPI) / fig_w
     if handles or extra:  # below the map, right-aligned: it never hides part of the map
         fig.legend(handles=handles + extra, loc="lower right", ncol=len(handles) + len(extra),
                    fontsize=8, frameon=False, bbox_to_anchor=(map_right, 0.0),
                    handletextpad=0.4, columnspacing=1.2, borderaxespad=0.3)
     if resolution is not None:  # below the map, left
-        _scale_bar(fig, fig_w, fig_h, w, float(resolution), scale)
+        _scale_bar(fig, fig_w, fig_h, vw, float(resolution), scale)
     if prob is not None:
         from matplotlib.cm import ScalarMappable
         from matplotlib.colors import Normalize
 
-        cax = fig.add_axes(((0.08 + w * scale / DPI + 0.12) / fig_w, bottom / fig_h + 0.1 * h * scale / DPI / fig_h,
-                            0.15 / fig_w, 0.8 * h * scale / DPI / fig_h))
+        map_w_in, map_h_in = vw * scale / DPI, vh * scale / DPI
+        cax = fig.add_axes(((0.08 + map_w_in + 0.12) / fig_w, (bottom + 0.1 * map_h_in) / fig_h,
+                            0.15 / fig_w, 0.8 * map_h_in / fig_h))
         fig.colorbar(ScalarMappable(Normalize(0, 1), prob_colormap(cmap)), cax=cax,
                      label="corridor probability")
     if title:

@@ -6,7 +6,7 @@ import pytest
 import torch
 
 from cprpn.baselines import mpt, unet
-from cprpn.baselines.masked import MaskedPlanner
+from cprpn.baselines.masked import masked_baseline
 from cprpn.errors import WeightsError
 from cprpn.maps.forest import random_forest
 from cprpn.planning.base import Status
@@ -48,11 +48,23 @@ def test_solves_inside_a_full_mask(name):
     assert res.region_px == res.info["mask_px"] == int(free.sum())
 
 
-def test_a_mask_missing_the_start_is_no_path_in_the_mask():
+def test_a_mask_missing_the_start_is_not_found_not_no_path():
+    """Start and goal are connected: a mask that misses them is the planner's own failure
+    (NOT_FOUND), never the proof of disconnection NO_PATH stands for."""
     free, start, goal = _query()
     res = get_planner("mpt-rrtstar", model=_model(mpt, -1.0)).plan(free, start, goal, stop=QUICK)
-    assert res.status == Status.NO_PATH and res.info["no_path_scope"] == "mask"
+    assert res.status == Status.NOT_FOUND and res.info["no_path_scope"] == "mask"
     assert res.info["mask_px"] == 0 and "outside the mask" in res.info["reason"]
+    assert not res.success and len(res.path) == 0
+
+
+def test_a_disconnected_query_is_no_path_for_a_masked_baseline():
+    free, start, goal = _query()
+    free = free.copy()
+    free[:, int(start[0]) + 3] = False  # a wall between start and goal
+    free[int(start[1]) + 3, :] = False
+    res = get_planner("mpt-rrtstar", model=_model(mpt, -1.0)).plan(free, start, goal, stop=QUICK)
+    assert res.status == Status.NO_PATH
 
 
 def test_ee_leaves_an_empty_mask_for_the_full_map():
@@ -68,15 +80,17 @@ def test_ee_grows_in_the_mask_then_on_the_full_map():
     mask is lifted and the search reaches the goal on the full map."""
     free, start, goal = _query()
     model = _model(mpt, -1.0)
-    p = MaskedPlanner(model=model, family="mpt", explore=True, explore_after_s=0.2)
-    orig = p.predict
+    p = masked_baseline(model=model, family="mpt", explore=True, explore_after_s=0.2)
+    orig = p.proposer.propose
 
-    def start_patch(problem):
-        mask, info = orig(problem)
+    def start_patch(problem, stop=None):
+        proposal = orig(problem, stop)
         r, c = int(start[1]), int(start[0])
-        mask[max(r - 8, 0):r + 8, max(c - 8, 0):c + 8] = True
-        return mask & problem.free, info
-    p.predict = start_patch
+        proposal.region[max(r - 8, 0):r + 8, max(c - 8, 0):c + 8] = True
+        proposal.region &= problem.free
+        proposal.info["start_in_mask"] = True
+        return proposal
+    p.proposer.propose = start_patch
     res = p.plan(free, start, goal, stop=QUICK)
     assert res.status == Status.OK and res.info["start_in_mask"]
     assert res.info["explored_after_s"] >= 0.2

@@ -162,7 +162,7 @@ def test_neural_only_never_returns_an_invalid_path(tiny_model, seed):
     free, start, goal = _forest_query()
     res = MPNetPlanner(model=tiny_model, fallback=False, seed=seed).plan(free, start, goal)
     assert res.planner == "mpnet-neural" and not res.info["fallback_used"]
-    assert res.status in (Status.OK, Status.TIMEOUT)
+    assert res.status in (Status.OK, Status.NOT_FOUND)  # gave up: not found, never NO_PATH
     if res.status == Status.OK:
         assert res.info["neural_success"] and validate_path(free, res.path, start, goal).ok
     else:

@@ -49,7 +49,8 @@ def test_family_problems_are_the_builders_test_dense_queries() -> None:
         assert split_of_seed(p.source["seed"]) == "test-dense"  # training builds use "train"
         assert p.meta["family"] == "indoor" and p.meta["split"] == "test-dense"
         assert p.start == tuple(smp.start) and p.goal == tuple(smp.goal)
-        assert p.ref_length == pytest.approx(smp.length_anyangle)
+        # the builder's any-angle length is Theta*'s; the bench's reference is the exact optimum
+        assert p.ref_kind == S.REF_EXACT and p.ref_length <= smp.length_anyangle + 1e-9
         assert p.grid_length == pytest.approx(smp.length_8conn)
         assert p.inflation_px == pytest.approx(2.0) and S.problem_resolution(p) == 0.05
     S._FREE.clear()  # problem_free rebuilds the map from the source alone
@@ -78,7 +79,7 @@ def test_tiny_family_run_reports_the_suite_table(tmp_path: Path) -> None:
     rep = out / "report"
     recs = [json.loads(line) for line in (rep / "results.jsonl").read_text().splitlines()]
     assert len(recs) == 3 * 2 and all(r["correct"] and r["valid"] is True for r in recs)
-    assert all(r["length_ratio"] == pytest.approx(1.0) for r in recs if r["method"] == "anyangle")
+    assert all(r["length_ratio"] >= 1.0 - 1e-9 for r in recs if r["method"] == "anyangle")  # vs the optimum
     readme = (rep / "README.md").read_text()
     section = readme.split("## Suite `family-indoor`\n", 1)[1].split("\n## ", 1)[0]
     header = section.strip().splitlines()[0]

@@ -91,8 +91,8 @@ def test_tiny_large_run_writes_the_scaling_table_and_figure(tmp_path: Path) -> N
         pids[r["method"]].add(r["pid"])
         assert r["correct"] and r["valid"] is True
         assert r["mem_rss_peak_mb"] > 20 and r["mem_rss_peak_mb"] >= r["mem_peak_mb"]
-        if r["method"] == "anyangle":
-            assert r["length_ratio"] == pytest.approx(1.0)
+        if r["method"] == "anyangle":  # Theta* over the exact optimum (affordable at these sizes)
+            assert r["ref_kind"] == S.REF_EXACT and r["length_ratio"] >= 1.0 - 1e-9
     assert not (pids["astar"] & pids["anyangle"])  # each method in its own worker process
     with open(rep / "scaling.csv") as f:
         rows = list(csv.DictReader(f))

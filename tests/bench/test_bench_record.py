@@ -10,14 +10,14 @@ import pytest
 from cprpn.bench import report
 from cprpn.bench.methods import Attempt
 from cprpn.bench.record import TABLE_FIELDS, ResultRecord, error_record, make_record, record_line
-from cprpn.bench.suites import NO_PATH_EXPECTED, Problem
+from cprpn.bench.suites import NO_PATH_EXPECTED, BenchQuery
 from cprpn.planning.base import PlanResult, Status
 
 FREE = np.ones((20, 30), dtype=bool)
 
 
-def _problem(expected: str = "path") -> Problem:
-    return Problem("dense", "dense/7/0", {"kind": "forest", "seed": 7, "density": "dense", "size_px": 30},
+def _problem(expected: str = "path") -> BenchQuery:
+    return BenchQuery("dense", "dense/7/0", {"kind": "forest", "seed": 7, "density": "dense", "size_px": 30},
                    2.0, (2.0, 3.0), (12.0, 3.0), expected, 10.0 if expected == "path" else None,
                    10.0 if expected == "path" else None)
 

@@ -82,8 +82,10 @@ def test_every_method_sees_the_same_problems_and_exact_planners_validate(quick: 
         if r["success"]:
             assert r["valid"] is True, r
             assert r["e2e_s"] > 0 and r["planner_s"] == pytest.approx(r["e2e_s"] - r["inference_s"])
-        if r["method"] == "anyangle" and r["success"]:
-            assert r["length_ratio"] == pytest.approx(1.0)
+        if r["method"] == "anyangle" and r["success"]:  # Theta* over the exact optimum (or itself)
+            assert r["length_ratio"] >= 1.0 - 1e-9
+            if r["ref_kind"] == S.REF_THETA:
+                assert r["length_ratio"] == pytest.approx(1.0)
         if r["method"] == "region-oracle" and r["expected"] == "path":
             assert r["region_px"] > 0 and r["in_region"] is True
 
@@ -182,9 +184,10 @@ def test_plugin_method_joins_without_harness_changes(tmp_path: Path) -> None:
 
 @pytest.mark.slow
 def test_unavailable_method_is_skipped_with_a_note(tmp_path: Path) -> None:
-    out = tmp_path / "s"
-    assert main(["bench", "--quick", "--suite", "dense", "--out", str(out), "-q",
-                 "--methods", "astar", "cprpn", "--weights", str(tmp_path / "missing.pt")]) == 0
+    out = tmp_path / "s"  # (the CLI refuses missing --weights up front; the bench skips the method)
+    run_bench(BenchConfig(out=out, suites=["dense"], quick=True, methods=["astar", "cprpn"],
+                          weights=str(tmp_path / "missing.pt"), verbose=False))
+    write_report(out)
     readme = (out / "report" / "README.md").read_text()
     assert "## Skipped methods" in readme and "`cprpn`" in readme
     assert "(cprpn skipped:" in (out / "report" / "table1.md").read_text()
@@ -208,7 +211,7 @@ def test_learned_methods_time_inference_and_fill_table2(tmp_path: Path) -> None:
     for r in recs:
         assert r["inference_s"] > 0 and r["e2e_s"] >= r["inference_s"]
         if r["method"] == "cprpn-rrtstar":  # RRT* confined to the net's region: may find none
-            assert r["status"] in ("ok", "no_path", "timeout") and r["valid"] in (True, None)
+            assert r["status"] in ("ok", "not_found", "timeout") and r["valid"] in (True, None)
         else:
             assert r["correct"] and r["valid"] is True  # the ladder reaches the goal whatever the net says
         assert r["region_px"] is not None and r["in_region"] is not None

@@ -187,7 +187,8 @@ def test_save_yaml_writes_map_server_files(tmp_path):
                    "free_thresh": 0.196}
     img = np.asarray(Image.open(tmp_path / "m.pgm"))
     np.testing.assert_array_equal(img, np.where(np.eye(5, 7, dtype=bool), 0, 254))
-    assert load_map(tmp_path / "m.yaml").meta["yaw"] == 0.5
+    with pytest.raises(MapFormatError, match="rotated"):  # written as the grid says, refused on load
+        load_map(tmp_path / "m.yaml")
     umask = os.umask(0)
     os.umask(umask)
     for f in ("m.yaml", "m.pgm"):  # the usual permissions, not a private temp file's 0o600
@@ -257,9 +258,11 @@ def test_trinary_thresholds(tmp_path):
 
 
 def test_missing_thresholds_default_and_yaw_recorded(tmp_path):
-    g = load_map(_write_yaml(tmp_path, GREYS, origin=[0.5, 0.5, 1.25]))
+    g = load_map(_write_yaml(tmp_path, GREYS, origin=[0.5, 0.5, 0.0]))
     assert g.meta["occupied_thresh"] == 0.65 and g.meta["free_thresh"] == 0.196
-    assert g.meta["yaw"] == 1.25 and g.origin == (0.5, 0.5) and not g.meta["negate"]
+    assert g.meta["yaw"] == 0.0 and g.origin == (0.5, 0.5) and not g.meta["negate"]
+    with pytest.raises(MapFormatError, match="rotated"):  # a yaw is refused, never ignored
+        load_map(_write_yaml(tmp_path, GREYS, origin=[0.5, 0.5, 1.25]))
 
 
 def test_negate(tmp_path):
@@ -537,3 +540,50 @@ def test_cli_inflate(tmp_path, capsys):
     rc = cli_main(["inflate", "--map", str(tmp_path / "nope.yaml"), "--radius-m", "0.2",
                    "--out", str(tmp_path / "o.png")])
     assert rc == 1 and "no such map file" in capsys.readouterr().err
+
+
+# ------------------------------------------------------------------------------ issue 19
+
+def _ros_yaml(tmp_path, origin) -> Path:
+    save_map(OccupancyGrid(np.zeros((8, 8), bool), 0.05, (0.0, 0.0)), tmp_path / "m.yaml")
+    doc = yaml.safe_load((tmp_path / "m.yaml").read_text())
+    doc["origin"] = origin
+    (tmp_path / "m.yaml").write_text(yaml.safe_dump(doc))
+    return tmp_path / "m.yaml"
+
+
+def test_rotated_origin_is_refused_everywhere(tmp_path, capsys):
+    path = _ros_yaml(tmp_path, [1.0, 2.0, 0.3])
+    with pytest.raises(MapFormatError, match=r"rotated \(yaw 0.3 rad\)"):
+        load_map(path)
+    assert load_map(_ros_yaml(tmp_path, [1.0, 2.0, 0.0])).origin == (1.0, 2.0)
+    assert load_map(_ros_yaml(tmp_path, [1.0, 2.0, 1e-9])).meta["yaw"] == pytest.approx(0.0, abs=1e-8)
+    path = _ros_yaml(tmp_path, [1.0, 2.0, -1.57])
+    # the CLI refuses it with one line before planning, like every other bad map
+    assert cli_main(["plan", "--map", str(path), "--start", "1,1", "--goal", "6,6",
+                     "--planner", "astar", "--robot-radius-m", "0"]) == 1
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "rotated" in err and "Traceback" not in err
+
+
+def test_nan_filled_npy_is_refused_not_a_wall(tmp_path):
+    np.save(tmp_path / "nan.npy", np.full((6, 6), np.nan))
+    with pytest.raises(MapFormatError, match="NaN"):
+        load_map(tmp_path / "nan.npy")
+    some = np.zeros((6, 6))
+    some[0, 0] = np.nan  # one unknown cell is still a map
+    grid = load_map(_save(tmp_path / "some.npy", some))
+    assert grid.meta["unknown"].sum() == 1 and grid.occupied.sum() == 1
+
+
+def _save(path: Path, a: np.ndarray) -> Path:
+    np.save(path, a)
+    return path
+
+
+def test_default_resolution_has_one_home():
+    from cprpn.maps import forest, grid, io
+
+    assert io.DEFAULT_IMAGE_RESOLUTION is grid.DEFAULT_RESOLUTION_M
+    assert forest.RESOLUTION_M is grid.DEFAULT_RESOLUTION_M
+    assert grid.OccupancyGrid(np.zeros((2, 2), bool)).resolution == grid.DEFAULT_RESOLUTION_M

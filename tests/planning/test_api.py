@@ -15,7 +15,7 @@ from cprpn.errors import ConfigError, InvalidPointError
 from cprpn.maps.grid import OccupancyGrid
 from cprpn.maps.io import load_map, load_scen
 from cprpn.planning.api import default_planner, plan, plan_report
-from cprpn.planning.base import INVALID, NO_PATH, OK
+from cprpn.planning.base import INVALID, NO_PATH, NOT_FOUND, OK
 from cprpn.planning.exact import AnyAnglePlanner, AStarPlanner
 from cprpn.planning.metrics import path_metrics
 from cprpn.planning.validate import assert_valid
@@ -43,8 +43,9 @@ def test_plan_with_mask_grid_and_instance():
     r2 = plan(grid, (3, 3), (27, 3), planner=AStarPlanner())
     assert r1.status == r2.status == OK
     assert np.array_equal(r1.path, r2.path)
-    r3 = plan(free, (3, 3), (27, 3))  # default: the region planner on the whole map
-    assert r3.planner == "region" and r3.rung == 0
+    r3 = plan(free, (3, 3), (27, 3))  # default: the CLI's default planner (the learned one)
+    from cprpn.planning.api import default_planner
+    assert r3.planner == default_planner() and r3.success
     for r in (r1, r2, r3):
         assert_valid(free, r.path, (3, 3), (27, 3))
 
@@ -113,12 +114,15 @@ def test_exact_planners_status_and_masking():
     region[:, 0:6] = True
     region[:, 24:] = True
     for cls in (AStarPlanner, AnyAnglePlanner):
-        plain = cls().plan(free, (3, 3), (27, 3), region)
+        plain = cls().plan(free, (3, 3), (27, 3))
         masked = cls(masked=True).plan(free, (3, 3), (27, 3), region)
         assert plain.region_px is None and masked.region_px == int((region & free).sum())
+        with pytest.raises(ConfigError, match="takes no region"):  # never silently ignored
+            cls().plan(free, (3, 3), (27, 3), region)
         assert_valid(free & region, masked.path, (3, 3), (27, 3))
         assert masked.length_px >= plain.length_px - 1e-9
-        assert cls(masked=True).plan(free, (3, 3), (27, 3), np.zeros_like(free)).status == INVALID
+        outside = cls(masked=True).plan(free, (3, 3), (27, 3), np.zeros_like(free))
+        assert outside.status == NOT_FOUND and "outside restriction" in outside.info["reason"]
     # fractional points are returned exactly
     res = AnyAnglePlanner().plan(free, (3.3, 2.8), (27.2, 3.4))
     assert_valid(free, res.path, (3.3, 2.8), (27.2, 3.4))
@@ -218,7 +222,9 @@ def test_cli_plan_bad_input_exits_1(tmp_path, tb3_query, capsys, tb3):
     assert code == 1 and "start" in err and "obstacle" in err and "Traceback" not in err
     code = main(["plan", "--map", tb3, "--start", "1;2", "--goal", "3,4"])
     assert code == 1 and "--start" in capsys.readouterr().err
-    code = main(["plan", "--map", tb3, "--start", "1,2", "--goal", "3,4", "--region", str(tmp_path / "nope.npy")])
+    sr, sc = np.argwhere(grid.free)[0]
+    code = main(["plan", "--map", tb3, "--start", f"{sc},{sr}", "--goal", f"{goal_px[0]},{goal_px[1]}",
+                 "--planner", "region", "--region", str(tmp_path / "nope.npy")])
     assert code == 1 and "region" in capsys.readouterr().err
 
 

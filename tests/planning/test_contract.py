@@ -9,6 +9,7 @@ the independent validator.
 from __future__ import annotations
 
 import json
+import time
 
 import numpy as np
 import pytest
@@ -27,9 +28,10 @@ from cprpn.planning.validate import validate_path
 from cprpn.search.connectivity import free_components, reachable
 
 QUICK = first_solution() | time_limit(3.0)  # for the sampling planners; exact ones finish first
-# incomplete by design (MPNet without its classical fallback): on a tiny untrained model it may
-# give up on a connected problem; every other rule of the contract still holds for it
-INCOMPLETE = {"mpnet-neural"}
+# incomplete by design (MPNet without its classical fallback, RRT* restricted to a tiny untrained
+# CP-RPN's region): they may give up on a connected problem, with NOT_FOUND (never NO_PATH, which
+# is a proof of disconnection); every other rule of the contract still holds for them
+INCOMPLETE = {"mpnet-neural", "cprpn-rrtstar"}
 
 
 class _Planners(dict):
@@ -45,7 +47,7 @@ def planners(tiny_ckpt, tiny_baseline_kwargs):
     learned baselines on tiny models)."""
     out = _Planners()
     for name in planner_names():
-        kw = {"weights": tiny_ckpt, "backend": "inference_mode"} if name == "cprpn" \
+        kw = {"weights": tiny_ckpt, "backend": "inference_mode"} if name.startswith("cprpn") \
             else tiny_baseline_kwargs(name)
         if kw is not None:
             out[name] = get_planner(name, **kw)
@@ -69,6 +71,12 @@ def _wall_query():
     return free, (5.0, 5.0), (40.0, 40.0)
 
 
+def _region_for(planner, free):
+    """The whole map as the region of planners that take one (masked planners' mask), None for
+    the others (they refuse a region they would not use)."""
+    return np.ones_like(free) if planner.region_role is not None else None
+
+
 def _check_shape(res: PlanResult, name: str, start, goal) -> None:
     assert isinstance(res, PlanResult) and isinstance(res.status, Status)
     assert res.planner == name
@@ -88,11 +96,10 @@ def _check_shape(res: PlanResult, name: str, start, goal) -> None:
 @pytest.mark.parametrize("name", planner_names())
 def test_connected_problem_gives_a_valid_path(planners, name):
     free, start, goal = _forest_query()
-    region = np.ones_like(free)  # masked planners get the whole map as their mask
-    res = planners[name].plan(free, start, goal, region=region, stop=QUICK)
+    res = planners[name].plan(free, start, goal, region=_region_for(planners[name], free), stop=QUICK)
     _check_shape(res, name, start, goal)
     if name in INCOMPLETE and res.status != Status.OK:
-        assert res.status == Status.TIMEOUT, res.info
+        assert res.status == Status.NOT_FOUND, res.info
         return
     assert res.status == Status.OK, res.info
     assert validate_path(free, res.path, start, goal).ok
@@ -101,7 +108,7 @@ def test_connected_problem_gives_a_valid_path(planners, name):
 @pytest.mark.parametrize("name", planner_names())
 def test_disconnected_problem_is_no_path(planners, name):
     free, start, goal = _wall_query()
-    res = planners[name].plan(free, start, goal, region=np.ones_like(free), stop=QUICK)
+    res = planners[name].plan(free, start, goal, region=_region_for(planners[name], free), stop=QUICK)
     _check_shape(res, name, start, goal)
     assert res.status == Status.NO_PATH
 
@@ -109,7 +116,7 @@ def test_disconnected_problem_is_no_path(planners, name):
 @pytest.mark.parametrize("name", planner_names())
 def test_start_equal_to_goal(planners, name):
     free, start, _ = _forest_query()
-    res = planners[name].plan(free, start, start, region=np.ones_like(free), stop=QUICK)
+    res = planners[name].plan(free, start, start, region=_region_for(planners[name], free), stop=QUICK)
     _check_shape(res, name, start, start)
     assert res.status == Status.OK and res.length_px == 0.0
 
@@ -127,6 +134,10 @@ def test_bad_inputs(planners, name):
             plan(free, s, g, planner=planners[name])
     with pytest.raises(ConfigError, match="region"):
         planners[name].plan(free, start, goal, region=np.ones((3, 3), bool))
+    # a region of a role the planner does not read is refused, never silently ignored
+    other = "corridor" if planners[name].region_role != "corridor" else "restriction"
+    res = planners[name].solve(Problem(free, start, goal).with_region(np.ones_like(free), other), QUICK)
+    assert res.status == Status.INVALID and other in res.info[REASON_KEY]
 
 
 @pytest.mark.parametrize("name", planner_names())
@@ -138,21 +149,47 @@ def test_stop_conditions_are_honoured(planners, name):
     for i, r in enumerate(range(1, n - 4, 4)):
         free[r:r + 5, n - 2 if i % 2 == 0 else 1] = True
     start, goal = (1.0, 1.0), (float(n - 2), float(n - 4))
-    problem = Problem(free, start, goal, region=np.ones_like(free))
+    problem = planners[name].given(Problem(free, start, goal), _region_for(planners[name], free))
     res = planners[name].solve(problem, iterations(1))
     _check_shape(res, name, start, goal)
-    assert res.status in (Status.OK, Status.TIMEOUT)
+    assert res.status in (Status.OK, Status.TIMEOUT) + ((Status.NOT_FOUND,) if name in INCOMPLETE else ())
     if res.status == Status.OK:
         assert validate_path(free, res.path, start, goal).ok
     if name in ("astar", "anyangle") or name.startswith(("rrtstar", "informed")):
         assert res.status == Status.TIMEOUT  # neither a full search nor RRT* fits in one step
     res = planners[name].solve(problem, time_limit(0.05) | iterations(10**9))
     _check_shape(res, name, start, goal)
-    assert res.status in (Status.OK, Status.TIMEOUT)
+    assert res.status in (Status.OK, Status.TIMEOUT) + ((Status.NOT_FOUND,) if name in INCOMPLETE else ())
     assert res.timings["total"] < 0.05 + 1.0  # returns promptly after the budget
+
+
+def _serpentine(n: int) -> tuple[np.ndarray, tuple, tuple]:
+    """A 1-px serpentine corridor filling an n x n map: every search must walk all of it."""
+    free = np.zeros((n, n), bool)
+    free[1::4, 1:n - 1] = True
+    for i, r in enumerate(range(1, n - 4, 4)):
+        free[r:r + 5, n - 2 if i % 2 == 0 else 1] = True
+    return free, (1.0, 1.0), (float(n - 2), float(n - 4))
+
+
+@pytest.mark.parametrize("name", planner_names())
+def test_the_deadline_is_kept(planners, name):
+    """``time_limit`` is a deadline for the whole call: the clock starts in ``solve`` and every
+    stage and inner planner shares it (here a 1 Mpx serpentine whose full search takes far longer
+    than the limit). Within the limit plus a margin for a busy CI machine (the deadline bench,
+    benchmarks/bench_deadline.py, measures the real overrun); TIMEOUT carries no path."""
+    free, start, goal = _serpentine(1001)
+    problem = planners[name].given(Problem(free, start, goal), _region_for(planners[name], free))
+    for limit in (0.005, 0.05):
+        t0 = time.perf_counter()
+        res = planners[name].solve(problem, time_limit(limit))
+        wall = time.perf_counter() - t0
+        _check_shape(res, name, start, goal)
+        assert res.status in (Status.OK, Status.TIMEOUT, Status.NOT_FOUND), res.info
+        assert wall < limit + 0.25, f"{name}: {wall:.3f} s for a {limit} s limit ({res.status})"
 
 
 def test_status_is_a_string_with_one_definition():
     assert Status.OK == "ok" and str(Status.TIMEOUT) == "timeout"
     assert json.dumps({"s": Status.NO_PATH}) == '{"s": "no_path"}'
-    assert {s.value for s in Status} == {"ok", "no_path", "timeout", "invalid_input"}
+    assert {s.value for s in Status} == {"ok", "no_path", "not_found", "timeout", "invalid_input"}

@@ -120,7 +120,7 @@ def test_planner_with_threshold_range_uses_the_connecting_cut_off(tiny_ckpt, pro
     assert planner.rule == ConnectingThreshold(0.3, 0.95)
     used = planner.rule.choose(free, prob, s, g)
     region = prob >= used
-    res = planner.region_planner.plan(free, s, g, region)
+    res = planner.planner.plan(free, s, g, region)
     assert res.success and res.rung == 0
     assert res.region_px == int((region & free).sum()) < int((prob >= 0.3).sum())
     fixed = LearnedPlanner(weights=tiny_ckpt, backend="inference_mode", threshold=0.7)
@@ -180,8 +180,8 @@ def test_second_look_at_twice_the_resolution_when_the_region_holds_no_path():
     problem = Problem(free, (9.0, 39.0), (464.0, 149.0), resolution=0.05)
     planner = LearnedPlanner()
     first = planner.propose(problem)
-    assert planner.finer_factor(problem, first) == pytest.approx(first.view.factor / 2)
-    assert planner.plan_in(problem.with_region(first.region), first).rung > 0
+    assert planner.proposer.finer_factor(problem, first) == pytest.approx(first.view.factor / 2)
+    assert planner.planner.solve(problem.with_region(first.region)).rung > 0
     res = planner.solve(problem)
     assert res.success and res.rung == 0 and res.info["finer_look_used"] and res.info["first_look_rung"] > 0
     assert res.info["finer_look"] == pytest.approx(first.view.factor / 2)
@@ -192,14 +192,14 @@ def test_second_look_at_twice_the_resolution_when_the_region_holds_no_path():
 
 
 def test_second_look_stays_within_the_view_bound():
-    from cprpn.planning.learned import Proposal
     from cprpn.planning.predictor import NetworkView
+    from cprpn.planning.proposal import Proposal
 
-    planner = LearnedPlanner()
+    planner = LearnedPlanner().proposer
 
     def proposal(shape, factor):
         view = NetworkView(np.ones((2, 2), bool), (0.0, 0.0), (1.0, 1.0), factor, shape)
-        return Proposal(np.zeros((2, 2), np.float32), np.zeros(shape, bool), 0.5, 0.0, 0.0, view)
+        return Proposal(np.zeros(shape, bool), np.zeros((2, 2), np.float32), view, 0.5)
 
     assert planner.finer_factor(Problem(np.ones((480, 480), bool), (1, 1), (9, 9)), proposal((480, 480), 4.0)) == 2.0
     small = Problem(np.ones((512, 512), bool), (1, 1), (9, 9), resolution=1.0)

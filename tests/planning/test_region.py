@@ -8,7 +8,7 @@ from scipy import ndimage
 from cprpn.data.encoding import corridor_mask
 from cprpn.errors import ConfigError
 from cprpn.maps.forest import random_forest
-from cprpn.planning.base import INVALID, NO_PATH, OK, REASON_KEY
+from cprpn.planning.base import INVALID, NO_PATH, NOT_FOUND, OK, REASON_KEY
 from cprpn.planning.region import RegionPlanner
 from cprpn.planning.validate import assert_valid
 from cprpn.search.anyangle import theta_star
@@ -163,7 +163,7 @@ def test_empty_region_goes_to_full_map():
     assert_valid(free, res.path, start, goal)
     assert res.length_px <= ref.length + 1e-6
     off = RegionPlanner(allow_full_map=False).plan(free, start, goal, np.zeros_like(free))
-    assert off.status == NO_PATH and "disabled" in off.info["reason"]
+    assert off.status == NOT_FOUND and "disabled" in off.info["reason"]  # connected: not NO_PATH
 
 
 def test_no_region_means_whole_map():

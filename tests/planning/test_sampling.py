@@ -10,7 +10,7 @@ from scipy import ndimage
 
 from cprpn.errors import ConfigError
 from cprpn.maps.forest import random_forest
-from cprpn.planning.base import INVALID, NO_PATH, OK, TIMEOUT
+from cprpn.planning.base import INVALID, NO_PATH, NOT_FOUND, OK, TIMEOUT
 from cprpn.planning.registry import get_planner
 from cprpn.planning.sampling import OMPLPlanner, _close_to_goal
 from cprpn.planning.stop import first_solution, protocol, time_limit
@@ -61,7 +61,8 @@ def _ends_exactly(path, start, goal) -> bool:
 @pytest.mark.parametrize("name", NAMES)
 def test_every_registered_planner_solves_a_forest(forest, name):
     free, start, goal, ref, mask = forest
-    res = get_planner(name).plan(free, start, goal, region=mask, stop=FIRST)
+    planner = get_planner(name)
+    res = planner.plan(free, start, goal, region=mask if planner.region_role else None, stop=FIRST)
     assert res.status == OK and res.planner == name
     assert _ends_exactly(res.path, start, goal)
     assert path_collision_free(free, res.path)
@@ -196,18 +197,19 @@ def test_disconnected_problem_is_no_path_at_once(name):
     free = np.ones((96, 96), bool)
     free[:, 47:49] = False  # a wall across the map
     t = time.perf_counter()
-    res = get_planner(name).plan(free, (10.0, 10.0), (80.0, 80.0), stop=time_limit(10.0),
-                                                   region=np.ones_like(free))
+    planner = get_planner(name)
+    res = planner.plan(free, (10.0, 10.0), (80.0, 80.0), stop=time_limit(10.0),
+                       region=np.ones_like(free) if planner.region_role else None)
     assert time.perf_counter() - t < 0.2
     assert res.status == NO_PATH and len(res.path) == 0
 
 
-def test_mask_that_does_not_join_start_and_goal_is_no_path_inside_the_mask():
+def test_mask_that_does_not_join_start_and_goal_is_not_found_inside_the_mask():
     free = np.ones((64, 64), bool)
     mask = np.zeros_like(free)
     mask[5:15, 5:15] = True  # holds the start only
     res = get_planner("rrtstar-masked").plan(free, (10.0, 10.0), (50.0, 50.0), region=mask)
-    assert res.status == NO_PATH and res.info["no_path_scope"] == "mask"
+    assert res.status == NOT_FOUND and res.info["no_path_scope"] == "mask"  # connected in free space
     assert res.info["mask_patched"] is True  # the goal got its disk, still cut off
 
 
@@ -271,8 +273,7 @@ def test_bad_configuration_raises():
     with pytest.raises(ConfigError):
         OMPLPlanner(seed=1.5)
     free = np.ones((16, 16), bool)
-    with pytest.raises(ConfigError):
-        OMPLPlanner(masked=True).plan(free, (1.0, 1.0), (10.0, 10.0))
+    assert OMPLPlanner(masked=True).plan(free, (1.0, 1.0), (10.0, 10.0)).status == INVALID  # no mask
     with pytest.raises(ConfigError):
         OMPLPlanner(masked=True).plan(free, (1.0, 1.0), (10.0, 10.0), region=np.ones((8, 8), bool))
     with pytest.raises(ConfigError):

@@ -7,7 +7,9 @@ missing rclpy is an error instead, so CI cannot pass without running them.
 """
 import os
 
-ROS_DOMAIN_ID = "57"
+# a domain of the tests' own (not the shell's ROS_DOMAIN_ID, which may be a robot's);
+# CPRPN_TEST_ROS_DOMAIN_ID picks another one when several people test on one machine
+ROS_DOMAIN_ID = os.environ.get("CPRPN_TEST_ROS_DOMAIN_ID", "57")
 os.environ["ROS_DOMAIN_ID"] = ROS_DOMAIN_ID
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 

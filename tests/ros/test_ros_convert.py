@@ -12,14 +12,19 @@ from nav_msgs.msg import OccupancyGrid as OccupancyGridMsg
 from cprpn.bench.suites import default_maps_dir
 from cprpn.errors import MapFormatError
 from cprpn.maps.io import load_map
+from cprpn.errors import ConfigError
+from cprpn.search.geometry import polyline_length as path_length
 from cprpn.ros.convert import (
     corridor_msg,
+    densify,
     grid_from_msg,
     grid_to_msg,
     path_msg,
     path_px_from_msg,
     quaternion_from_yaw,
+    yaw_of,
 )
+from cprpn.ros.node import check_parameter
 
 SHARED_MAPS = default_maps_dir()
 
@@ -89,3 +94,72 @@ def test_path_and_corridor_messages():
     c = corridor_msg(region, grid, "map")
     back = grid_from_msg(c)
     assert np.array_equal(back.occupied, region) and back.origin == grid.origin
+
+
+def test_densify_gives_one_cell_spacing_on_the_same_curve():
+    """A 45 m warehouse route as the planner returns it (5 points, gaps of 860 cells) becomes
+    poses at most one cell apart on the same polyline, every corner kept."""
+    sparse = np.array([[10.0, 50.0], [870.0, 50.0], [870.0, 40.5], [10.0, 40.5], [10.0, 30.0]])
+    dense = densify(sparse)
+    gaps = np.hypot(*np.diff(dense, axis=0).T)
+    assert gaps.max() <= 1.0 + 1e-9 and gaps.min() > 0
+    assert path_length(dense) == pytest.approx(path_length(sparse))
+    for corner in sparse:  # every original point is still there, in order
+        assert np.abs(dense - corner).sum(axis=1).min() == 0.0
+    assert len(dense) == int(sum(np.ceil(np.hypot(*np.diff(sparse, axis=0).T)))) + 1
+    assert np.array_equal(densify(sparse, 1000.0), sparse)  # a coarse step keeps the corners only
+    assert densify(np.zeros((0, 2))).shape == (0, 2) and len(densify([[1.0, 2.0]])) == 1
+    assert np.array_equal(densify([[1.0, 2.0], [1.0, 2.0], [3.0, 2.0]]),
+                          [[1.0, 2.0], [2.0, 2.0], [3.0, 2.0]])  # a repeated point is dropped
+    with pytest.raises(ValueError):
+        densify(sparse, 0.0)
+
+
+def test_dense_path_message_faces_the_next_pose():
+    """Nav2's convention: each pose faces the next one; the last one has the goal's heading."""
+    grid = grid_from_msg(_msg(np.zeros((100, 900), np.int8), 0.05, (0.0, 0.0)))
+    sparse = np.array([[10.0, 50.0], [870.0, 50.0], [870.0, 40.0]])
+    msg = path_msg(densify(sparse), grid, "map", goal_orientation=quaternion_from_yaw(-1.0))
+    xy = np.array([[p.pose.position.x, p.pose.position.y] for p in msg.poses])
+    assert len(msg.poses) == 860 + 10 + 1
+    assert np.hypot(*np.diff(xy, axis=0).T).max() <= grid.resolution + 1e-9
+    yaws = np.array([yaw_of(p.pose.orientation) for p in msg.poses])
+    want = np.arctan2(*np.diff(xy, axis=0).T[::-1])
+    assert np.allclose(yaws[:-1], want)
+    assert yaws[0] == pytest.approx(0.0) and yaws[-2] == pytest.approx(math.pi / 2)  # +x, then up
+    assert yaws[-1] == pytest.approx(-1.0)  # the goal's orientation
+    last = path_msg(densify(sparse), grid, "map").poses[-1]  # no goal orientation: keep heading
+    assert yaw_of(last.pose.orientation) == pytest.approx(math.pi / 2)
+
+
+@pytest.mark.parametrize("name, value, want", [
+    ("robot_radius", 1, 1.0),      # -p robot_radius:=1: an INTEGER parameter is a ROS habit
+    ("robot_radius", 0.25, 0.25),
+    ("time_limit", 2, 2.0),
+    ("time_limit", 0, 0.0),
+    ("threshold", 0, 0.0),
+    ("threshold", 1, 1.0),
+    ("threshold", -1, -1.0),       # the weights' rule
+    ("planner", "astar", "astar"),
+])
+def test_node_parameters_accept_integers(name, value, want):
+    got = check_parameter(name, value)
+    assert got == want and type(got) is type(want)
+
+
+@pytest.mark.parametrize("name, value, words", [
+    ("robot_radius", "abc", "robot_radius must be a number of metres in [0, 10]"),
+    ("robot_radius", True, "robot_radius"),
+    ("robot_radius", 11, "[0, 10]"),
+    ("robot_radius", -0.5, "[0, 10]"),
+    ("time_limit", -1, "time_limit"),
+    ("time_limit", "2", "time_limit"),
+    ("threshold", 2, "threshold must be a number in [0, 1]"),
+    ("threshold", "0.5", "threshold"),
+    ("threshold", float("nan"), "threshold"),
+    ("planner", "nope", "planner must be one of"),
+])
+def test_node_parameters_refuse_bad_values_in_one_line(name, value, words):
+    with pytest.raises(ConfigError) as e:
+        check_parameter(name, value)
+    assert words in str(e.value) and "\n" not in str(e.value)

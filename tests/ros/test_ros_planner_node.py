@@ -1,8 +1,10 @@
 """``cprpn ros`` end to end with real rclpy: a peer node plays map_server and calls make_plan.
 
 One ``cprpn ros`` process (the shipped network, loaded once) serves the whole module; the tests
-run in file order: no map yet -> a shared ROS map -> bad requests -> a new map mid-run -> a
-rotated map refused. Paths are checked with the independent validator on the inflated map.
+run in file order: no map yet -> a shared ROS map -> bad requests -> a new map mid-run -> a long
+warehouse route -> a rotated map refused. Paths are checked with the independent validator on
+the inflated map, and as Nav2 expects them (poses at most one cell apart, each facing the next).
+Start-up and stopping (integer parameters, SIGTERM, exit codes) have their own short processes.
 """
 import os
 import signal
@@ -26,7 +28,7 @@ from cprpn.bench.suites import default_maps_dir
 from cprpn.maps.grid import OccupancyGrid
 from cprpn.maps.io import load_map
 from cprpn.planning.validate import validate_path
-from cprpn.ros.convert import grid_to_msg, path_px_from_msg, quaternion_from_yaw
+from cprpn.ros.convert import grid_to_msg, path_px_from_msg, quaternion_from_yaw, yaw_of
 from cprpn.ros.node import LATCHED
 
 SHARED_MAPS = default_maps_dir()
@@ -37,6 +39,7 @@ START_M, GOAL_M = (-1.5, -0.5), (1.5, 0.5)  # free on tb3_sandbox (the README's 
 WALL_COL = 200                              # new map: a wall between start and goal ...
 WALL_ROWS = slice(0, 215)                   # ... open below row 215
 RESEND_AFTER_S = 10.0
+STOP_WITHIN_S = 5.0  # a signal stops the node in about a second (~1.4 s here, mostly teardown)
 
 
 class Peer:
@@ -98,23 +101,45 @@ class Peer:
         self.thread.join(timeout=5)
 
 
-@pytest.fixture(scope="module")
-def node_log(tmp_path_factory):
-    """``cprpn ros`` in its own process (as a robot would run it); yields its log file."""
-    log = tmp_path_factory.mktemp("ros") / "cprpn_ros.log"
+def start_node(log, *args: str) -> subprocess.Popen:
     with open(log, "w") as out:
-        proc = subprocess.Popen([sys.executable, "-m", "cprpn.cli", "ros", "--robot-radius",
-                                 str(RADIUS_M), "--time-limit", "5"],
+        return subprocess.Popen([sys.executable, "-m", "cprpn.cli", "ros", *args],
                                 stdout=out, stderr=subprocess.STDOUT, env=os.environ.copy())
-    yield proc, log
-    proc.send_signal(signal.SIGINT)
+
+
+def wait_for_log(proc: subprocess.Popen, log, words: str, timeout: float = 90.0) -> None:
+    deadline = time.monotonic() + timeout
+    while words not in log.read_text():
+        assert proc.poll() is None, f"cprpn ros exited {proc.returncode}; log:\n{log.read_text()}"
+        assert time.monotonic() < deadline, f"no {words!r} in the log:\n{log.read_text()}"
+        time.sleep(0.05)
+
+
+def stop_node(proc: subprocess.Popen, log, sig: int) -> tuple[int, float]:
+    """Send ``sig``; (exit code, seconds it took), failing when it takes over STOP_WITHIN_S."""
+    t0 = time.monotonic()
+    proc.send_signal(sig)
     try:
-        rc = proc.wait(timeout=20)
+        rc = proc.wait(timeout=STOP_WITHIN_S)
     except subprocess.TimeoutExpired:
         proc.kill()
         proc.wait()
-        pytest.fail(f"cprpn ros did not stop on SIGINT; log:\n{log.read_text()[-2000:]}")
-    assert rc == 0, f"cprpn ros exited {rc}; log:\n{log.read_text()[-2000:]}"
+        pytest.fail(f"cprpn ros still ran {STOP_WITHIN_S} s after {signal.Signals(sig).name}; "
+                    f"log:\n{log.read_text()[-2000:]}")
+    return rc, time.monotonic() - t0
+
+
+@pytest.fixture(scope="module")
+def node_log(tmp_path_factory):
+    """``cprpn ros`` in its own process (as a robot would run it); yields its log file. The
+    time limit is given as an integer ROS parameter (``-p time_limit:=5``), as people write it."""
+    log = tmp_path_factory.mktemp("ros") / "cprpn_ros.log"
+    proc = start_node(log, "--robot-radius", str(RADIUS_M), "--ros-args", "-p", "time_limit:=5")
+    yield proc, log
+    rc, _ = stop_node(proc, log, signal.SIGINT)
+    text = log.read_text()
+    assert rc == 130, f"cprpn ros exited {rc} after SIGINT (the README says 130); log:\n{text[-2000:]}"
+    assert "Traceback" not in text, text[-3000:]
 
 
 @pytest.fixture(scope="module")
@@ -133,8 +158,19 @@ def tb3():
     return raw, raw.inflate(RADIUS_M)
 
 
+def assert_nav2_spacing(path_msg: PathMsg, resolution: float) -> None:
+    """Poses at most one map cell apart, each facing the next (as Nav2's planners answer)."""
+    xy = np.array([[p.pose.position.x, p.pose.position.y] for p in path_msg.poses])
+    steps = np.diff(xy, axis=0)
+    assert np.hypot(*steps.T).max() <= resolution * (1 + 1e-6), "poses more than a cell apart"
+    yaws = np.array([yaw_of(p.pose.orientation) for p in path_msg.poses[:-1]])
+    assert np.allclose(np.cos(yaws), steps[:, 0] / np.hypot(*steps.T), atol=1e-6)
+    assert np.allclose(np.sin(yaws), steps[:, 1] / np.hypot(*steps.T), atol=1e-6)
+
+
 def assert_valid(path_msg: PathMsg, inflated: OccupancyGrid, start_m, goal_m) -> np.ndarray:
     assert path_msg.header.frame_id == "map" and len(path_msg.poses) >= 2
+    assert_nav2_spacing(path_msg, inflated.resolution)
     # metres -> pixels adds ~1e-13 px of float noise; a path along a pixel border (legal) would
     # then seem to touch the pixel beyond it, so compare at micro-pixel precision
     px = np.round(path_px_from_msg(path_msg, inflated), 6)
@@ -161,7 +197,9 @@ def test_plan_on_a_shared_ros_map(peer, tb3):
     peer.wait_until(lambda: peer.corridors, what="/cprpn_planner/corridor")
     c = peer.corridors[-1]
     assert (c.info.width, c.info.height) == (raw.width, raw.height)
-    assert 0 < sum(1 for v in c.data if v == 100) < raw.width * raw.height
+    corridor = np.flipud(np.asarray(c.data, dtype=np.int8).reshape(raw.height, raw.width)) == 100
+    assert 0 < corridor.sum() < raw.width * raw.height
+    assert not (corridor & ~inflated.free).any()  # the corridor searched: free cells only
 
 
 def test_bad_requests_give_empty_paths(peer, tb3):
@@ -169,6 +207,7 @@ def test_bad_requests_give_empty_paths(peer, tb3):
     rows, cols = np.nonzero(~inflated.free & ~raw.meta["unknown"])  # a real obstacle cell
     in_obstacle = tuple(inflated.pixel_to_world(np.array([[cols[0], rows[0]]]))[0])
     assert len(peer.call(START_M, GOAL_M, frame="odom").poses) == 0
+    assert len(peer.call(START_M, GOAL_M, frame="").poses) == 0  # refused, not taken as "map"
     assert len(peer.call(START_M, (100.0, 0.0)).poses) == 0
     assert len(peer.call(in_obstacle, GOAL_M).poses) == 0
     assert len(peer.call(START_M, GOAL_M).poses) > 0  # and the node still plans
@@ -189,6 +228,22 @@ def test_new_map_mid_run_is_used_and_replanned(peer, tb3):
     assert_valid(peer.call(START_M, GOAL_M), inflated, START_M, GOAL_M)
 
 
+def test_long_route_is_answered_with_a_pose_per_cell(peer):
+    """A 45 m warehouse aisle (1000 x 120 cells of 5 cm, a shelf to go round): the planner's
+    path has a few corners, the GetPlan answer a pose per cell, each facing the next."""
+    occ = np.zeros((120, 1000), bool)  # the map's edge is the aisle's wall
+    occ[20:100, 480:520] = True  # a shelf across the middle of the aisle
+    aisle = OccupancyGrid(occ, 0.05, (0.0, 0.0))
+    start_m, goal_m = (3.0, 3.0), (48.0, 3.0)
+    peer.publish_map(aisle)
+    peer.wait_until(lambda: "1000x120" in peer.log.read_text(), what="the warehouse map")
+    path = peer.call(start_m, goal_m)
+    px = assert_valid(path, aisle.inflate(RADIUS_M), start_m, goal_m)
+    assert len(path.poses) >= 900  # 45 m at 5 cm, and more round the shelf
+    assert yaw_of(path.poses[-1].pose.orientation) == pytest.approx(0.0)  # the goal's (w = 1)
+    assert np.abs(px[:, 1] - px[0, 1]).max() > 20  # it went round the shelf
+
+
 def test_rotated_map_is_refused_with_a_logged_reason(peer, tb3, node_log):
     raw, _ = tb3
     peer.publish_map(raw, yaw=0.5)
@@ -196,3 +251,52 @@ def test_rotated_map_is_refused_with_a_logged_reason(peer, tb3, node_log):
     assert len(peer.call(START_M, GOAL_M).poses) == 0
     log = node_log[1].read_text()
     assert "no map yet" in log and "frame 'odom'" in log and "outside" in log
+    assert "empty frame_id" in log
+
+
+def test_integer_parameters_and_sigterm(tmp_path):
+    """``-p robot_radius:=1 -p time_limit:=2`` (integers for double parameters) start the node;
+    SIGTERM (docker stop, systemd, ros2 launch) stops it promptly with 143, no traceback."""
+    log = tmp_path / "ros.log"
+    proc = start_node(log, "--ros-args", "-p", "robot_radius:=1", "-p", "time_limit:=2")
+    wait_for_log(proc, log, "ready")
+    assert "robot_radius 1 m" in log.read_text()
+    rc, took = stop_node(proc, log, signal.SIGTERM)
+    assert rc == 143, log.read_text()
+    assert "Traceback" not in log.read_text() and "SIGTERM: stopping" in log.read_text()
+
+
+def test_sigterm_during_a_long_plan_stops_at_once(tmp_path, tb3):
+    """A plan that would run 60 s (RRT* improving until its time limit) does not hold the node:
+    SIGTERM mid-plan stops it within seconds (today's bug: it waited for the whole plan)."""
+    raw, _ = tb3
+    log = tmp_path / "ros.log"
+    proc = start_node(log, "--planner", "rrtstar", "--time-limit", "60")
+    p = Peer(proc, log)
+    try:
+        assert p.client.wait_for_service(timeout_sec=90), p.status()
+        p.publish_map(raw)
+        p.wait_until(lambda: "/map: 384x384" in log.read_text(), what="the map")
+        req = GetPlan.Request()
+        for pose, (x, y) in ((req.start, START_M), (req.goal, GOAL_M)):
+            pose.header.frame_id = "map"
+            pose.pose.position.x, pose.pose.position.y = x, y
+        p.client.call_async(req)
+        time.sleep(2.0)  # the plan is running now (60 s of RRT*)
+        rc, took = stop_node(proc, log, signal.SIGTERM)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        p.close()
+    assert rc == 143 and "Traceback" not in log.read_text(), log.read_text()
+    assert "abandoned" in log.read_text()
+
+
+def test_bad_parameter_is_one_line(tmp_path):
+    r = subprocess.run([sys.executable, "-m", "cprpn.cli", "ros", "--ros-args", "-p",
+                        "robot_radius:=abc"], capture_output=True, text=True, timeout=120,
+                       env=os.environ.copy())
+    assert r.returncode == 1, r.stderr
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert lines == ["cprpn ros: error: robot_radius must be a number of metres in [0, 10], "
+                     "got 'abc'"], r.stderr

@@ -14,8 +14,10 @@ pytest.importorskip("httpx2")  # what starlette's TestClient uses
 from fastapi.testclient import TestClient
 from PIL import Image
 
+from cprpn import viz
 from cprpn.bench.suites import default_maps_dir
 from cprpn.cli import main as cli_main
+from cprpn.maps.io import load_map
 from cprpn.serve import Limits, create_app
 
 SHARED = default_maps_dir()
@@ -101,7 +103,12 @@ def test_learned_plan_carries_region_and_probability(client):
     region = np.asarray(Image.open(io.BytesIO(base64.b64decode(d["region"]["png"])))) > 127
     prob = np.asarray(Image.open(io.BytesIO(base64.b64decode(d["probability"]["png"]))))
     assert region.shape == prob.shape == (384, 384)
-    assert region.sum() == d["region"]["pixels"] > 0
+    # one region size: the picture is the region searched (free cells), region_px counts it
+    # (it used to be 1104 px in the picture's "pixels", obstacle cells included, vs region_px 1061)
+    assert set(d["region"]) == {"png"}
+    assert region.sum() == d["region_px"] > 0
+    free = load_map(SHARED / "ros" / "tb3_sandbox.yaml").inflate(d["robot_radius_m"]).free
+    assert not (region & ~free).any()
     assert prob[region].mean() > prob[~region].mean()  # the region is the likely corridor
     # the path's start and goal are the metre points given
     assert np.allclose(d["path_m"][0], TB3["start"]) and np.allclose(d["path_m"][-1], TB3["goal"])
@@ -177,11 +184,107 @@ def test_size_limits_are_413():
     ({**TB3, "start": [1.0]}, 422, "start"),
     ({**TB3, "bogus": 1}, 422, "bogus"),
     ({**TB3, "time_limit": 0}, 422, "time_limit"),
-    ({**TB3, "time_limit": 1e6}, 400, "time_limit"),
+    ({**TB3, "time_limit": 1e6}, 422, "time_limit"),   # beyond the request timeout: a bad field
+    ({**TB3, "time_limit": 1e9}, 422, "request timeout"),
+    ({**TB3, "time_limit": True}, 422, "time_limit"),
     ({k: v for k, v in TB3.items() if k != "goal"}, 422, "goal"),
+    # strict types: a JSON number is a coordinate (3 as well as 3.0), true and "3" are not
+    ({**TB3, "start": [True, False]}, 422, "start"),
+    ({**TB3, "start": ["1", "2"]}, 422, "start"),
+    ({**TB3, "goal": [1, None]}, 422, "goal"),
+    ({**TB3, "map_id": 5}, 422, "map_id"),
+    ({**TB3, "layers": 1}, 422, "layers"),
+    ({**TB3, "dense": "yes"}, 422, "dense"),
+    # the robot radius and the threshold through the CLI's checks: same bound, same words
+    ({**TB3, "robot_radius_m": 11}, 422, "robot_radius_m must be a number of metres in [0, 10]"),
+    ({**TB3, "robot_radius_m": True}, 422, "robot_radius_m must be a number of metres"),
+    ({**TB3, "robot_radius_m": "0.1"}, 422, "robot_radius_m must be a number of metres"),
+    ({**TB3, "threshold": 1.5}, 422, "threshold must be a number in [0, 1]"),
+    ({**TB3, "threshold": "0.5"}, 422, "threshold must be a number in [0, 1]"),
+    ({**TB3, "threshold": True}, 422, "threshold must be a number in [0, 1]"),
+    ({**TB3, "threshold": 0.5, "planner": "astar"}, 422, "cprpn only"),
+    ({**TB3, "threshold_range": [0.2, 0.6], "planner": "region"}, 422, "cprpn only"),
+    ({**TB3, "threshold_range": [0.6, 0.2]}, 422, "lo <= hi"),
+    ({**TB3, "threshold_range": [0.0, 0.5]}, 422, "threshold_range low"),
+    ({**TB3, "threshold_range": 0.5}, 422, "two numbers"),
+    ({**TB3, "threshold": 0.3, "threshold_range": [0.2, 0.6]}, 422, "not both"),
 ])
 def test_bad_plan_requests_are_4xx_with_a_reason(client, body, status, words):
     assert words in error_of(client.post("/v1/plan", json=body), status)
+
+
+def test_truncated_multipart_upload_says_so(client):
+    """A body cut before its closing boundary (a client or proxy that gave up): 400 naming the
+    truncation, not "files: Field required" for the file the client did send."""
+    head = (b'--XyZ\r\nContent-Disposition: form-data; name="files"; filename="w.map"\r\n'
+            b"Content-Type: application/octet-stream\r\n\r\n")
+    whole = head + WALLED_MAP + b"\r\n--XyZ--\r\n"
+    kind = {"content-type": "multipart/form-data; boundary=XyZ"}
+    assert client.post("/v1/maps", content=whole, headers=kind).status_code == 201
+    for cut in (len(head) + 20, len(whole) - 9, 12):
+        assert "truncated multipart" in error_of(client.post("/v1/maps", content=whole[:cut],
+                                                             headers=kind), 400)
+
+
+def test_chunked_body_over_the_limit_is_413():
+    """Without a Content-Length the limit is counted chunk by chunk: still a 413 with the reason
+    (it was fastapi's generic "error parsing the body")."""
+    with TestClient(create_app(Limits(max_upload_bytes=2000), maps_dir=None)) as c:
+        def chunks():
+            yield b'--B\r\nContent-Disposition: form-data; name="files"; filename="a.map"\r\n\r\n'
+            for _ in range(10):
+                yield b"." * 500
+        r = c.post("/v1/maps", content=chunks(), headers={"content-type": "multipart/form-data; boundary=B"})
+        assert "over the limit" in error_of(r, 413)
+
+
+@needs_shared
+def test_threshold_and_threshold_range_for_the_learned_planner(client):
+    """HTTP sets the region rule as `cprpn plan --threshold` / `--threshold-range` do."""
+    fixed = client.post("/v1/plan", json={**TB3, "threshold": 0.3})
+    assert fixed.status_code == 200, fixed.text
+    assert fixed.json()["success"] and fixed.json()["info"]["threshold"] == pytest.approx(0.3)
+    assert fixed.json()["info"]["region_rule"] == {"kind": "fixed", "cutoff": 0.3}
+    ranged = client.post("/v1/plan", json={**TB3, "threshold_range": [0.2, 0.6]})
+    assert ranged.status_code == 200, ranged.text
+    assert ranged.json()["info"]["region_rule"] == {"kind": "connecting", "lo": 0.2, "hi": 0.6}
+    assert 0.2 <= ranged.json()["info"]["threshold"] <= 0.6
+    # a planner per value would load the network per value: they share the cached one
+    svc = client.app.state.service
+    assert svc.planner_for(svc_request(threshold=0.4)).predictor is \
+        svc.planner_for(svc_request()).predictor
+
+
+def svc_request(**kw):
+    from cprpn.serve.app import PlanRequest
+    return PlanRequest(**{**TB3, "planner": "cprpn", **kw})
+
+
+@needs_shared
+def test_dense_path_is_one_call_away(client):
+    """The JSON path stays the planner's (sparse); dense: true adds it a point per cell, as the
+    ROS node answers, on the same curve."""
+    sparse = client.post("/v1/plan", json={**TB3, "planner": "anyangle"}).json()
+    assert "path_dense_px" not in sparse
+    r = client.post("/v1/plan", json={**TB3, "planner": "anyangle", "dense": True, "layers": False})
+    assert r.status_code == 200, r.text
+    d = r.json()
+    assert d["path_px"] == sparse["path_px"]
+    dense, dense_m = np.asarray(d["path_dense_px"]), np.asarray(d["path_dense_m"])
+    assert len(dense) > 2 * len(d["path_px"]) and dense.shape == dense_m.shape
+    assert np.hypot(*np.diff(dense, axis=0).T).max() <= 1.0 + 1e-9
+    assert np.allclose(dense[[0, -1]], np.asarray(d["path_px"])[[0, -1]])
+    assert np.allclose(dense_m[[0, -1]], np.asarray(d["path_m"])[[0, -1]])
+    assert np.hypot(*np.diff(dense_m, axis=0).T).sum() == pytest.approx(d["length_m"])
+
+
+def test_viewer_style_is_the_cli_pictures_colours(client):
+    c = client.get("/v1/style").json()["colours"]
+    assert c["paths"] == list(viz.PATH_COLOURS)
+    assert c["start"] == viz.START_RGB and c["goal"] == viz.GOAL_RGB
+    assert c["free"] == "#%02x%02x%02x" % tuple(round(255 * v) for v in viz.FREE_RGB)
+    assert c["obstacle"] == "#%02x%02x%02x" % tuple(round(255 * v) for v in viz.OBSTACLE_RGB)
+    assert c["probability_alpha"] == viz.PROB_ALPHA and c["region_alpha"] == viz.REGION_ALPHA
 
 
 def test_malformed_json_and_unknown_routes(client):

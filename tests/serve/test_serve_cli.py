@@ -1,5 +1,6 @@
 """``cprpn serve`` and ``cprpn ros`` as commands: bad options are one line and exit 1; the server
-starts on loopback, answers, and stops cleanly on Ctrl-C."""
+starts on loopback, answers, and stops promptly on SIGINT (130, as the README says) and SIGTERM
+(143), without a traceback."""
 import os
 import signal
 import socket
@@ -20,6 +21,11 @@ pytest.importorskip("fastapi")
     (["serve", "--workers", "0", "--no-maps"], "workers"),
     (["ros", "--planner", "nope"], "unknown planner"),
     (["ros", "--robot-radius=-1"], "--robot-radius"),
+    (["ros", "--robot-radius", "11"], "--robot-radius must be a number of metres in [0, 10]"),
+    (["ros", "--threshold", "1.5"], "--threshold must be a number in [0, 1]"),
+    (["ros", "--time-limit=-2"], "--time-limit"),
+    (["serve", "--host", "999.1.1.1", "--no-maps"], "--host '999.1.1.1' is not an IPv4 address"),
+    (["serve", "--host", "no-such-host.invalid", "--no-maps"], "--host"),
 ])
 def test_bad_options_are_one_line_and_exit_1(argv, words, capsys):
     assert main(argv) == 1
@@ -27,7 +33,17 @@ def test_bad_options_are_one_line_and_exit_1(argv, words, capsys):
     assert len(err) == 1 and words in err[0] and "Traceback" not in err[0]
 
 
-def test_cprpn_serve_starts_answers_and_stops(tmp_path):
+def test_port_in_use_is_one_line(capsys):
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen()
+        assert main(["serve", "--no-maps", "--port", str(s.getsockname()[1])]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "cannot listen on 127.0.0.1" in err[0]
+
+
+@pytest.mark.parametrize("sig, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_cprpn_serve_starts_answers_and_stops(tmp_path, sig, code):
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
@@ -49,7 +65,15 @@ def test_cprpn_serve_starts_answers_and_stops(tmp_path):
         assert r.status_code == 200 and r.json()["workers"] == 1 and r.json()["maps"] == 0
         assert httpx2.get(f"http://127.0.0.1:{port}/", timeout=5).status_code == 200
     finally:
-        proc.send_signal(signal.SIGINT)
-        rc = proc.wait(timeout=30)
-    assert rc == 0, log.read_text()
-    assert f"http://127.0.0.1:{port}/" in log.read_text()
+        t0 = time.monotonic()
+        proc.send_signal(sig)
+        try:
+            rc = proc.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            raise
+    text = log.read_text()
+    assert rc == code, text
+    assert time.monotonic() - t0 < 10, text
+    assert "Traceback" not in text and f"stopped ({signal.Signals(sig).name})" in text, text
+    assert f"http://127.0.0.1:{port}/" in text

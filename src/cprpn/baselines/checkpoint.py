@@ -37,6 +37,15 @@ FAMILIES: dict[str, str] = {
 DEFAULT_PLANNING = {"resolution_m": 0.1, "max_input_side": 320}
 
 
+def baseline_view(planning: dict | None = None):
+    """The typed view settings (:class:`cprpn.planning.predictor.PlanningMeta`) of a baseline
+    checkpoint's ``planning`` field, over :data:`DEFAULT_PLANNING`: the same type and view rule
+    CP-RPN's weights use (ConfigError for unknown keys or bad values)."""
+    from cprpn.planning.predictor import PlanningMeta
+
+    return PlanningMeta.from_dict({**DEFAULT_PLANNING, **dict(planning or {})})
+
+
 def family_module(name: str) -> ModuleType:
     """The module of baseline family ``name`` (ConfigError for an unknown name)."""
     if name not in FAMILIES:

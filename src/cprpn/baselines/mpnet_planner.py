@@ -24,9 +24,8 @@ between the pair instead; Theta* is chosen because it is complete and proves dis
 planner stays complete under the same stop condition without a per-segment RRT* budget.
 
 Statuses: OK; NO_PATH when start and goal are not connected (checked first, a proof); TIMEOUT
-when the stop condition fired, and also (``mpnet-neural``) when the neural stages used up their
-step and replanning budget without a feasible path (``info["neural_failed"]``), since the contract
-has no separate "gave up" status.
+when the stop condition fired; NOT_FOUND (``mpnet-neural``) when the neural stages used up their
+step and replanning budget without a feasible path (``info["neural_failed"]``).
 """
 from __future__ import annotations
 
@@ -39,17 +38,17 @@ import torch
 from torch import nn
 
 from cprpn.baselines.mpnet import MPNet, denormalise, normalise
-from cprpn.baselines.checkpoint import DEFAULT_PLANNING
+from cprpn.baselines.checkpoint import baseline_view
 from cprpn.data.rescale import downsample_mask, network_shape, to_network_point
 from cprpn.errors import ConfigError, WeightsError
 from cprpn.maps.grid import point_cell
-from cprpn.planning.base import INVALID, NO_PATH, OK, REASON_KEY, TIMEOUT, PlannerBase, PlanResult
+from cprpn.planning.base import INVALID, NO_PATH, NOT_FOUND, OK, REASON_KEY, TIMEOUT, PlannerBase, PlanResult
 from cprpn.planning.exact import pin_endpoints
 from cprpn.planning.predictor import DEFAULT_THREADS, view_factor
 from cprpn.planning.problem import Problem
-from cprpn.planning.stop import Progress, StopCondition
+from cprpn.planning.stop import Progress, StopCondition, deadline_of, kernel_flag
 from cprpn.planning.validate import validate_path
-from cprpn.search.connectivity import free_components, reachable
+from cprpn.search.connectivity import flood, reachable
 from cprpn.search.geometry import FAR, los
 
 Point = tuple[float, float]
@@ -149,6 +148,7 @@ class _Run:
         out = list(path)
         i = 0
         while i < len(out) - 2:
+            self.check_stop()  # O(n²) full-resolution segment checks: a deadline between rows
             for j in range(len(out) - 1, i + 1, -1):
                 if self.steer(out[i], out[j]):
                     del out[i + 1:j]
@@ -201,34 +201,42 @@ class MPNetPlanner(PlannerBase):
         for m in self.model.modules():  # MPNet never leaves training mode: dropout stays on
             if isinstance(m, nn.Dropout):
                 m.train()
-        self.resolution_m = float(resolution_m or planning.get("resolution_m", DEFAULT_PLANNING["resolution_m"]))
-        self.max_input_side = int(max_input_side or planning.get("max_input_side", DEFAULT_PLANNING["max_input_side"]))
+        view = baseline_view(planning)
+        self.resolution_m = float(resolution_m or view.resolution_m)
+        self.max_input_side = int(max_input_side or view.max_input_side)
         self.fallback = bool(fallback)
         self.seed = int(seed)
         self.max_steps, self.replan_rounds, self.replan_steps = max_steps, replan_rounds, replan_steps
         self.name = "mpnet" if self.fallback else "mpnet-neural"
+        self._encode_s = 0.0  # measured seconds of view + map encoding (a deadline's first cost)
         threads = DEFAULT_THREADS if threads is None else (None if threads == 0 else threads)
         if threads is not None:
             torch.set_num_threads(int(threads))
 
-    def solve(self, problem: Problem, stop: StopCondition | None = None) -> PlanResult:
+    def _solve(self, problem: Problem, stop: StopCondition | None) -> PlanResult:
         """Neural planning, replanning, then (with ``fallback``) Theta* for what remains."""
         t0 = time.perf_counter()
-        stop = stop if stop is not None else self.default_stop()
         start, goal = problem.start, problem.goal
         info: dict = {"seed": self.seed, "weights": self.weights_name, "neural_steps": 0,
                       "replan_steps": 0, "replan_rounds": 0, "neural_success": False,
                       "fallback_used": False, "fallback_segments": 0, "fallback_expanded": 0}
-        if not reachable(problem.free, start, goal):
+        if not reachable(problem.free, start, goal, cancel=kernel_flag(stop)):
             info[REASON_KEY] = "start and goal are not connected in free space"
             return self._result(NO_PATH, t0, {}, info)
-        progress = Progress(started=t0)
+        progress = Progress()  # ``stop`` is clocked from the start of solve()
+        deadline = deadline_of(stop)
+        if deadline is not None and 1.25 * self._encode_s > deadline.remaining_s():
+            info[REASON_KEY] = "the map's encoding does not fit in the time left"
+            return self._result(TIMEOUT, t0, {}, info)
+        t_enc = time.perf_counter()
         view = _View(problem, self.resolution_m, self.max_input_side, self.model.min_input_side)
         info.update(network_input=[view.side, view.side], network_factor=view.factor)
         timings: dict[str, float] = {}
         with torch.random.fork_rng(devices=[]), torch.inference_mode():
             torch.manual_seed(self.seed)
             run = _Run(self.model, view, problem.free, stop, progress)
+            spent = time.perf_counter() - t_enc  # the view and the encoder: known before the next solve
+            self._encode_s = spent if self._encode_s == 0 else 0.7 * self._encode_s + 0.3 * min(spent, 3 * self._encode_s)
             try:
                 path, ok = self._neural(run, start, goal, info)
                 timings["neural"] = time.perf_counter() - t0
@@ -246,7 +254,7 @@ class MPNetPlanner(PlannerBase):
             info["neural_failed"] = True
             info[REASON_KEY] = ("neural planning used up its steps and replanning rounds without a "
                                 "feasible path (no fallback)")
-            return self._result(TIMEOUT, t0, timings, info, run)
+            return self._result(NOT_FOUND, t0, timings, info, run)
         out = np.array(path, dtype=float)
         keep = np.r_[True, np.any(np.diff(out, axis=0) != 0, axis=1)]  # no zero-length hops
         out = out[keep] if keep.sum() >= 2 else out[[0, -1]]             # start == goal: 2 points
@@ -283,11 +291,15 @@ class MPNetPlanner(PlannerBase):
         from cprpn.search.anyangle import theta_star
 
         info["fallback_used"] = True
-        labels, _ = free_components(run.free)
-        home = labels[point_cell(path[0])]
+        w = run.free.shape[1]
+        r0, c0 = point_cell(path[0])
+        cells, _ = flood(run.free, r0 * w + c0, cancel=kernel_flag(run.stop))  # the start's component
+        home = np.zeros(run.free.size, dtype=bool)
+        home[cells] = True
+        run.check_stop()
 
         def same_component(p: Point) -> bool:
-            return run.valid(p) and labels[point_cell(p)] == home
+            return run.valid(p) and bool(home[point_cell(p)[0] * w + point_cell(p)[1]])
 
         kept = [path[0]] + [p for p in path[1:-1] if same_component(p)] + [path[-1]]
 

@@ -10,8 +10,8 @@ from cprpn.bench.methods import METHODS, MethodSpec, get_method, method_names, r
 from cprpn.bench.report import load_results, summarize, write_report
 from cprpn.bench.runner import BenchConfig, run_bench
 from cprpn.bench.store import merge_dirs
-from cprpn.bench.suites import Problem, build_problems, problem_free, suite_specs
+from cprpn.bench.suites import BenchQuery, build_problems, problem_free, suite_specs
 
-__all__ = ["METHODS", "BenchConfig", "MethodSpec", "Problem", "build_problems", "get_method",
+__all__ = ["METHODS", "BenchConfig", "BenchQuery", "MethodSpec", "build_problems", "get_method",
            "load_results", "merge_dirs", "method_names", "problem_free", "register_method",
            "run_bench", "suite_specs", "summarize", "write_report"]

@@ -10,7 +10,7 @@ harness never special-cases a method; a new baseline (U-Net, MPT, MPNet) joins w
                                network=True, paper_row="MPT-RRT*"))
 
 Timing protocol (DESIGN §6): ``e2e_s`` is the wall time from the problem to the path, including
-network inference and, for "cprpn" regions, the prediction; ``planner_s`` is that minus the
+network inference (the learned planners' proposals); ``planner_s`` is that minus the
 inference. The ground-truth corridor of the oracle methods is given for free (it is the answer
 key) and is not timed; its construction time is recorded as ``region_s`` beside.
 """
@@ -23,7 +23,7 @@ import numpy as np
 
 from cprpn.errors import ConfigError, CprpnError, InvalidPointError
 
-REGION_KINDS = ("none", "oracle", "cprpn")
+REGION_KINDS = ("none", "oracle")
 STOP_KINDS = ("limit", "target")
 
 
@@ -34,7 +34,7 @@ class MethodSpec:
     name: str
     planner: str                      # name in cprpn.planning.registry
     kwargs: dict = field(default_factory=dict)
-    region: str = "none"              # "none" | "oracle" (GT corridor) | "cprpn" (predicted)
+    region: str = "none"              # "none" | "oracle" (GT corridor, given in the planner's role)
     kind: str = "exact"               # "exact" | "sampling" | "region" | "learned" (for the report)
     stop: str = "limit"               # "limit": stop at --time-limit; "target": MPT's protocol,
                                       # cost <= (1 + delta) x the any-angle reference or the limit
@@ -94,7 +94,7 @@ for _spec in (
                description="OMPL Informed RRT*, full map, same stopping rule", **_RRT),
     MethodSpec("rrtstar-masked", "rrtstar-masked", region="oracle", quick=True,
                description="RRT* inside the ground-truth corridor (oracle region)", **_RRT),
-    MethodSpec("cprpn-rrtstar", "rrtstar-masked", region="cprpn", stop="target", kind="learned",
+    MethodSpec("cprpn-rrtstar", "cprpn-rrtstar", stop="target", kind="learned",
                description="RRT* inside the CP-RPN predicted region (MPT-RRT*'s protocol)", **_NET),
     # the learned baselines (cprpn.baselines; weights in weights/baselines/, trained with
     # `cprpn train-baseline`): MPT's protocol, their own mask, no CP-RPN weights
@@ -151,6 +151,7 @@ class Attempt:
     inference_s: float      # network time inside e2e (0 for classical planners)
     region_s: float | None  # untimed oracle corridor construction (None when no oracle)
     region: np.ndarray | None  # the region the planner was given (None for "none")
+    proposed: np.ndarray | None = None  # the region a learned planner proposed (for figures)
 
 
 class BuiltMethod:
@@ -168,16 +169,7 @@ class BuiltMethod:
         net = {k: v for k, v in zip(_NET_KEYS, (weights, backend, threads))
                if v is not None and k in spec.net_options} if spec.network else {}
         try:
-            if spec.region == "cprpn":
-                # the learned planner proposes the region (predictor + its rule); the network
-                # options go to it, the rest to the planner that works inside the region
-                own = {k: v for k, v in spec.kwargs.items() if k in _NET_KEYS}
-                self.learned = get_planner("cprpn", **{**own, **net})
-                self.planner = get_planner(spec.planner, **{k: v for k, v in spec.kwargs.items()
-                                                            if k not in _NET_KEYS})
-            else:
-                self.planner = get_planner(spec.planner, **{**spec.kwargs, **net})
-                self.learned = self.planner if hasattr(self.planner, "propose") else None
+            self.planner = get_planner(spec.planner, **{**spec.kwargs, **net})
         except ModuleNotFoundError as e:
             raise MethodUnavailable(f"planner module {e.name!r} is not available") from e
         except (ImportError, OSError, CprpnError) as e:
@@ -205,16 +197,9 @@ class BuiltMethod:
         return region, time.perf_counter() - t0
 
     def display_region(self, free: np.ndarray, problem, attempt: Attempt) -> np.ndarray | None:
-        """The region to draw in the examples figure (recomputed untimed for learned planners)."""
-        if attempt.region is not None:
-            return attempt.region
-        if self.learned is None:
-            return None
-        from cprpn.bench.suites import problem_resolution
-        from cprpn.planning.problem import Problem
-
-        return self.learned.propose(Problem(free, problem.start, problem.goal,
-                                            resolution=problem_resolution(problem))).region
+        """The region to draw in the examples figure: the one given, or the one the planner
+        proposed (``PlanResult.proposal``)."""
+        return attempt.region
 
     def run(self, free: np.ndarray, problem) -> Attempt:
         """Solve one problem and time it (see the module docstring for what is timed)."""
@@ -224,21 +209,19 @@ class BuiltMethod:
 
         region, region_s = self.region_for(free, problem)
         stop = self.stop_for(problem)
-        inference = 0.0
         t0 = time.perf_counter()
         try:
-            query = Problem(free, problem.start, problem.goal, region,
-                            resolution=problem_resolution(problem))
+            query = self.planner.given(Problem(free, problem.start, problem.goal,
+                                               resolution=problem_resolution(problem)), region)
         except InvalidPointError as e:
             result = PlanResult(INVALID, planner=self.planner.name, info={"reason": str(e)})
             return Attempt(result, time.perf_counter() - t0, 0.0, region_s, region)
-        if self.spec.region == "cprpn":
-            proposal = self.learned.propose(query)
-            region = proposal.region
-            query = query.with_region(region)
-            inference = time.perf_counter() - t0
         result = self.planner.solve(query, stop)
         e2e = time.perf_counter() - t0
-        if self.spec.region != "cprpn":
-            inference = float(result.timings.get("inference", 0.0))
-        return Attempt(result, e2e, inference, region_s, region)
+        inference = float(result.timings.get("inference", 0.0))
+        proposed = None if result.proposal is None else result.proposal.region
+        result.proposal = None  # the region is kept in the Attempt; the rest is not needed
+        if region is None and proposed is not None and result.rung is None \
+                and result.info.get("explored_after_s") is None:
+            region = proposed  # a planner restricted to its own proposal: in-region = solved in it
+        return Attempt(result, e2e, inference, region_s, region, proposed)

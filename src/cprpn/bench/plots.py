@@ -34,6 +34,17 @@ def _figure(w_in: float, h_in: float):
     return fig
 
 
+def _log_scale(ax, axis: str, values) -> bool:
+    """Put ``axis`` ("x" or "y") on a log scale when ``values`` hold a positive finite number;
+    else leave it linear (a log axis with nothing positive raises at layout time: a method
+    without one successful run must not break the report)."""
+    v = np.asarray([np.nan if x is None else x for x in values], dtype=float)
+    if not (np.isfinite(v) & (v > 0)).any():
+        return False
+    (ax.set_xscale if axis == "x" else ax.set_yscale)("log")
+    return True
+
+
 def _save(fig, out: str | os.PathLike) -> Path:
     out = Path(out)
     with atomic_path(out) as tmp:
@@ -50,11 +61,14 @@ def latency_sorted(times: dict[str, dict[str, float]], baseline: str, out: str |
     ax = fig.add_subplot(1, 1, 1)
     x = np.arange(len(order))
     names = [baseline] + [m for m in times if m != baseline]
+    drawn = []
     for j, m in enumerate(names):
         y = np.array([times[m].get(p, np.nan) for p in order], dtype=float)
+        y[~(y > 0)] = np.nan  # a zero or missing time has no place on the log axis
+        drawn += list(y)
         ax.plot(x, y, "-" if len(order) > 20 else "o-", color=COLOURS[j % len(COLOURS)], lw=1.2,
                 ms=3, label=m + (" (sort key)" if m == baseline else ""))
-    ax.set_yscale("log")
+    _log_scale(ax, "y", drawn)
     ax.set_xlabel(f"problems, sorted by {baseline} time")
     ax.set_ylabel("time (s), end to end")
     ax.set_title(title or "latency vs difficulty", fontsize=10)
@@ -102,14 +116,21 @@ def sparse_dense_bars(values: dict[str, dict[str, dict[str, float]]], out: str |
     width = 0.38
     for k, (key, label) in enumerate((("time_s", "mean time (s)"), ("region_px", "mean region (px)"))):
         ax = fig.add_subplot(1, 2, k + 1)
+        drawn = []
         for j, s in enumerate(suites):
             y = [values[m].get(s, {}).get(key) for m in methods]
-            y = [np.nan if v is None else v for v in y]
+            y = [np.nan if v is None or (key == "time_s" and not v > 0) else v for v in y]
+            drawn += y
             ax.bar(x + (j - 0.5) * width, y, width, label=s, color=COLOURS[j])
+        for i, m in enumerate(methods):
+            if all(values[m].get(s, {}).get(key) is None for s in suites):
+                ax.annotate("no successful runs" if key == "time_s" else "no region", (x[i], 0.03),
+                            xycoords=("data", "axes fraction"), rotation=90, fontsize=6,
+                            ha="center", va="bottom", color="#495057")
         ax.set_xticks(x, methods, rotation=30, ha="right", fontsize=8)
         ax.set_ylabel(label)
         if key == "time_s":
-            ax.set_yscale("log")
+            _log_scale(ax, "y", drawn)
         ax.grid(True, axis="y", alpha=0.25)
         ax.legend(fontsize=8, loc="best")
     fig.suptitle("sparse vs dense", fontsize=10)
@@ -170,16 +191,18 @@ def scaling_loglog(series: dict[str, list[tuple[int, float, float | None]]],
     fig = _figure(5.6, 3.8)
     ax = fig.add_subplot(1, 1, 1)
     sides: set[int] = set()
+    drawn: list = []
     for j, (m, pts) in enumerate(series.items()):
         pts = sorted(pts)
         x = np.array([p[0] for p in pts], dtype=float)
         colour = COLOURS[j % len(COLOURS)]
         ax.plot(x, [p[1] for p in pts], "o-", color=colour, lw=1.6, ms=4, label=m)
+        drawn += [p[1] for p in pts]
         p90 = [np.nan if p[2] is None else p[2] for p in pts]
         ax.plot(x, p90, "--", color=colour, lw=0.9, alpha=0.7)
         sides |= {int(v) for v in x}
-    ax.set_xscale("log")
-    ax.set_yscale("log")
+    _log_scale(ax, "x", list(sides))
+    _log_scale(ax, "y", drawn)
     ticks = sorted(sides)
     ax.set_xticks(ticks, [f"{t}\n{t * resolution_m:g} m" for t in ticks], fontsize=8)
     from matplotlib.ticker import NullLocator

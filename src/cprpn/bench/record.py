@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from cprpn.bench.suites import Problem
+from cprpn.bench.suites import BenchQuery
 
 
 @dataclass(kw_only=True)
@@ -24,7 +24,7 @@ class ResultRecord:
     """One attempt of one method on one problem; field order is the JSON and CSV column order."""
 
     method: str
-    problem: str                      # Problem.id
+    problem: str                      # BenchQuery.id
     suite: str
     expected: str                     # "path" or "no_path" (suites.PATH_EXPECTED / NO_PATH_EXPECTED)
     status: str                       # the planner's status, or "error" when it raised
@@ -42,7 +42,8 @@ class ResultRecord:
     region_px: int | None = None      # pixels of region & free (one definition for every method)
     planner_region_px: int | None = None  # the planner's own region count
     length_px: float | None = None
-    ref_length: float | None = None   # any-angle optimum of the problem
+    ref_length: float | None = None   # any-angle reference of the problem (see ref_kind)
+    ref_kind: str | None = None       # suites.REF_EXACT (the optimum) or REF_THETA (Theta*, not optimal)
     grid_length: float | None = None  # 8-connected optimum of the problem
     length_ratio: float | None = None  # length_px / ref_length
     mem_peak_mb: float | None = None  # see cprpn.bench.memory
@@ -87,14 +88,14 @@ def _validate(free: np.ndarray, path, start, goal) -> tuple[bool | None, str]:
     return bool(rep.ok), str(getattr(rep, "reason", "") or "")
 
 
-def _identity(method: str, problem: Problem, shard: tuple[int, int]) -> dict[str, Any]:
+def _identity(method: str, problem: BenchQuery, shard: tuple[int, int]) -> dict[str, Any]:
     """The fields every record carries whatever happened: who, on what, where."""
     return {"method": method, "problem": problem.id, "suite": problem.suite,
-            "expected": problem.expected, "ref_length": problem.ref_length,
+            "expected": problem.expected, "ref_length": problem.ref_length, "ref_kind": problem.ref_kind,
             "grid_length": problem.grid_length, "shard": f"{shard[0]}/{shard[1]}", "pid": os.getpid()}
 
 
-def make_record(method: str, problem: Problem, attempt, free: np.ndarray, mem_peak_mb: float | None,
+def make_record(method: str, problem: BenchQuery, attempt, free: np.ndarray, mem_peak_mb: float | None,
                 mem_mode: str | None, mem_build_mb: float | None,
                 shard: tuple[int, int], *, mem_rss_peak_mb: float | None = None) -> ResultRecord:
     """The record of one finished attempt (``attempt``: a methods.Attempt); validates its path."""
@@ -140,7 +141,7 @@ def make_record(method: str, problem: Problem, attempt, free: np.ndarray, mem_pe
         info=_scalar_info(r.info))
 
 
-def error_record(method: str, problem: Problem, exc: BaseException,
+def error_record(method: str, problem: BenchQuery, exc: BaseException,
                  shard: tuple[int, int]) -> ResultRecord:
     """The record of an attempt that raised: a failure of the method, never hidden."""
     return ResultRecord(**_identity(method, problem, shard), status="error",

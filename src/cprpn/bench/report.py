@@ -14,7 +14,10 @@ Definitions (per suite and method):
   planner-only = e2e minus network inference;
 - region px: mean pixels of ``region & free`` (the region a confined planner can search; the
   planner's own count, ``planner_region_px``, where the harness does not see the region);
-- length ratio: path length over the any-angle (Theta*) reference, successful paths only;
+- length ratio: path length over the problem's any-angle reference, successful paths only: the
+  exact optimum (visibility graph) where affordable, else Lazy Theta* (``ref_kind``); every
+  header says which ("vs optimum", "vs Theta* (not optimal)" or how many of each), and a method
+  without a successful run says so instead of a number;
 - validator %: successful paths the validator accepts (must be 100);
 - memory: peak resident growth during one solve (``mem_mode`` says how it was measured) and the
   process's whole resident peak during it (``mem_rss_peak_mb``: what a machine must hold);
@@ -35,7 +38,7 @@ from cprpn.bench import suites as S
 from cprpn.bench.record import TABLE_FIELDS
 from cprpn.bench.report_scaling import (SCALING_BASELINE, SCALING_FIGURE_METHODS, contention_table, large_sizes,
                                         scaling_table)
-from cprpn.bench.summary import method_order, summarize
+from cprpn.bench.summary import NO_SUCCESS, method_order, ref_label, row_ref_label, summarize
 from cprpn.bench.tables import _f, _t, csv_text, markdown_table
 from cprpn.bench.store import (contention_level, load_region, load_results,
                                problems_file, read_bench_json, region_file, report_dir, write_records)
@@ -49,13 +52,30 @@ CSV_FIELDS = TABLE_FIELDS  # results.csv columns: every record field but the pat
 TABLE1_HEADER = ["method", "paper row", "success % (ours)", "success % (paper)",
                  "time s mean (ours, e2e)", "time s median / p90 (ours)",
                  "planner-only s mean (ours)", "time s (paper)", "region px (ours)",
-                 "region px (paper)", "length ratio (ours)", "validator % (ours)", "n"]
+                 "region px (paper)", "length ratio vs {ref} (ours)", "validator % (ours)", "n"]
+
+
+def suite_ref_label(problems: dict, suites: str | list[str]) -> str:
+    """What the length ratios of ``suites`` are over: their reachable problems' references."""
+    names = {suites} if isinstance(suites, str) else set(suites)
+    kinds = [p.ref_kind for p in problems.values() if p.suite in names and p.reachable]
+    return ref_label(kinds.count(S.REF_EXACT), len(kinds) - kinds.count(S.REF_EXACT))
+
+
+def _ratio_cell(r: dict, text: str) -> str:
+    """``text``, or "no successful runs" where no reachable problem was solved."""
+    return NO_SUCCESS if r["reachable"] and not r.get("successes") else text
 
 
 def table1(rows: list[dict], suite: str, skipped: dict | None = None,
-           methods_info: dict | None = None) -> tuple[list[str], list[list]]:
-    """Table I for ``suite``: our methods beside the paper's rows (paper rows not run are listed)."""
+           methods_info: dict | None = None, ref: str | None = None) -> tuple[list[str], list[list]]:
+    """Table I for ``suite``: our methods beside the paper's rows (paper rows not run are listed).
+    ``ref`` names the length ratio's reference (default: from the rows' reference counts)."""
     skipped, methods_info = skipped or {}, methods_info or {}
+    mine_rows = [r for r in rows if r["suite"] == suite]
+    if ref is None:
+        ref = row_ref_label(max(mine_rows, key=lambda r: r["reachable"])) if mine_rows else "reference"
+    header = [h.format(ref=ref) for h in TABLE1_HEADER]
     ours = [r for r in rows if r["suite"] == suite and not r["method"].startswith("ablation:")]
     out: list[list] = []
     used = set()
@@ -72,7 +92,7 @@ def table1(rows: list[dict], suite: str, skipped: dict | None = None,
     for r in ours:
         if r["method"] not in used:
             out.append(_table1_ours(r, None))
-    return TABLE1_HEADER, out
+    return header, out
 
 
 def _table1_ours(r: dict, prow) -> list:
@@ -80,17 +100,21 @@ def _table1_ours(r: dict, prow) -> list:
             _f(prow.success_pct) if prow else "–", _t(r["time_mean_s"]),
             f"{_t(r['time_median_s'])} / {_t(r['time_p90_s'])}", _t(r["planner_mean_s"]),
             _f(prow.time_s) if prow else "–", _f(r["region_px_mean"], 0),
-            _f(prow.region_px, 0) if prow else "–", _f(r["ratio_mean"], 3), _f(r["valid_pct"]),
-            r["reachable"]]
+            _f(prow.region_px, 0) if prow else "–", _ratio_cell(r, _f(r["ratio_mean"], 3)),
+            _f(r["valid_pct"]), r["reachable"]]
 
 
 SUITE_HEADER = ["method", "success %", "in-region %", "rungs (ok)", "no-path correct",
                 "time s mean", "median", "p90", "p99", "max", "planner-only median",
-                "region px", "length ratio mean / max", "validator %", "mem peak MB (max)",
+                "region px", "length ratio vs {ref} mean / max", "validator %", "mem peak MB (max)",
                 "build MB", "timeouts", "errors", "n"]
 
 
-def suite_table(rows: list[dict], suite: str) -> tuple[list[str], list[list]]:
+def suite_table(rows: list[dict], suite: str, ref: str | None = None) -> tuple[list[str], list[list]]:
+    """The per-suite table; ``ref`` names the length ratio's reference (default: from the rows)."""
+    mine = [r for r in rows if r["suite"] == suite]
+    if ref is None:
+        ref = row_ref_label(max(mine, key=lambda r: r["reachable"])) if mine else "reference"
     out = []
     for r in rows:
         if r["suite"] != suite:
@@ -99,10 +123,11 @@ def suite_table(rows: list[dict], suite: str) -> tuple[list[str], list[list]]:
         out.append([r["method"], _f(r["success_pct"]), _f(r["in_region_pct"]), r["rungs"] or "–", nop,
                     _t(r["time_mean_s"]), _t(r["time_median_s"]), _t(r["time_p90_s"]),
                     _t(r["time_p99_s"]), _t(r["time_max_s"]), _t(r["planner_median_s"]),
-                    _f(r["region_px_mean"], 0), f"{_f(r['ratio_mean'], 3)} / {_f(r['ratio_max'], 3)}",
+                    _f(r["region_px_mean"], 0),
+                    _ratio_cell(r, f"{_f(r['ratio_mean'], 3)} / {_f(r['ratio_max'], 3)}"),
                     _f(r["valid_pct"]), _f(r["mem_peak_mb_max"], 1), _f(r["mem_build_mb"], 1),
                     r["timeouts"], r["errors"], r["n"]])
-    return SUITE_HEADER, out
+    return [h.format(ref=ref) for h in SUITE_HEADER], out
 
 
 TABLE2_HEADER = ["variant", "checkpoint", "connectivity acc. % (ours)", "acc. % (paper)",
@@ -230,8 +255,25 @@ def _problem_rows(problems: dict) -> list[list]:
     rows = []
     for (suite, name), ps in groups.items():
         rules = sorted({p.meta.get("rule", "seeded") for p in ps})
-        rows.append([suite, name, len(ps), sum(1 for p in ps if not p.reachable), ", ".join(rules)])
+        kinds = [p.ref_kind for p in ps if p.reachable]
+        rows.append([suite, name, len(ps), sum(1 for p in ps if not p.reachable), ", ".join(rules),
+                     ref_label(kinds.count(S.REF_EXACT), len(kinds) - kinds.count(S.REF_EXACT))
+                     if kinds else "–"])
     return rows
+
+
+def _reference_note(problems: dict, suites: list[str]) -> str:
+    """One paragraph: what every length ratio of the report is over."""
+    reach = [p for p in problems.values() if p.reachable]
+    exact = sum(1 for p in reach if p.ref_kind == S.REF_EXACT)
+    return ("**Length ratios** are over each problem's any-angle reference: the exact optimum "
+            "(A* on the obstacle-corner visibility graph, `cprpn.search.visibility`) for "
+            f"{exact} of {len(reach)} reachable problems; "
+            + ("none falls back. " if exact == len(reach) else
+               f"the other {len(reach) - exact} use Lazy Theta* (their visibility graph would "
+               f"exceed {S.REFERENCE_MAX_CORNERS:,} corners, or they were stored before the exact "
+               "reference), which is not optimal: a ratio below 1 can occur there. ")
+            + "Each table's header names its reference.\n")
 
 
 def write_report(out: str | os.PathLike, compare: list[str | os.PathLike] = ()) -> Path:
@@ -244,6 +286,9 @@ def write_report(out: str | os.PathLike, compare: list[str | os.PathLike] = ()) 
     meta = read_bench_json(out) or {}
     problems = {p.id: p for p in S.read_problems(problems_file(out))}
     records = load_results(out)
+    for r in records:  # records from before ref_kind: their problem says (Theta*, for old ones)
+        if "ref_kind" not in r and r["problem"] in problems:
+            r["ref_kind"] = problems[r["problem"]].ref_kind
     rdir = report_dir(out)
     rdir.mkdir(parents=True, exist_ok=True)
     methods_info = meta.get("methods", {})
@@ -266,11 +311,12 @@ def write_report(out: str | os.PathLike, compare: list[str | os.PathLike] = ()) 
     # Table I is the paper's 480 px protocol: not the large maps, not the procedural families
     t1_suites = [s for s in suites if s not in sizes and not s.startswith(S.FAMILY_PREFIX)]
     t1_suite = "dense" if "dense" in t1_suites else (t1_suites[0] if t1_suites else None)
-    h1, t1 = table1(rows, t1_suite, skipped, methods_info) if t1_suite else (TABLE1_HEADER, [])
+    h1, t1 = (table1(rows, t1_suite, skipped, methods_info, suite_ref_label(problems, t1_suite))
+              if t1_suite else (TABLE1_HEADER, []))
     if t1_suite:
         atomic_write(rdir / "table1.md", markdown_table(h1, t1))
         atomic_write(rdir / "table1.csv", csv_text(h1, t1))
-    hs, ts = scaling_table(rows, sizes, order)
+    hs, ts = scaling_table(rows, sizes, order, suite_ref_label(problems, list(sizes)))
     if ts:
         atomic_write(rdir / "scaling.md", markdown_table(hs, ts))
         atomic_write(rdir / "scaling.csv", csv_text(hs, ts))
@@ -302,6 +348,7 @@ def write_report(out: str | os.PathLike, compare: list[str | os.PathLike] = ()) 
     if order and missing > 0:
         md.append(f"Not every method ran on every problem ({missing} pairs missing: suite-restricted "
                   "methods, shards or an interrupted run; `--resume` completes it).\n")
+    md.append(_reference_note(problems, suites))
     if skipped:
         md.append("## Skipped methods\n")
         md += [f"- `{k}`: {v}" for k, v in skipped.items()]
@@ -317,7 +364,7 @@ def write_report(out: str | os.PathLike, compare: list[str | os.PathLike] = ()) 
         md.append("## Scaling: large forests at the training scale\n")
         md.append("Forest maps with the 480 px maps' obstacles and obstacle density (0.05 m/px), "
                   "start and goal at least half the side apart; length ratio over the any-angle "
-                  "(Theta*) reference. Times end to end (median and p90 over the problems of a "
+                  "reference the header names. Times end to end (median and p90 over the problems of a "
                   f"size); `median / {SCALING_BASELINE} median` < 1 means faster than exact "
                   "8-connected A* on the same problems. Peak RSS = the worker process's whole "
                   "resident peak during a solve (each method in its own process); solve growth "
@@ -331,7 +378,7 @@ def write_report(out: str | os.PathLike, compare: list[str | os.PathLike] = ()) 
                   "processes (`cprpn bench --contention N`), end-to-end time per suite and method.\n")
         md.append(markdown_table(hc, tc))
     for s in suites:
-        h, t = suite_table(rows, s)
+        h, t = suite_table(rows, s, suite_ref_label(problems, s))
         if t:
             md.append(f"## Suite `{s}`\n")
             md.append(markdown_table(h, t))
@@ -346,8 +393,8 @@ def write_report(out: str | os.PathLike, compare: list[str | os.PathLike] = ()) 
         for caption, name in other_figs:
             md.append(f"**{caption}**\n\n![{caption}]({name})\n")
     md.append("## Problems\n")
-    md.append(markdown_table(["suite", "map", "problems", "no path expected", "rules"],
-                             _problem_rows(problems)))
+    md.append(markdown_table(["suite", "map", "problems", "no path expected", "rules",
+                              "any-angle reference"], _problem_rows(problems)))
     md.append("## Runs\n")
     run_rows = [[r.get("started", ""), " ".join(r.get("methods", [])), r.get("shard", ""),
                  r.get("workers", ""), _f(r.get("time_limit_s"), 1), r.get("weights") or "default",

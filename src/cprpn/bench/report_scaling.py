@@ -4,7 +4,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from cprpn.bench.store import contention_level, is_bench_folder, load_results, read_bench_json
-from cprpn.bench.summary import summarize
+from cprpn.bench.summary import NO_SUCCESS, summarize
 from cprpn.bench.tables import _f, _t
 from cprpn.errors import ConfigError
 from cprpn.maps.forest import RESOLUTION_M
@@ -16,17 +16,18 @@ SCALING_FIGURE_METHODS = ("cprpn", "astar", "anyangle", "informed-rrtstar")
 SCALING_HEADER = ["method", "map side px", "map side m", "success %", "e2e s median", "e2e s p90",
                   f"median / {SCALING_BASELINE} median", "planner-only s median",
                   "inference s median", "peak RSS MB (max)", "solve growth MB (max)",
-                  "length ratio vs any-angle mean / max", "errors", "n"]
+                  "length ratio vs {ref} mean / max", "errors", "n"]
 
 
 def large_sizes(problems: dict) -> dict[str, int]:
-    """``{suite: map side px}`` of the large suites among ``problems`` (id -> suites.Problem)."""
+    """``{suite: map side px}`` of the large suites among ``problems`` (id -> suites.BenchQuery)."""
     return {p.suite: int(p.source["size_px"]) for p in problems.values() if p.large}
 
 
-def scaling_table(rows: list[dict], sizes: dict[str, int],
-                  order: list[str]) -> tuple[list[str], list[list]]:
-    """The scaling table: one row per method x map side of the large suites (sides ascending)."""
+def scaling_table(rows: list[dict], sizes: dict[str, int], order: list[str],
+                  ref: str = "any-angle reference") -> tuple[list[str], list[list]]:
+    """The scaling table: one row per method x map side of the large suites (sides ascending);
+    ``ref`` names the length ratio's reference."""
     by = {(r["suite"], r["method"]): r for r in rows}
     out = []
     for m in order:
@@ -40,9 +41,10 @@ def scaling_table(rows: list[dict], sizes: dict[str, int],
                         _t(r["time_median_s"]), _t(r["time_p90_s"]), _f(rel, 3),
                         _t(r["planner_median_s"]), _t(r["inference_median_s"]),
                         _f(r["mem_rss_peak_mb_max"], 0), _f(r["mem_peak_mb_max"], 0),
-                        f"{_f(r['ratio_mean'], 3)} / {_f(r['ratio_max'], 3)}", r["errors"],
+                        NO_SUCCESS if r["reachable"] and not r.get("successes")
+                        else f"{_f(r['ratio_mean'], 3)} / {_f(r['ratio_max'], 3)}", r["errors"],
                         r["reachable"]])
-    return SCALING_HEADER, out
+    return [h.format(ref=ref) for h in SCALING_HEADER], out
 
 
 def _level_label(level: int) -> str:

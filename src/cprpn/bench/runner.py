@@ -12,9 +12,16 @@ backend may compile per input shape); then it times every problem. Finished (met
 pairs found in ``results/`` are skipped, so an interrupted run continues with ``--resume``.
 Shard ``i/n`` takes problems ``k`` with ``k % n == i`` of the common list; ``merge`` joins shard
 folders (:func:`cprpn.bench.store.merge_dirs`).
+
+A method that cannot run here is skipped with one line saying why (recorded in bench.json and the
+report): an optional module it needs is missing (its inference backend's, checked before any work,
+or one a solve imports, naming the pip extra), or its planner cannot be built (bad weights). When
+no method can run, :func:`run_bench` raises MethodUnavailable (the CLI: exit 1, one line) rather
+than leave a report of nothing that looks like a finished bench.
 """
 from __future__ import annotations
 
+import importlib.util
 import json
 import math
 import os
@@ -37,6 +44,11 @@ from cprpn.errors import ConfigError
 
 
 BENCH_VERSION = 1
+# Optional modules by the pip extra that installs them: a method needing a missing one is
+# reported unavailable, naming the extra. ``BACKEND_MODULES``: what an inference backend needs
+# (models.export imports them only when the backend is first used, mid-run).
+EXTRA_OF_MODULE = {"onnx": "onnx", "onnxruntime": "onnx"}
+BACKEND_MODULES = {"onnx": ("onnx", "onnxruntime")}
 QUICK_N, FULL_N = 2, 100
 QUICK_TIME_LIMIT_S, FULL_TIME_LIMIT_S = 0.5, 90.0
 
@@ -108,11 +120,11 @@ def parse_shard(text: str) -> tuple[int, int]:
 # worker side
 
 _BUILT: dict[tuple, tuple[BuiltMethod, float | None]] = {}
-_PROBLEMS: dict[str, dict[str, S.Problem]] = {}
+_PROBLEMS: dict[str, dict[str, S.BenchQuery]] = {}
 _PROBE: MemoryProbe | None = None
 
 
-def _problems_by_id(path: str) -> dict[str, S.Problem]:
+def _problems_by_id(path: str) -> dict[str, S.BenchQuery]:
     if path not in _PROBLEMS:
         _PROBLEMS[path] = {p.id: p for p in S.read_problems(Path(path))}
     return _PROBLEMS[path]
@@ -140,7 +152,7 @@ def run_task(task: dict) -> dict:
         try:
             built = BuiltMethod(spec, **opts)
         except MethodUnavailable as e:
-            return {"method": spec.name, "done": 0, "skipped": str(e)}
+            return {"method": spec.name, "done": 0, "skipped": _one_line(e)}
         rss1 = _PROBE.rss_mb()
         _BUILT[key] = (built, None if rss0 is None else max(rss1 - rss0, 0.0))
         _PROBE.mark_build()
@@ -156,6 +168,8 @@ def run_task(task: dict) -> dict:
             token = _PROBE.before()
             try:
                 attempt = built.run(free, p)
+            except ModuleNotFoundError as e:  # an optional module the method needs: not a failure
+                return {"method": spec.name, "done": 0, "skipped": missing_module_text(e)}
             except Exception as e:  # recorded as a failure of this method, never hidden
                 rec = error_record(spec.name, p, e, shard)
                 errors += 1
@@ -176,7 +190,7 @@ def run_task(task: dict) -> dict:
 MAX_WARMUP_RUNS = 8
 
 
-def _warm_up(built: BuiltMethod, problem: S.Problem, times: int) -> None:
+def _warm_up(built: BuiltMethod, problem: S.BenchQuery, times: int) -> None:
     """Untimed solves (JIT compiles, first inference, per-shape backend builds) before timing.
 
     At least ``max(times, spec.warmup_runs)`` solves (none when ``times`` is 0), then more while
@@ -189,11 +203,38 @@ def _warm_up(built: BuiltMethod, problem: S.Problem, times: int) -> None:
     for i in range(MAX_WARMUP_RUNS if least else 0):
         try:
             took.append(built.run(free, problem).e2e_s)
-        except Exception:  # the timed run will record the failure
+        except Exception:  # the timed run will record the failure (or the missing module)
             break
         if i + 1 >= least and (len(took) < 2 or took[-1] > took[-2] / 1.5):
             break
     built.warmed_shapes.add(free.shape)
+
+
+def _one_line(e: BaseException) -> str:
+    text = str(e).strip()
+    return text.splitlines()[0] if text else type(e).__name__
+
+
+def missing_module_text(e: ModuleNotFoundError) -> str:
+    """Why a method cannot run: the missing module, and the extra that installs it if one does."""
+    name = e.name or _one_line(e)
+    extra = EXTRA_OF_MODULE.get(str(name).split(".")[0])
+    hint = f"; install the [{extra}] extra: pip install 'cprpn[{extra}]'" if extra else ""
+    return f"module {name!r} is not installed{hint}"
+
+
+def unavailable_reason(spec: MethodSpec, cfg: "BenchConfig") -> str | None:
+    """Why ``spec`` cannot run here, found before any work (None: it can, as far as we know):
+    the inference backend it would get needs an optional module that is not installed."""
+    backend = spec.kwargs.get("backend")
+    if backend is None and spec.network and "backend" in spec.net_options:
+        backend = cfg.backend
+    for mod in BACKEND_MODULES.get(str(backend), ()):
+        if importlib.util.find_spec(mod) is None:
+            extra = EXTRA_OF_MODULE[mod]
+            return (f"inference backend {backend!r} needs {mod}, which is not installed; "
+                    f"install the [{extra}] extra: pip install 'cprpn[{extra}]'")
+    return None
 
 
 def _init_worker(threads: int | None) -> None:
@@ -238,9 +279,9 @@ def _chunks(items: list, k: int) -> list[list]:
     return [items[i:i + size] for i in range(0, len(items), size)]
 
 
-def example_ids(problems: list[S.Problem], n_examples: int) -> list[str]:
+def example_ids(problems: list[S.BenchQuery], n_examples: int) -> list[str]:
     """The first ``n_examples`` reachable problems of each suite (drawn in the examples figure);
-    none of the large suite (see ``Problem.large``)."""
+    none of the large suite (see ``BenchQuery.large``)."""
     out, count = [], {}
     for p in problems:
         if p.reachable and not p.large and count.get(p.suite, 0) < n_examples:
@@ -269,17 +310,22 @@ def run_bench(config: BenchConfig) -> dict:
                           pairs_per_map=cfg.pairs_per_map, maps_dir=cfg.maps_dir,
                           suite_dirs=cfg.suite_dirs, large_sizes=cfg.sizes, large_n=cfg.large_n)
     spec = problem_spec(cfg, specs)
+    methods = _method_specs(cfg, [s.name for s in specs])
+    unavailable = {m.name: why for m in methods if (why := unavailable_reason(m, cfg))}
+    _refuse_if_none_can_run(methods, unavailable)  # before building any problem
+    if cfg.verbose:
+        for name, why in unavailable.items():
+            print(f"bench: {name}: unavailable, skipped: {why}", flush=True)
     t0 = time.perf_counter()
     problems = store.prepare_out(cfg.out, spec, fresh=cfg.fresh, resume=cfg.resume,
                                  contention=cfg.contention)
     t_problems = time.perf_counter() - t0
     i, n = cfg.shard
     mine = [p for k, p in enumerate(problems) if k % n == i]
-    methods = _method_specs(cfg, [s.name for s in specs])
     done = store.finished_pairs(cfg.out)
     examples = example_ids(problems, cfg.n_examples)
     tasks = []
-    for m in methods:
+    for m in [m for m in methods if m.name not in unavailable]:
         pending = [p.id for p in mine if (m.name, p.id) not in done
                    and (m.suites is None or p.suite in m.suites)]
         for chunk in _chunks(pending, cfg.workers):
@@ -302,7 +348,7 @@ def run_bench(config: BenchConfig) -> dict:
     if load.ended_early and cfg.verbose:
         print("bench: warning: a busy process ended before the run did (its deadline); "
               "the last results were measured with less contention", flush=True)
-    skipped = {s["method"]: s["skipped"] for s in summaries if s.get("skipped")}
+    skipped = {**unavailable, **{s["method"]: s["skipped"] for s in summaries if s.get("skipped")}}
     meta = store.read_bench_json(cfg.out) or {}
     prev_skipped = {k: v for k, v in meta.get("skipped", {}).items() if k not in {m.name for m in methods}}
     run = {"started": time.strftime("%Y-%m-%dT%H:%M:%S"), "methods": [m.name for m in methods],
@@ -317,8 +363,17 @@ def run_bench(config: BenchConfig) -> dict:
     meta.update(runs=meta.get("runs", []) + [run], skipped={**prev_skipped, **skipped},
                 methods={**meta.get("methods", {}), **{m.name: method_info(m, cfg) for m in methods}})
     store.write_bench_json(cfg.out, meta)
+    _refuse_if_none_can_run(methods, skipped)  # every method found it cannot run: no empty report
     return {"out": str(cfg.out), "problems": len(problems), "shard_problems": len(mine),
             "tasks": len(tasks), "skipped": skipped, "seconds": time.perf_counter() - t0}
+
+
+def _refuse_if_none_can_run(methods: list[MethodSpec], skipped: dict[str, str]) -> None:
+    """MethodUnavailable (one line; the CLI exits 1) when every method is in ``skipped``: a
+    report of no method would look like a successful bench."""
+    if methods and all(m.name in skipped for m in methods):
+        reasons = "; ".join(f"{m.name}: {skipped[m.name]}" for m in methods)
+        raise MethodUnavailable(f"no method can run here: {reasons}")
 
 
 def _threads_per_worker(workers: int) -> int | None:

@@ -3,7 +3,7 @@
 Layout (everything needed to recompute any reported number)::
 
     OUT/bench.json          the problem spec, the runs made in this folder, methods, skipped methods
-    OUT/problems.jsonl      the problems, one JSON object a line (see suites.Problem)
+    OUT/problems.jsonl      the problems, one JSON object a line (see suites.BenchQuery)
     OUT/results/*.jsonl     one line per (method, problem) attempt, appended as it finishes
                             (one file per worker process: shardIofN-PID.jsonl; merged.jsonl)
     OUT/regions/M/P.npz     region + path of the example problems (for the examples figure)
@@ -195,7 +195,7 @@ def load_region(out: str | os.PathLike, method: str,
 
 
 def prepare_out(out: Path, spec: dict, *, fresh: bool, resume: bool,
-                contention: int = 0) -> list[S.Problem]:
+                contention: int = 0) -> list[S.BenchQuery]:
     """Make ``out`` ready for a run on the problems of ``spec``; returns those problems.
 
     Refuses a folder holding another bench's problems, results without ``resume``, or results

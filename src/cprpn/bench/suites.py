@@ -1,10 +1,18 @@
 """Benchmark problems: which maps, which start/goal pairs, and their exact reference lengths.
 
-A :class:`Problem` is everything a planner needs to be judged on one query, in plain JSON: where
-the map comes from (a forest seed or a file), how much it is inflated, start, goal, and the exact
-references (any-angle optimum = the length ratio's denominator; 8-connected optimum). Problems are
+A :class:`BenchQuery` is everything a planner needs to be judged on one query, in plain JSON
+(the planners' own query type is :class:`cprpn.planning.problem.Problem`, built from it per run):
+where the map comes from (a forest seed or a file), how much it is inflated, start, goal, and the
+references (any-angle = the length ratio's denominator; 8-connected optimum). Queries are
 generated once, deterministically, and cached as ``problems.jsonl`` so that every worker, shard and
 method sees exactly the same list.
+
+The any-angle reference (:func:`cprpn.search.visibility.anyangle_reference`) is the exact optimum
+(A* on the obstacle-corner visibility graph, within the ellipse Theta*'s path bounds) when that
+ellipse holds at most ``REFERENCE_MAX_CORNERS`` convex corners, else the Lazy Theta* path, which is
+not the optimum (17 % longer on Moving AI's random512-40-7); ``ref_kind`` records which
+(:data:`REF_EXACT` or :data:`REF_THETA`) and the report labels its ratios by it. Queries stored
+before ``ref_kind`` existed used Theta* and read back as :data:`REF_THETA`.
 
 Suites and their documented rules:
 
@@ -24,9 +32,9 @@ Suites and their documented rules:
   Pairs: free pixel centres drawn uniformly by coordinates (generator seeded by
   ``(env seed, size, PAIR_SALT)``), kept when both lie in one connected component at least half
   the map side apart (drawing by coordinates, not from a list of the ~40 M free cells, keeps the
-  memory of a 7680 px map to its masks). The reference is any-angle (Theta*) only: a 7680 px map
-  costs ~2 GB and seconds per exact search, the pair rule already guarantees a path, and the
-  8-connected length (``grid_length``) is left empty.
+  memory of a 7680 px map to its masks). The reference is any-angle only (exact where affordable,
+  as above): an 8-connected A* on a 7680 px map costs ~2 GB and seconds, the pair rule already
+  guarantees a path, and the 8-connected length (``grid_length``) is left empty.
 - ``family-NAME`` (one per procedural family of :mod:`cprpn.maps.families`: ``family-indoor``,
   ``family-maze``, ...; ``families`` names them all): held-out generated maps of ``size_px``
   (default 480, like the forest suites' ``--size``) at 0.05 m/px, environment seeds of the
@@ -35,7 +43,7 @@ Suites and their documented rules:
   random stream, so these maps share no stream with the dense forests of the same seeds, and
   a family's training data (built from the ``train`` split [0, 100_000)) never holds them.
   Pairs and references exactly as in the forest suites (the first ``pairs_per_map`` of the 25
-  pairs the builder draws, A* + Theta*), so the bench poses the queries of ``cprpn
+  pairs the builder draws, A* + the any-angle reference), so the bench poses the queries of ``cprpn
   build-dataset --family NAME --split test-dense``. Robot radius 0.1 m (2 px).
 - ``real`` (every map under the shared maps folder) and any ``--suite-dir`` folder: each ROS
   ``.yaml`` and Moving AI ``.map`` file, sorted by path. Per map, ``ceil(n / maps)`` seeded pairs
@@ -62,6 +70,9 @@ from cprpn.errors import ConfigError
 from cprpn.fsutil import atomic_open
 from cprpn.maps.families import FAMILIES
 from cprpn.maps.grid import ROBOT_RADIUS_M  # the one default (0.1 m), owned by maps.grid
+from cprpn.search.visibility import EXACT as REF_EXACT
+from cprpn.search.visibility import REFERENCE_MAX_CORNERS
+from cprpn.search.visibility import THETA as REF_THETA
 
 FOREST_SUITES = {"dense": "test-dense", "sparse": "test-sparse"}
 FAMILY_PREFIX = "family-"              # suite "family-NAME": held-out maps of family NAME
@@ -83,8 +94,9 @@ PATH_EXPECTED = "path"
 
 
 @dataclass
-class Problem:
-    """One benchmark query. Points are (x, y) pixels; lengths in pixels (None when unreachable)."""
+class BenchQuery:
+    """One benchmark query, as stored in problems.jsonl. Points are (x, y) pixels; lengths in
+    pixels (None when unreachable)."""
 
     suite: str
     id: str
@@ -94,10 +106,11 @@ class Problem:
     start: tuple[float, float]
     goal: tuple[float, float]
     expected: str = PATH_EXPECTED  # "path" or "no_path"
-    ref_length: float | None = None   # any-angle (Theta*) optimum
+    ref_length: float | None = None   # any-angle reference length (see ref_kind)
     grid_length: float | None = None  # 8-connected optimum, no corner cutting
-    ref_path: list | None = None      # the any-angle path (for the ground-truth corridor)
+    ref_path: list | None = None      # the reference path (for the ground-truth corridor)
     meta: dict = field(default_factory=dict)
+    ref_kind: str | None = None       # REF_EXACT (the optimum) or REF_THETA; None when unreachable
 
     @property
     def reachable(self) -> bool:
@@ -115,9 +128,11 @@ class Problem:
         return json.dumps(d, sort_keys=True)
 
     @classmethod
-    def from_dict(cls, d: dict) -> "Problem":
+    def from_dict(cls, d: dict) -> "BenchQuery":
         d = dict(d)
         d["start"], d["goal"] = tuple(map(float, d["start"])), tuple(map(float, d["goal"]))
+        if "ref_kind" not in d:  # stored before the exact reference: it was Theta*
+            d["ref_kind"] = REF_THETA if d.get("ref_length") is not None else None
         return cls(**d)
 
 
@@ -240,35 +255,41 @@ from cprpn.bench.problem_maps import (FREE_CACHE_BYTES, FREE_CACHE_ENTRIES, _FRE
 # references
 
 
-def _references(free: np.ndarray, start, goal) -> tuple[str, float | None, float | None, list | None]:
-    from cprpn.search.anyangle import theta_star
+def _references(free: np.ndarray, start, goal, *, grid: bool = True) -> dict:
+    """The reference fields of one query: ``expected``, ``ref_length``, ``ref_kind``,
+    ``grid_length`` (8-connected A*; None without ``grid``) and ``ref_path``."""
     from cprpn.search.astar import astar
+    from cprpn.search.visibility import anyangle_reference
 
-    grid = astar(free, start, goal)
-    if not grid.found:
-        return NO_PATH_EXPECTED, None, None, None
-    aa = theta_star(free, start, goal)
-    if not aa.found:  # cannot happen when A* found one; keep the problem honest anyway
-        raise ConfigError(f"any-angle search found no path where A* did: {start} -> {goal}")
-    path = np.asarray(aa.path, dtype=float).round(4).tolist()
-    return PATH_EXPECTED, float(aa.length), float(grid.length), path
+    none = {"expected": NO_PATH_EXPECTED, "ref_length": None, "ref_kind": None,
+            "grid_length": None, "ref_path": None}
+    glen = None
+    if grid:
+        res = astar(free, start, goal)
+        if not res.found:
+            return none
+        glen = float(res.length)
+    ref = anyangle_reference(free, start, goal, max_corners=REFERENCE_MAX_CORNERS)
+    if not ref.result.found:
+        if grid:  # cannot happen when A* found one; keep the problem honest anyway
+            raise ConfigError(f"any-angle search found no path where A* did: {start} -> {goal}")
+        return none
+    # 7 decimals: an exact path's bends sit 1e-6 px off obstacle corners (4 would put them on)
+    return {"expected": PATH_EXPECTED, "ref_length": ref.length, "ref_kind": ref.kind,
+            "grid_length": glen, "ref_path": np.asarray(ref.result.path, dtype=float).round(7).tolist()}
 
 
-def _anyangle_reference(free: np.ndarray, start, goal) -> tuple[str, float | None, None, list | None]:
-    """The large suite's reference: Theta* only (see the module docstring)."""
-    from cprpn.search.anyangle import theta_star
-
-    aa = theta_star(free, start, goal)
-    if not aa.found:
-        return NO_PATH_EXPECTED, None, None, None
-    return PATH_EXPECTED, float(aa.length), None, np.asarray(aa.path, dtype=float).round(4).tolist()
+def _anyangle_reference(free: np.ndarray, start, goal) -> dict:
+    """The large suite's reference: any-angle only (see the module docstring)."""
+    return _references(free, start, goal, grid=False)
 
 
-def _problem(suite, pid, source, inflation_px, free, start, goal, meta, references=_references) -> Problem:
+def _problem(suite, pid, source, inflation_px, free, start, goal, meta,
+             references=_references) -> BenchQuery:
     s = (float(start[0]), float(start[1]))
     g = (float(goal[0]), float(goal[1]))
-    expected, ref, glen, path = references(free, s, g)
-    return Problem(suite, pid, source, float(inflation_px), s, g, expected, ref, glen, path, meta)
+    return BenchQuery(suite, pid, source, float(inflation_px), s, g, meta=meta,
+                      **references(free, s, g))
 
 
 def _pairs(free: np.ndarray, rng: np.random.Generator, n: int, draw: int | None = None,
@@ -280,7 +301,8 @@ def _pairs(free: np.ndarray, rng: np.random.Generator, n: int, draw: int | None 
     return [(tuple(map(float, s)), tuple(map(float, g))) for s, g in out]
 
 
-def _split_problems(spec: SuiteSpec, split_name: str, source_of, meta: dict | None = None) -> list[Problem]:
+def _split_problems(spec: SuiteSpec, split_name: str, source_of,
+                    meta: dict | None = None) -> list[BenchQuery]:
     """The forest and family suites' shared rule: environment ``k`` is seed ``split.start + k``
     and its pairs are the first ``pairs_per_map`` of the builder's draw; ``source_of(seed,
     split)`` returns the environment's map source and inflation (px)."""
@@ -290,7 +312,7 @@ def _split_problems(spec: SuiteSpec, split_name: str, source_of, meta: dict | No
     split = get_split(split_name)
     n_maps = math.ceil(spec.n / spec.pairs_per_map)
     check_split_capacity(split.name, n_maps)
-    problems: list[Problem] = []
+    problems: list[BenchQuery] = []
     for k in range(n_maps):
         seed = split.start + k
         source, inflation_px = source_of(seed, split)
@@ -304,7 +326,7 @@ def _split_problems(spec: SuiteSpec, split_name: str, source_of, meta: dict | No
     return problems
 
 
-def _forest_problems(spec: SuiteSpec) -> list[Problem]:
+def _forest_problems(spec: SuiteSpec) -> list[BenchQuery]:
     def source_of(seed: int, split):
         grid = _forest_grid(seed, split.density, spec.size_px)
         return ({"kind": "forest", "seed": seed, "density": split.density, "size_px": spec.size_px},
@@ -313,7 +335,7 @@ def _forest_problems(spec: SuiteSpec) -> list[Problem]:
     return _split_problems(spec, FOREST_SUITES[spec.density], source_of)
 
 
-def _family_problems(spec: SuiteSpec) -> list[Problem]:
+def _family_problems(spec: SuiteSpec) -> list[BenchQuery]:
     from cprpn.maps.forest import RESOLUTION_M
 
     def source_of(seed: int, split):  # every family draws at the forests' 0.05 m/px
@@ -344,12 +366,12 @@ def _large_pairs(free: np.ndarray, rng: np.random.Generator, n: int, min_dist_px
     return out
 
 
-def _large_problems(spec: SuiteSpec) -> list[Problem]:
+def _large_problems(spec: SuiteSpec) -> list[BenchQuery]:
     from cprpn.data.splits import PAIR_SALT, split_of_seed
     from cprpn.maps.forest import RESOLUTION_M
 
     inflation_px = ROBOT_RADIUS_M / RESOLUTION_M
-    problems: list[Problem] = []
+    problems: list[BenchQuery] = []
     for k in range(math.ceil(spec.n / spec.pairs_per_map)):
         seed = LARGE_SEED_START + k
         if split_of_seed(seed) is not None:  # never a training (or other split's) environment
@@ -387,7 +409,7 @@ def discover_maps(directory: str | Path, max_side_px: int | None = None) -> list
     return [p for p in files if max(load_map(p).shape) <= max_side_px]
 
 
-def _dir_problems(spec: SuiteSpec) -> list[Problem]:
+def _dir_problems(spec: SuiteSpec) -> list[BenchQuery]:
     from cprpn.maps.io import load_map, load_scen
 
     root = Path(spec.directory)
@@ -396,7 +418,7 @@ def _dir_problems(spec: SuiteSpec) -> list[Problem]:
         raise ConfigError(f"suite {spec.name!r}: no .yaml or .map files under {root}"
                           + (f" at most {spec.max_side_px} px on a side" if spec.max_side_px else ""))
     per_map = max(1, math.ceil(spec.n / len(files)))
-    problems: list[Problem] = []
+    problems: list[BenchQuery] = []
     for path in files:
         rel = path.relative_to(root).as_posix()
         stem = rel.rsplit(".", 1)[0]
@@ -428,9 +450,9 @@ def _dir_problems(spec: SuiteSpec) -> list[Problem]:
     return problems
 
 
-def build_problems(specs: list[SuiteSpec]) -> list[Problem]:
+def build_problems(specs: list[SuiteSpec]) -> list[BenchQuery]:
     """Every problem of every suite, in a fixed order (deterministic for a given spec list)."""
-    out: list[Problem] = []
+    out: list[BenchQuery] = []
     for spec in specs:
         build = {"forest": _forest_problems, "large": _large_problems,
                  "family": _family_problems}.get(spec.kind, _dir_problems)
@@ -441,13 +463,13 @@ def build_problems(specs: list[SuiteSpec]) -> list[Problem]:
     return out
 
 
-def write_problems(path: Path, problems: list[Problem]) -> None:
+def write_problems(path: Path, problems: list[BenchQuery]) -> None:
     """Write problems.jsonl atomically."""
     with atomic_open(path, "w") as f:
         for p in problems:
             f.write(p.to_json() + "\n")
 
 
-def read_problems(path: Path) -> list[Problem]:
+def read_problems(path: Path) -> list[BenchQuery]:
     with open(path) as f:
-        return [Problem.from_dict(json.loads(line)) for line in f if line.strip()]
+        return [BenchQuery.from_dict(json.loads(line)) for line in f if line.strip()]

@@ -30,6 +30,24 @@ def _pct(k: int, n: int) -> float | None:
     return 100.0 * k / n if n else None
 
 
+NO_SUCCESS = "no successful runs"  # the cell of a number that only successful runs define
+
+
+def ref_label(n_exact: int, n_theta: int) -> str:
+    """What a length ratio is measured against, truthfully: "optimum" only when every reference
+    is the exact any-angle optimum; Theta* references are named as not optimal."""
+    if n_theta == 0:
+        return "optimum"
+    if n_exact == 0:
+        return "Theta* (not optimal)"
+    return f"optimum ({n_exact} of {n_exact + n_theta}; others Theta*, not optimal)"
+
+
+def row_ref_label(row: dict) -> str:
+    """:func:`ref_label` of one summary row (rows from before ``ref_kind``: Theta*)."""
+    return ref_label(int(row.get("ref_exact") or 0), int(row.get("ref_theta") or 0))
+
+
 def summarize(records: list[dict], methods_info: dict | None = None) -> list[dict]:
     """One summary row per (suite, method), in suite then method order."""
     methods_info = methods_info or {}
@@ -59,6 +77,7 @@ def summarize(records: list[dict], methods_info: dict | None = None) -> list[dic
             in_region = sum(1 for r in reach if r.get("in_region"))
             regions = [r["region_px"] for r in reach if r["region_px"] is not None]
             ratios = _stats([r["length_ratio"] for r in reach if r["correct"]])
+            kinds = [r.get("ref_kind") or S.REF_THETA for r in reach if r.get("ref_length") is not None]
             mem = [r["mem_peak_mb"] for r in rs if r.get("mem_peak_mb") is not None]
             rss = [r["mem_rss_peak_mb"] for r in rs if r.get("mem_rss_peak_mb") is not None]
             build = [r["mem_build_mb"] for r in rs if r.get("mem_build_mb") is not None]
@@ -68,6 +87,7 @@ def summarize(records: list[dict], methods_info: dict | None = None) -> list[dic
                 "n": len(rs), "reachable": len(reach), "unreachable": len(unreach),
                 "errors": sum(1 for r in rs if r["status"] == "error"),
                 "timeouts": sum(1 for r in reach if r["status"] == "timeout"),
+                "successes": len(ok),
                 "success_pct": _pct(len(ok), len(reach)),
                 "in_region_pct": _pct(in_region, len(reach)) if uses_region else None,
                 "rungs": " ".join(f"{k}:{v}" for k, v in sorted(rungs.items())),
@@ -78,6 +98,7 @@ def summarize(records: list[dict], methods_info: dict | None = None) -> list[dic
                 "inference_mean_s": ti["mean"], "inference_median_s": ti["median"],
                 "region_px_mean": float(np.mean(regions)) if regions else None,
                 "ratio_mean": ratios["mean"], "ratio_median": ratios["median"], "ratio_max": ratios["max"],
+                "ref_exact": kinds.count(S.REF_EXACT), "ref_theta": kinds.count(S.REF_THETA),
                 "valid_pct": _pct(sum(1 for r in checked if r["valid"]), len(checked)),
                 "mem_peak_mb_max": max(mem) if mem else None,
                 "mem_peak_mb_median": float(np.median(mem)) if mem else None,

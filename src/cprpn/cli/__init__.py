@@ -1,8 +1,17 @@
 """The ``cprpn`` command: a thin dispatcher; each subcommand lives in its own small module.
 
 Exit status of every command (documented in the README): 0 success, 1 bad input (a usage error
-from the parser included: unknown option, bad choice, missing argument), 3 no path (``plan``),
-130 interrupted. Bad input prints one line ``cprpn COMMAND: error: ...``, never a traceback.
+from the parser included: unknown option, bad choice, missing argument), 3 no path (``plan``,
+``demo``: none exists, ``no_path``, or none was found inside the planner's restriction or before
+the stop condition fired, ``not_found`` / ``timeout``), 130 interrupted (Ctrl-C at any moment,
+also while the parser is being built or a command's modules load). Bad input prints one line
+``cprpn COMMAND: error: ...`` (no usage block, never a traceback); an interruption prints one
+line ``cprpn COMMAND: interrupted``.
+
+Start-up stays light: building the parser imports only these small modules; a subcommand's
+options (whose help texts quote defaults from heavy modules) are added when that subcommand is
+first used (``CprpnArgumentParser(fill=...)``), and each command imports torch, OMPL or the numba
+kernels inside its own function. ``cprpn --help`` therefore loads none of them.
 """
 from __future__ import annotations
 
@@ -10,6 +19,8 @@ import argparse
 import importlib
 import re
 import sys
+import time
+from collections.abc import Callable
 from pathlib import Path
 
 from cprpn.errors import ConfigError, CprpnError
@@ -35,6 +46,7 @@ COMMAND_MODULES = [
 # unknown option, so it is glued to the option before it ("--start=-1.5,-0.5").
 _NUMBER = r"-?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?"
 _NEGATIVE_LIST = re.compile(rf"^-(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?(?:,\s*{_NUMBER})+$")
+_COMMAND_NAME = re.compile(r"^[a-z][a-z0-9-]*$")
 
 
 def join_negative_values(argv: list[str]) -> list[str]:
@@ -52,21 +64,62 @@ def join_negative_values(argv: list[str]) -> list[str]:
 
 
 class CprpnArgumentParser(argparse.ArgumentParser):
-    """ArgumentParser with cprpn's exit codes (a usage error is bad input: exit 1, not
-    argparse's 2) and negative X,Y values accepted after an option."""
+    """ArgumentParser with cprpn's exit codes and messages (a usage error is bad input: exit 1,
+    one line naming the (sub)command, no usage block), negative X,Y values accepted after an
+    option, and options added on first use.
+
+    ``fill(parser)``, when given, adds the parser's options and description the first time
+    anything reads its option list (parsing, help, introspection): registering a subcommand then
+    costs nothing, and only the command that runs imports what its help texts quote.
+    """
+
+    def __init__(self, *args, fill: Callable[[argparse.ArgumentParser], None] | None = None,
+                 **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self._fill = fill
+
+    @property
+    def _actions(self) -> list:  # every argparse path reads the options through this list
+        fill = self.__dict__.get("_fill")
+        if fill is not None:
+            self._fill = None
+            fill(self)
+        return self.__dict__["_action_list"]
+
+    @_actions.setter
+    def _actions(self, value: list) -> None:
+        self.__dict__["_action_list"] = value
 
     def parse_known_args(self, args=None, namespace=None):
         args = sys.argv[1:] if args is None else list(args)
         return super().parse_known_args(join_negative_values(args), namespace)
 
+    def parse_args(self, args=None, namespace=None):
+        ns, extra = self.parse_known_args(args, namespace)
+        if extra:  # named by the subcommand that was given them, not by the top-level parser
+            command_parser(self, ns).error(f"unrecognized arguments: {' '.join(extra)}")
+        return ns
+
     def error(self, message: str):
-        self.print_usage(sys.stderr)
         self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {message}\n")
 
 
+def command_parser(parser: argparse.ArgumentParser, ns: argparse.Namespace) -> argparse.ArgumentParser:
+    """The innermost (sub)parser ``ns`` was parsed by (``cprpn bench merge`` for a merge)."""
+    while True:
+        sub = next((a for a in parser._actions if isinstance(a, argparse._SubParsersAction)), None)
+        name = getattr(ns, sub.dest, None) if sub is not None else None
+        if name not in getattr(sub, "choices", {}):
+            return parser
+        parser = sub.choices[name]
+
+
 def output_file(path: str | Path, option: str) -> Path:
-    """``path`` as a file to write: ConfigError when it is an existing folder, or when a part of
-    its parent is an existing file (checked before any work is done)."""
+    """``path`` as a file to write, checked before any work is done: ConfigError when it is an
+    existing folder, when a part of its parent is an existing file, or when the folder that
+    would hold it cannot be written (a probe file is created and removed there)."""
+    import tempfile
+
     p = Path(path)
     if p.is_dir():
         raise ConfigError(f"{option} {p} is a folder; give a file name (e.g. {p / 'out'}{p.suffix})")
@@ -74,21 +127,40 @@ def output_file(path: str | Path, option: str) -> Path:
         if parent.exists():
             if not parent.is_dir():
                 raise ConfigError(f"{option} {p}: {parent} is a file, not a folder")
+            try:
+                with tempfile.TemporaryFile(dir=parent):
+                    pass
+            except OSError as e:
+                raise ConfigError(f"{option} {p}: cannot write into {parent} "
+                                  f"({e.strerror or type(e).__name__})") from None
             break
     return p
 
 
+def check_backend(name: str | None, option: str = "--backend") -> str | None:
+    """``name`` when its inference backend can run here: ``onnx`` needs onnxruntime, which only
+    the ``[onnx]`` extra installs; anything else is left to the inference session's check."""
+    import importlib.util
+
+    if name == "onnx" and (importlib.util.find_spec("onnxruntime") is None
+                           or importlib.util.find_spec("onnx") is None):
+        raise ConfigError(f"{option} onnx needs the [onnx] extra (onnx and onnxruntime are not "
+                          f"installed): pip install 'cprpn[onnx]', or use {option} auto")
+    return name
+
+
 def build_parser() -> argparse.ArgumentParser:
+    """The whole ``cprpn`` parser; light: subcommands add their options on first use."""
     parser = CprpnArgumentParser(
         prog="cprpn",
         description="Plan robot paths by predicting the corridor that holds the optimal path "
                     "(CP-RPN), then planning inside it.",
         epilog="Exit status: 0 success, 1 bad input (including usage errors), 3 no path "
-               "(plan), 130 interrupted.",
+               "(plan, demo), 130 interrupted.",
     )
     from cprpn import __version__
     parser.add_argument("--version", action="version", version=f"cprpn {__version__}")
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=CprpnArgumentParser)
     for name in COMMAND_MODULES:
         try:
             mod = importlib.import_module(name)
@@ -100,22 +172,32 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _command_of(argv: list[str]) -> str:
+    """The command word of ``argv`` (its first non-option token), for messages written before
+    (or without) a parsed namespace: "cprpn plan", or "cprpn" when there is none."""
+    word = next((a for a in argv if not a.startswith("-")), None)
+    return f"cprpn {word}" if word and _COMMAND_NAME.match(word) else "cprpn"
+
+
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    if not getattr(args, "func", None):
-        parser.print_help(sys.stderr)
-        return EXIT_BAD_INPUT
+    """Run one command; every path out of here is one of the documented exit codes."""
+    started = time.perf_counter()  # commands report their one-time loading from here
+    argv = list(sys.argv[1:] if argv is None else argv)
+    prog = _command_of(argv)
     try:
+        parser = build_parser()
+        args = parser.parse_args(argv)
+        if not getattr(args, "func", None):
+            parser.print_help(sys.stderr)
+            return EXIT_BAD_INPUT
+        prog = f"cprpn {args.command}"
+        args.started = started
         return int(args.func(args) or 0)
-    except CprpnError as e:
-        print(f"cprpn {args.command}: error: {e}", file=sys.stderr)
-        return EXIT_BAD_INPUT
-    except OSError as e:  # a file that cannot be read or written: bad input, one line
-        print(f"cprpn {args.command}: error: {e}", file=sys.stderr)
+    except (CprpnError, OSError) as e:  # bad input, or a file that cannot be read or written
+        print(f"{prog}: error: {e}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except KeyboardInterrupt:
-        print(f"cprpn {args.command}: interrupted", file=sys.stderr)
+        print(f"{prog}: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
 
 

@@ -13,21 +13,35 @@ _FIELDS = ("data", "val_data", "max_minutes", "max_steps", "batch_size", "lr", "
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
+    subparsers.add_parser(
+        "train-baseline", help="train (or resume) a learned baseline: unet, mpt or mpnet",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        argument_default=argparse.SUPPRESS,  # unset flags stay absent: --resume keeps saved values
+        fill=train_arguments)
+    e = subparsers.add_parser(
+        "export-baseline", help="write a baseline run's shippable weights",
+        description="Write the weights, config, trained view and budget of a train-baseline "
+                    "run (its last.pt) as a baseline checkpoint the planners load.",
+        epilog="Exit status: 0 written, 1 bad input.")
+    e.add_argument("run", metavar="RUN", help="run folder (or its last.pt)")
+    e.add_argument("out", metavar="OUT.pt", help="checkpoint to write")
+    e.set_defaults(func=run_export)
+
+
+def train_arguments(p: argparse.ArgumentParser) -> None:
+    """Options of ``cprpn train-baseline`` (added on first use: the family names live beside
+    the checkpoints, which import torch)."""
     from cprpn.baselines.checkpoint import FAMILIES
 
-    S = argparse.SUPPRESS  # unset flags stay absent, so --resume keeps the run's saved values
-    p = subparsers.add_parser(
-        "train-baseline", help="train (or resume) a learned baseline: unet, mpt or mpnet",
-        formatter_class=argparse.RawDescriptionHelpFormatter, argument_default=S,
-        description="Train a baseline of Table I on datasets made by `cprpn build-dataset`, on "
-                    "the same 240 px / ~0.1 m view CP-RPN trains on, with the family's own "
-                    "recipe (see cprpn.baselines.<NAME>), for a budget of --max-minutes.",
-        epilog="The run folder gets config.json, last.pt (resumable), log.jsonl and summary.json.\n"
-               "Budget: --max-minutes is the run's total (resumes add up); minutes, CPU minutes,\n"
-               "steps and samples seen are recorded in last.pt and in the exported weights.\n"
-               "Resume exactly: cprpn train-baseline NAME --out RUN --resume [--max-minutes M]\n"
-               "Ship: cprpn export-baseline RUN src/cprpn/weights/baselines/NAME.pt\n"
-               "Exit status: 0 done, 1 bad input, 128+N stopped by signal N (last.pt saved).")
+    p.description = ("Train a baseline of Table I on datasets made by `cprpn build-dataset`, on "
+                     "the same 240 px / ~0.1 m view CP-RPN trains on, with the family's own "
+                     "recipe (see cprpn.baselines.<NAME>), for a budget of --max-minutes.")
+    p.epilog = ("The run folder gets config.json, last.pt (resumable), log.jsonl and summary.json.\n"
+                "Budget: --max-minutes is the run's total (resumes add up); minutes, CPU minutes,\n"
+                "steps and samples seen are recorded in last.pt and in the exported weights.\n"
+                "Resume exactly: cprpn train-baseline NAME --out RUN --resume [--max-minutes M]\n"
+                "Ship: cprpn export-baseline RUN src/cprpn/weights/baselines/NAME.pt\n"
+                "Exit status: 0 done, 1 bad input, 128+N stopped by signal N (last.pt saved).")
     p.add_argument("name", choices=list(FAMILIES), metavar="NAME",
                    help=f"baseline family ({', '.join(FAMILIES)})")
     p.add_argument("--data", nargs="+", metavar="DIR", help="training dataset folder(s)")
@@ -52,15 +66,6 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="validation samples per checkpoint (default 64)")
     p.add_argument("--export", metavar="OUT.pt", help="also export the weights when done")
     p.set_defaults(func=run_train)
-
-    e = subparsers.add_parser(
-        "export-baseline", help="write a baseline run's shippable weights",
-        description="Write the weights, config, trained view and budget of a train-baseline "
-                    "run (its last.pt) as a baseline checkpoint the planners load.",
-        epilog="Exit status: 0 written, 1 bad input.")
-    e.add_argument("run", metavar="RUN", help="run folder (or its last.pt)")
-    e.add_argument("out", metavar="OUT.pt", help="checkpoint to write")
-    e.set_defaults(func=run_export)
 
 
 def config_from_args(args: argparse.Namespace):

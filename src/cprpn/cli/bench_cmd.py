@@ -26,17 +26,21 @@ def _ablation(text: str) -> tuple[str, str]:
 
 
 def register(subparsers) -> None:
+    subparsers.add_parser("bench", help="benchmark every planner on the same problems; writes a report",
+                          fill=add_arguments)
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """Options of ``cprpn bench`` and its merge/report subcommands (added on first use: the
+    suite and method names live in cprpn.bench)."""
     from cprpn.bench.methods import method_names
     from cprpn.bench.suites import (LARGE_N, LARGE_QUICK_N, LARGE_QUICK_SIZES_PX, LARGE_SIZES_PX,
                                     SUITE_NAMES)
 
-    p = subparsers.add_parser(
-        "bench", help="benchmark every planner on the same problems; writes a report",
-        description="Run methods on held-out forest and procedural-family suites and real maps, "
-                    "then write a report "
-                    "folder (Markdown + PNG + CSV/JSONL) with Table I beside the paper's numbers. "
-                    "Subcommands: 'merge DIR... --out DIR' joins shard folders, 'report DIR' "
-                    "re-renders a report.")
+    p.description = ("Run methods on held-out forest and procedural-family suites and real maps, "
+                     "then write a report folder (Markdown + PNG + CSV/JSONL) with Table I beside "
+                     "the paper's numbers. Subcommands: 'merge DIR... --out DIR' joins shard "
+                     "folders, 'report DIR' re-renders a report.")
     p.add_argument("--suite", nargs="+", default=None, choices=list(SUITE_NAMES), metavar="SUITE",
                    help=f"suites to run ({', '.join(SUITE_NAMES)}; default: dense, sparse and real "
                         "(where its maps are found); large = forests at the training scale, one "
@@ -114,6 +118,27 @@ def register(subparsers) -> None:
     r.set_defaults(func=report)
 
 
+def check_checkpoints(args) -> None:
+    """Every checkpoint the bench would load (--weights, --ablation), loaded once up front: a
+    file that is not a CP-RPN checkpoint is bad input (exit 1, one line) before any problem runs,
+    not a report of failed problems. And --backend onnx needs its extra."""
+    from cprpn.cli import check_backend
+
+    check_backend(args.backend)
+    given = ([("--weights", args.weights)] if args.weights else []) + \
+        [(f"--ablation {name}", ckpt) for name, ckpt in args.ablation]
+    if not given:
+        return
+    from cprpn.errors import WeightsError
+    from cprpn.models.checkpoint import load_model
+
+    for option, path in given:
+        try:
+            load_model(path)
+        except WeightsError as e:
+            raise WeightsError(f"{option}: {e}") from None
+
+
 def run(args) -> int:
     from cprpn.bench.report import write_report
     from cprpn.bench.runner import BenchConfig, parse_shard, run_bench
@@ -121,6 +146,7 @@ def run(args) -> int:
     names = [n for n, _ in args.ablation]
     if len(set(names)) != len(names):
         raise ConfigError("an --ablation name is given twice")
+    check_checkpoints(args)
     cfg = BenchConfig(
         out=args.out or ("runs/bench-quick" if args.quick else "runs/bench"),
         suites=args.suite, suite_dirs=args.suite_dir,

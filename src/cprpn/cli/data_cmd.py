@@ -5,8 +5,6 @@ import argparse
 import json
 from pathlib import Path
 
-import numpy as np
-
 from cprpn.errors import ConfigError, CprpnError, DatasetError
 
 
@@ -21,16 +19,23 @@ def _shard_arg(text: str) -> tuple[int, int]:
 
 
 def register(subparsers) -> None:
+    subparsers.add_parser("build-dataset", help="build (or resume) the ground-truth corridor dataset",
+                          fill=build_arguments)
+    subparsers.add_parser("show", help="draw a dataset sample or a map (with path/region) to a picture",
+                          fill=show_arguments)
+
+
+def build_arguments(b: argparse.ArgumentParser) -> None:
+    """Options of ``cprpn build-dataset`` (added on first use: the defaults they quote live in
+    cprpn.data, which loads the numba kernels)."""
     from cprpn.data.build import ENVS_PER_SHARD, FOREST, PAIRS_PER_ENV
     from cprpn.data.encoding import CORRIDOR_HALFWIDTH_PX
     from cprpn.maps.families import FAMILIES
     from cprpn.maps.forest import MAP_SIZE_PX
 
-    b = subparsers.add_parser(
-        "build-dataset", help="build (or resume) the ground-truth corridor dataset",
-        description="Generate maps (the paper's forests or a procedural family), start/goal pairs, "
-                    "any-angle optimal paths and corridor masks into sharded .npz files. "
-                    "Re-running the same command resumes.")
+    b.description = ("Generate maps (the paper's forests or a procedural family), start/goal "
+                     "pairs, any-angle optimal paths and corridor masks into sharded .npz files. "
+                     "Re-running the same command resumes.")
     b.add_argument("--out", required=True, type=Path, help="dataset folder")
     b.add_argument("--n-envs", required=True, type=int, help="number of environments")
     b.add_argument("--pairs", type=int, default=None,
@@ -54,10 +59,11 @@ def register(subparsers) -> None:
     b.add_argument("--no-progress", action="store_true", help="no progress bar")
     b.set_defaults(func=_build)
 
-    s = subparsers.add_parser(
-        "show", help="draw a dataset sample or a map (with path/region) to a picture",
-        description="Draw sample INDEX of a dataset folder (map, start, goal, path, corridor), or "
-                    "a map file with an optional path and region.")
+
+def show_arguments(s: argparse.ArgumentParser) -> None:
+    """Options of ``cprpn show``."""
+    s.description = ("Draw sample INDEX of a dataset folder (map, start, goal, path, corridor), "
+                     "or a map file with an optional path and region.")
     s.add_argument("dataset", nargs="?", type=Path, help="dataset folder")
     s.add_argument("--index", type=int, default=0, help="sample index in the dataset (0)")
     s.add_argument("--map", type=Path, help="map file (any format cprpn loads) instead of a dataset")
@@ -93,7 +99,10 @@ def _build(args) -> int:
     return 0
 
 
-def _load_path_json(p: Path) -> np.ndarray:
+def _load_path_json(p: Path):
+    """(N, 2) float array of the path in a path JSON (a list, or what ``cprpn plan`` writes)."""
+    import numpy as np
+
     try:
         data = json.loads(p.read_text())
     except (OSError, ValueError) as e:

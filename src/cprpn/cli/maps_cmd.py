@@ -8,16 +8,22 @@ FORMATS = ("yaml", "png", "npy")
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    from cprpn.maps.forest import MAP_SIZE_PX
-    from cprpn.maps.grid import ROBOT_RADIUS_M
+    sub.add_parser("generate-maps", help="write seeded random forest maps (the paper's dataset maps)",
+                   fill=generate_arguments)
+    sub.add_parser("inflate", help="grow the obstacles of a map by a robot radius and save it",
+                   fill=inflate_arguments)
 
-    p = sub.add_parser(
-        "generate-maps", help="write seeded random forest maps (the paper's dataset maps)",
-        description="Write N random forest maps (circles of 0.75 m and rotated squares of 1.5 m "
-                    "on a 24 m square at 0.05 m/px) for seeds S, S+1, ..., S+N-1. The same seed "
-                    "gives the same map on any machine. Maps are written NOT inflated; inflate "
-                    f"for the robot radius ({ROBOT_RADIUS_M:g} m) when planning. Files are named "
-                    "forest_<density>_<seed:06d>.<format>.")
+
+def generate_arguments(p: argparse.ArgumentParser) -> None:
+    """Options of ``cprpn generate-maps`` (added on first use, see cprpn.cli)."""
+    from cprpn.maps.forest import MAP_SIZE_PX
+    from cprpn.maps.grid import DEFAULT_RESOLUTION_M, ROBOT_RADIUS_M
+
+    p.description = (
+        "Write N random forest maps (circles of 0.75 m and rotated squares of 1.5 m on a 24 m "
+        f"square at {DEFAULT_RESOLUTION_M:g} m/px) for seeds S, S+1, ..., S+N-1. The same seed gives "
+        "the same map on any machine. Maps are written NOT inflated; inflate for the robot radius "
+        f"({ROBOT_RADIUS_M:g} m) when planning. Files are named forest_<density>_<seed:06d>.<format>.")
     p.add_argument("--out", required=True, type=Path, help="folder to write into (created)")
     p.add_argument("--n", required=True, type=int, help="number of maps")
     p.add_argument("--density", choices=["dense", "sparse"], default="dense",
@@ -27,22 +33,28 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--size", type=int, default=MAP_SIZE_PX,
                    help=f"side in pixels; obstacles scale with it (default {MAP_SIZE_PX}, the paper's maps)")
     p.add_argument("--format", choices=FORMATS, default="yaml",
-                   help="yaml (default): ROS map_server YAML + PGM; png: picture only (0.05 m/px implied); "
-                        "npy: boolean occupied array")
+                   help="yaml (default): ROS map_server YAML + PGM; png: picture only "
+                        f"({DEFAULT_RESOLUTION_M:g} m/px implied); npy: boolean occupied array")
     p.set_defaults(func=generate_maps)
 
-    q = sub.add_parser(
-        "inflate", help="grow the obstacles of a map by a robot radius and save it",
-        description="Load a map (ROS .yaml, .pgm/.png/.jpg/.bmp, .npy or Moving AI .map), grow "
-                    "every obstacle by an exact Euclidean disk of the given radius, and save the "
-                    "result (format from the --out extension: .yaml, .png, .pgm, .npy, .map). "
-                    "Unknown cells count as obstacles unless --unknown-free is given.")
+
+def inflate_arguments(q: argparse.ArgumentParser) -> None:
+    """Options of ``cprpn inflate``."""
+    from cprpn.maps.grid import DEFAULT_RESOLUTION_M, MAX_ROBOT_RADIUS_M
+    from cprpn.maps.movingai import DEFAULT_MOVINGAI_RESOLUTION
+
+    q.description = (
+        "Load a map (ROS .yaml, .pgm/.png/.jpg/.bmp, .npy or Moving AI .map), grow every obstacle "
+        "by an exact Euclidean disk of the given radius, and save the result (format from the "
+        "--out extension: .yaml, .png, .pgm, .npy, .map). Unknown cells count as obstacles unless "
+        "--unknown-free is given.")
     q.add_argument("--map", required=True, type=Path, help="map file to read")
-    q.add_argument("--radius-m", required=True, type=float, help="inflation radius in metres")
+    q.add_argument("--radius-m", required=True, type=float,
+                   help=f"inflation radius in metres, 0..{MAX_ROBOT_RADIUS_M:g}")
     q.add_argument("--out", required=True, type=Path, help="map file to write")
     q.add_argument("--resolution", type=float,
-                   help="metres per pixel, overriding the file's (bare images default to 0.05, "
-                        "Moving AI maps to 1.0)")
+                   help=f"metres per pixel, overriding the file's (bare images and arrays default "
+                        f"to {DEFAULT_RESOLUTION_M:g}, Moving AI maps to {DEFAULT_MOVINGAI_RESOLUTION:g})")
     q.add_argument("--unknown-free", action="store_true", help="treat unknown cells as free")
     q.set_defaults(func=inflate)
 
@@ -70,15 +82,11 @@ def generate_maps(args: argparse.Namespace) -> int:
 
 
 def inflate(args: argparse.Namespace) -> int:
-    import math
-
-    from cprpn.errors import ConfigError
+    from cprpn.cli import output_file
+    from cprpn.maps.grid import check_robot_radius
     from cprpn.maps.io import load_map, save_map
 
-    from cprpn.cli import output_file
-
-    if not math.isfinite(args.radius_m) or args.radius_m < 0:
-        raise ConfigError(f"--radius-m must be >= 0, got {args.radius_m}")
+    check_robot_radius(args.radius_m, "--radius-m")
     output_file(args.out, "--out")
     grid = load_map(args.map, unknown_occupied=not args.unknown_free, resolution=args.resolution)
     out = grid.inflate(args.radius_m)

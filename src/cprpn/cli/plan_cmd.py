@@ -1,29 +1,42 @@
-"""``cprpn plan``: plan one path on a map file and write it as JSON (and a picture)."""
+"""``cprpn plan``: plan one path on a map file and write it as JSON (and a picture).
+
+The line it prints separates the solve's own time from one-time loading: the planner is built
+and solves a tiny warm-up problem first (numba kernels loaded from their cache or compiled,
+weights read, the inference runtime and OMPL set up), so "time" is what the same query costs a
+planner that is already loaded (a service, a robot) and "loading" is what this process paid once.
+"""
 from __future__ import annotations
 
 import argparse
 import math
+import time
 from pathlib import Path
 
-import numpy as np
-
-from cprpn.errors import ConfigError
+from cprpn.errors import ConfigError, InvalidPointError
 
 SAMPLING_MODULE = "cprpn.planning.sampling"  # registry module of the OMPL planners
+WARMUP_LIMIT_S = 2.0  # the warm-up solve's cap: far more than a 24 px problem needs once loaded
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    from cprpn.maps.grid import ROBOT_RADIUS_M
+    sub.add_parser("plan", help="plan a path from --start to --goal on a map file", fill=add_arguments)
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """The options of ``cprpn plan`` (added when the command is used: they quote defaults from
+    the planning modules, which load the numba kernels)."""
+    from cprpn.maps.grid import MAX_ROBOT_RADIUS_M, ROBOT_RADIUS_M
+    from cprpn.planning.region_rule import THRESHOLD_RANGE_TEXT
     from cprpn.planning.registry import planner_names
     from cprpn.planning.stop import DEFAULT_BUDGET_S, DEFAULT_DELTA, DEFAULT_TIME_LIMIT_S, PROTOCOLS
 
-    p = sub.add_parser(
-        "plan", help="plan a path from --start to --goal on a map file",
-        description="Load a map (ROS .yaml, .png/.pgm, .npy, Moving AI .map), inflate it by the robot "
-                    "radius, plan with the chosen planner and print a one-line summary; optionally "
-                    "write the path (pixels and metres, metrics, validation) as JSON and a PNG. "
-                    "Exit status: 0 path found, 1 bad input, 3 no path (none exists, or none was "
-                    "found before the stop condition fired).")
+    p.description = (
+        "Load a map (ROS .yaml, .png/.pgm, .npy, Moving AI .map), inflate it by the robot "
+        "radius, plan with the chosen planner and print a one-line summary: the solve's time and, "
+        "apart, the one-time loading of the planner; optionally write the path (pixels and "
+        "metres, metrics, validation) as JSON and a PNG. Exit status: 0 path found, 1 bad input, "
+        "3 no path (none exists, none inside the planner's restriction, or none found before the "
+        "stop condition fired).")
     p.add_argument("--map", required=True, help="map file")
     p.add_argument("--start", required=True,
                    help="X,Y (pixels, or metres with --units m); negative values work as written")
@@ -34,15 +47,16 @@ def register(sub: argparse._SubParsersAction) -> None:
                                     "map: .npy (bool; integers: nonzero; floats: >= 0.5) or an image "
                                     "(grey >= 128, white = region)")
     p.add_argument("--robot-radius-m", type=float, default=None,
-                   help=f"inflation radius in metres (default {ROBOT_RADIUS_M:g})")
+                   help=f"inflation radius in metres, 0..{MAX_ROBOT_RADIUS_M:g} (default {ROBOT_RADIUS_M:g})")
     p.add_argument("--units", choices=["px", "m"], default="px",
                    help="units of --start/--goal: pixels (x = column, y = row) or map metres")
     p.add_argument("--weights", help="CP-RPN checkpoint for --planner cprpn (default: the shipped weights)")
     p.add_argument("--threshold", type=float,
-                   help="fixed corridor probability cut-off in (0, 1) for --planner cprpn")
+                   help=f"fixed corridor probability cut-off in {THRESHOLD_RANGE_TEXT} for --planner "
+                        "cprpn (0 keeps all free space)")
     p.add_argument("--threshold-range", type=float, nargs=2, metavar=("LO", "HI"),
-                   help="connecting threshold for --planner cprpn: the highest cut-off in [LO, HI] that "
-                        "joins start and goal (default: what the weights store)")
+                   help="connecting threshold for --planner cprpn: the highest cut-off in [LO, HI] "
+                        "(0 < LO <= HI < 1) that joins start and goal (default: what the weights store)")
     s = p.add_argument_group(
         "stop conditions", "When the planner must return. Without any of these a sampling planner "
         f"improves its path for {DEFAULT_BUDGET_S:g} s (as OMPL's solve({DEFAULT_BUDGET_S:.1f})) and "
@@ -56,7 +70,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                         f"'budget' improves for --budget seconds (default {DEFAULT_BUDGET_S:g})")
     s.add_argument("--budget", type=float, metavar="S",
                    help="sampling planners: improve the path for S seconds (the 'budget' protocol)")
-    s.add_argument("--delta", type=float, help="relative tolerance of --protocol target")
+    s.add_argument("--delta", type=float, help="relative tolerance of --protocol target (>= 0)")
     p.add_argument("--reference", action="store_true",
                    help="compute the any-angle reference and fill metrics.ratio in the JSON: the "
                         "exact optimum (visibility graph) when the map is small enough, else Lazy "
@@ -64,7 +78,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--smooth", action="store_true", help="smooth the path (collision-checked corner cutting)")
     p.add_argument("--out", help="write the plan as JSON here")
     p.add_argument("--png", help="write a picture of the map, the region (the predicted one for "
-                                 "--planner cprpn) and the path here")
+                                 "--planner cprpn) and the path here, titled with planner, length "
+                                 "and time, cropped to the map's free part")
     p.set_defaults(func=run)
 
 
@@ -85,10 +100,22 @@ def is_sampling(name: str) -> bool:
     return PLANNERS[name][0] == SAMPLING_MODULE
 
 
+def _seconds(value: float | None, option: str, positive: bool = True) -> float | None:
+    """``value`` unless it is not a finite number > 0 (``positive``) or >= 0: ConfigError naming
+    the option the user typed (the stop module's own message names its parameter)."""
+    if value is not None and not (math.isfinite(value) and (value > 0 if positive else value >= 0)):
+        raise ConfigError(f"{option} must be a {'positive' if positive else 'non-negative'} "
+                          f"number{' of seconds' if positive else ''}, got {value:g}")
+    return value
+
+
 def stop_from_args(args: argparse.Namespace, name: str, reference=None):
     """The stop condition the options ask for, or None (the planner's own default)."""
     from cprpn.planning import stop as st
 
+    _seconds(args.time_limit, "--time-limit")
+    _seconds(args.budget, "--budget")
+    _seconds(args.delta, "--delta", positive=False)
     if args.protocol is None and args.budget is None:
         if args.delta is not None:
             raise ConfigError("--delta goes with --protocol target")
@@ -114,78 +141,156 @@ def stop_from_args(args: argparse.Namespace, name: str, reference=None):
                        reference_length=ref, delta=args.delta)
 
 
+def network_options(args: argparse.Namespace, name: str) -> dict:
+    """--weights/--threshold/--threshold-range as planner keyword arguments, each checked by its
+    one rule (planning.region_rule), for the learned planner only."""
+    from cprpn.planning.region_rule import check_threshold, check_threshold_range
+
+    kwargs: dict = {}
+    if args.weights is not None:
+        kwargs["weights"] = args.weights
+    if args.threshold is not None:
+        kwargs["threshold"] = check_threshold(args.threshold, "--threshold")
+    if args.threshold_range is not None:
+        kwargs["threshold_range"] = check_threshold_range(args.threshold_range, "--threshold-range")
+    if kwargs and name != "cprpn":
+        raise ConfigError("--weights/--threshold/--threshold-range apply to --planner cprpn only")
+    return kwargs
+
+
+def metre_points(grid, start, goal) -> tuple[tuple[float, float], tuple[float, float]]:
+    """--units m: the metre points as pixel points of ``grid``."""
+    import numpy as np
+
+    return tuple(tuple(float(v) for v in grid.world_to_pixel(np.array(p))[0])  # type: ignore[return-value]
+                 for p in (start, goal))
+
+
+def in_metres(e: InvalidPointError, given: tuple[float, float], grid) -> ConfigError:
+    """An InvalidPointError about a point given in metres, said in metres (with the pixel and
+    the map's extent), so the user recognises the numbers they typed."""
+    (x0, y0), res = grid.origin, grid.resolution
+    x1, y1 = x0 + grid.width * res, y0 + grid.height * res
+    return ConfigError(f"{e.name} ({given[0]:g}, {given[1]:g}) m (pixel {e.point[0]:.1f}, "
+                       f"{e.point[1]:.1f}) is {e.reason}; the map spans x {x0:g}..{x1:g} m, "
+                       f"y {y0:g}..{y1:g} m")
+
+
+def warm_up(planner, role: str | None) -> None:
+    """Solve a tiny problem (a wall between start and goal, so every stage runs) once, so the
+    timed solve excludes one-time costs; a region planner gets the whole tiny map as region."""
+    import numpy as np
+
+    from cprpn.planning import stop as st
+    from cprpn.planning.problem import Problem
+
+    free = np.ones((24, 24), dtype=bool)
+    free[4:20, 11:13] = False
+    problem = Problem(free, (3.0, 12.0), (20.0, 12.0))
+    if role is not None:
+        problem = problem.with_region(np.ones_like(free), role)
+    planner.solve(problem, st.first_solution() | st.time_limit(WARMUP_LIMIT_S))
+
+
 def run(args: argparse.Namespace) -> int:
+    started = getattr(args, "started", None) or time.perf_counter()  # set by cli.main
     from cprpn.cli import EXIT_NO_PATH, EXIT_OK, output_file
-    from cprpn.fsutil import atomic_write_json
-    from cprpn.maps.grid import ROBOT_RADIUS_M
+    from cprpn.maps.grid import ROBOT_RADIUS_M, check_robot_radius
     from cprpn.maps.io import load_map, load_region_mask
-    from cprpn.planning.api import default_planner, plan_report
-    from cprpn.planning.base import strict_json
-    from cprpn.planning.metrics import reference_length
+    from cprpn.planning.api import default_planner
+    from cprpn.planning.problem import Problem
     from cprpn.planning.registry import get_planner
     from cprpn.planning.service import plan_with_proposal
-    from cprpn.planning.smooth import smooth
 
     out = output_file(args.out, "--out") if args.out else None
     png = output_file(args.png, "--png") if args.png else None
-    radius = ROBOT_RADIUS_M if args.robot_radius_m is None else args.robot_radius_m
-    if not np.isfinite(radius) or radius < 0:
-        raise ConfigError(f"--robot-radius-m must be >= 0, got {radius}")
-    grid = load_map(args.map).inflate(radius)
-    start, goal = parse_xy(args.start, "start"), parse_xy(args.goal, "goal")
-    if args.units == "m":
-        start, goal = (tuple(float(v) for v in grid.world_to_pixel(np.array(p))[0]) for p in (start, goal))
-    region = load_region_mask(args.region, grid.shape) if args.region else None
+    radius = ROBOT_RADIUS_M if args.robot_radius_m is None else \
+        check_robot_radius(args.robot_radius_m, "--robot-radius-m")
+    start_in, goal_in = parse_xy(args.start, "start"), parse_xy(args.goal, "goal")
     name = args.planner or default_planner()
-    net = (("weights", args.weights), ("threshold", args.threshold),
-           ("threshold_range", args.threshold_range))
-    kwargs = {k: v for k, v in net if v is not None}
-    if kwargs and name != "cprpn":
-        raise ConfigError("--weights/--threshold/--threshold-range apply to --planner cprpn only")
-    from cprpn.planning.problem import Problem
-    problem = Problem(grid, start, goal, region)  # validates start and goal before any work
+    kwargs = network_options(args, name)
+    t_map = time.perf_counter()
+    grid = load_map(args.map).inflate(radius)
+    start, goal = metre_points(grid, start_in, goal_in) if args.units == "m" else (start_in, goal_in)
+    try:
+        problem = Problem(grid, start, goal)  # validates start and goal before any work
+    except InvalidPointError as e:
+        if args.units != "m":
+            raise
+        raise in_metres(e, start_in if e.name == "start" else goal_in, grid) from None
+    region = load_region_mask(args.region, grid.shape) if args.region else None
     reference = None
     if args.reference or args.protocol == "target":
+        from cprpn.planning.metrics import reference_length
+
         reference = reference_length(grid.free, problem.start, problem.goal)
     stop = stop_from_args(args, name, reference)
+    map_s = time.perf_counter() - t_map  # the map's own work: not loading
+
     planner = get_planner(name, **kwargs)
+    problem = planner.given(problem, region)  # in the field it reads; ConfigError if it takes none
+    warm_up(planner, planner.region_role if region is not None else None)
+    load_s = time.perf_counter() - started - map_s  # parsing, imports, planner, warm-up
     if png is not None:  # the picture needs the corridor: keep it instead of predicting again
         result, shown = plan_with_proposal(planner, problem, stop)
     else:
         result, shown = planner.solve(problem, stop), None
+    if str(result.status) == "invalid_input":  # a query the planner refuses is bad input
+        raise ConfigError(result.info.get("reason") or f"planner {name!r} refused this query")
     if args.smooth and result.success:
+        from cprpn.planning.smooth import smooth
+
         raw = result.length_px
         result.path = smooth(grid.free, result.path)
         result.info["unsmoothed_length_px"] = raw
+    if out is not None:
+        _write_report(out, grid, result, start, goal, reference, args.map, radius, load_s)
+    if png is not None:
+        _picture(png, grid, problem, result, region, name, shown)
+    print(summary(result, grid.resolution, reference, load_s))
+    return EXIT_OK if result.success else EXIT_NO_PATH
+
+
+def _write_report(out: Path, grid, result, start, goal, reference, map_path, radius: float,
+                  load_s: float) -> None:
+    """The JSON of ``--out``: planning.api.plan_report plus the reference, the map, the radius
+    and the one-time loading (``load_s``; ``timings_s`` is the solve's own)."""
+    from cprpn.fsutil import atomic_write_json
+    from cprpn.planning.api import plan_report
+    from cprpn.planning.base import strict_json
+
     report = plan_report(grid, result, start, goal, reference_length=(
         reference.length_px if reference is not None and reference.found else None))
     if report["metrics"] is not None and reference is not None:
         report["metrics"]["reference"] = strict_json(reference.to_dict())
-    report["map"] = str(args.map)
+    report["map"] = str(map_path)
     report["robot_radius_m"] = radius
-    if out is not None:
-        atomic_write_json(out, report)
-    if png is not None:
-        _picture(png, grid, problem, result, region, name, shown)
-    print(summary(result, grid.resolution, reference))
-    return EXIT_OK if result.success else EXIT_NO_PATH
+    report["load_s"] = load_s
+    atomic_write_json(out, report)
 
 
 def _picture(png: Path, grid, problem, result, region, name: str, shown) -> None:
-    """Map, region, path, start and goal; for the learned planner the region it planned in and
-    the network's probability (``shown``, from planning.service.plan_with_proposal)."""
+    """Map, region, path, start and goal, cropped to the map's free part and titled with
+    planner, length and time; for the learned planner the region it planned in and the
+    network's probability (``shown``, from planning.service.plan_with_proposal)."""
     from cprpn.viz import render
 
     prob = None
     if region is None and shown is not None and shown.region is not None:
         prob, region = shown.probability, shown.region
+    t = result.timings.get("total", float("nan")) * 1e3
+    if result.success:
+        what = f"{result.length_px:.1f} px ({result.length_px * grid.resolution:.2f} m), {t:.1f} ms"
+    else:
+        what = f"{result.status} after {t:.1f} ms"
     render(png, grid.free, region=region, prob=prob,
            path=result.path if result.success else None, start=problem.start, goal=problem.goal,
-           resolution=grid.resolution, title=f"{name}: {result.status}")
+           resolution=grid.resolution, title=f"{name}: {what}", crop=True)
 
 
-def summary(result, resolution: float, reference=None) -> str:
-    """One line: status, length in px and m, time, rung, planner (and the ratio when known)."""
+def summary(result, resolution: float, reference=None, load_s: float | None = None) -> str:
+    """One line: status, length in px and m, the solve's time (and apart, the one-time loading),
+    rung, planner (and the ratio when known)."""
     t = result.timings.get("total", float("nan")) * 1e3
     if result.success:
         length = f"length {result.length_px:.1f} px ({result.length_px * resolution:.2f} m)"
@@ -194,5 +299,6 @@ def summary(result, resolution: float, reference=None) -> str:
             length += f", {result.length_px / reference.length_px:.3f} x {what}"
     else:
         length = f"no path ({result.info.get('reason', result.info.get('error', ''))})".replace(" ()", "")
+    loading = f" (+ {load_s * 1e3:.0f} ms one-time loading)" if load_s is not None else ""
     rung = f"  rung {result.rung}" if result.rung is not None else ""
-    return f"{result.status}  {length}  time {t:.1f} ms{rung}  planner {result.planner}"
+    return f"{result.status}  {length}  time {t:.1f} ms{loading}{rung}  planner {result.planner}"

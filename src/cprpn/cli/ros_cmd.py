@@ -11,6 +11,10 @@ from cprpn.errors import ConfigError
 DEFAULT_DISCOVERY_RANGE = "LOCALHOST"
 
 
+# cprpn.planning.region_rule.THRESHOLD_RANGE_TEXT, not imported here: it costs a second of --help
+THRESHOLD_RANGE_TEXT = "[0, 1]"
+
+
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "ros", help="run the ROS 2 planner node (nav_msgs/GetPlan on /map)",
@@ -19,12 +23,16 @@ def register(sub: argparse._SubParsersAction) -> None:
                     "/cprpn_planner/plan and /cprpn_planner/corridor. Options set the node's "
                     "parameters (robot_radius, planner, threshold, time_limit); anything after "
                     "--ros-args goes to ROS. ROS_AUTOMATIC_DISCOVERY_RANGE defaults to "
-                    f"{DEFAULT_DISCOVERY_RANGE} when unset. Exit status 0 after Ctrl-C, 1 when "
-                    "the [ros] extra is missing or an option is bad.")
+                    f"{DEFAULT_DISCOVERY_RANGE} when unset. SIGINT (Ctrl-C) and SIGTERM (docker "
+                    "stop, systemd, ros2 launch) stop the node within about a second, a running "
+                    "plan included. Exit status 130 after SIGINT, 143 after SIGTERM (128 + the "
+                    "signal; systemd: SuccessExitStatus=143), 1 when the [ros] extra is missing "
+                    "or an option or a parameter is bad (one line).")
     p.add_argument("--robot-radius", type=float, help="parameter robot_radius in metres")
     p.add_argument("--planner", help="parameter planner (a planner name, default cprpn)")
     p.add_argument("--threshold", type=float,
-                   help="parameter threshold: fixed cut-off for cprpn (default: the weights' rule)")
+                   help=f"parameter threshold: fixed cut-off in {THRESHOLD_RANGE_TEXT} for cprpn "
+                        f"(default: the weights' rule)")
     p.add_argument("--time-limit", type=float, help="parameter time_limit in seconds")
     p.add_argument("--ros-args", dest="ros_args", nargs=argparse.REMAINDER, default=None,
                    help="arguments for ROS (e.g. --ros-args -r __ns:=/robot1)")
@@ -32,20 +40,20 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from cprpn.maps.grid import check_robot_radius
+    from cprpn.planning.region_rule import check_threshold
     from cprpn.planning.registry import planner_names
 
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", DEFAULT_DISCOVERY_RANGE)
     overrides = {}
-    for name, value in (("robot_radius", args.robot_radius), ("threshold", args.threshold),
-                        ("time_limit", args.time_limit)):
-        if value is not None:
-            if not math.isfinite(value):
-                raise ConfigError(f"--{name.replace('_', '-')} must be a finite number")
-            overrides[name] = float(value)
-    if args.robot_radius is not None and args.robot_radius < 0:
-        raise ConfigError(f"--robot-radius must be >= 0, got {args.robot_radius}")
-    if args.time_limit is not None and args.time_limit < 0:
-        raise ConfigError(f"--time-limit must be >= 0, got {args.time_limit}")
+    if args.robot_radius is not None:
+        overrides["robot_radius"] = check_robot_radius(args.robot_radius, "--robot-radius")
+    if args.threshold is not None:
+        overrides["threshold"] = check_threshold(args.threshold, "--threshold")
+    if args.time_limit is not None:
+        if not (math.isfinite(args.time_limit) and args.time_limit >= 0):
+            raise ConfigError(f"--time-limit must be a number of seconds >= 0, got {args.time_limit}")
+        overrides["time_limit"] = float(args.time_limit)
     if args.planner is not None:
         if args.planner not in planner_names():
             raise ConfigError(f"unknown planner {args.planner!r}; choose one of: "

@@ -1,9 +1,29 @@
-"""Maps: the shared occupancy-grid type, map file formats and the random forest generator."""
-from cprpn.maps.forest import DENSITIES, FOREST_VERSION, random_forest
-from cprpn.maps.grid import OccupancyGrid, inflate_mask
-from cprpn.maps.io import ScenarioRow, load_map, load_scen, save_map
+"""Maps: the shared occupancy-grid type, map file formats and the random forest generator.
 
-__all__ = [
-    "DENSITIES", "FOREST_VERSION", "OccupancyGrid", "ScenarioRow", "inflate_mask", "load_map",
-    "load_scen", "random_forest", "save_map",
-]
+Names are re-exported lazily (PEP 562): ``import cprpn.maps.grid`` for a constant must not load
+the image and YAML libraries the formats need, nor OpenCV (``cprpn --help`` stays light).
+"""
+from __future__ import annotations
+
+import importlib
+
+_EXPORTS = {
+    "DENSITIES": "cprpn.maps.forest", "FOREST_VERSION": "cprpn.maps.forest",
+    "random_forest": "cprpn.maps.forest",
+    "OccupancyGrid": "cprpn.maps.grid", "inflate_mask": "cprpn.maps.grid",
+    "ScenarioRow": "cprpn.maps.io", "load_map": "cprpn.maps.io", "load_scen": "cprpn.maps.io",
+    "save_map": "cprpn.maps.io",
+}
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name: str):
+    if name in _EXPORTS:
+        value = getattr(importlib.import_module(_EXPORTS[name]), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'cprpn.maps' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_EXPORTS))

@@ -36,13 +36,13 @@ import numbers
 import numpy as np
 
 from cprpn.errors import ConfigError
+from cprpn.maps.grid import DEFAULT_RESOLUTION_M, OccupancyGrid
 from cprpn.maps.grid import ROBOT_RADIUS_M as _ROBOT_RADIUS_M
-from cprpn.maps.grid import OccupancyGrid
 
 FOREST_VERSION = 1             # bump when any change alters the maps a seed produces
 
 MAP_SIZE_PX = 480              # reference map: 480 x 480 px ...
-RESOLUTION_M = 0.05            # ... at 0.05 m/px = 24 m square
+RESOLUTION_M = DEFAULT_RESOLUTION_M  # ... at 0.05 m/px = 24 m square (owned by maps.grid)
 CIRCLE_RADIUS_M = 0.75         # 15 px
 SQUARE_SIDE_M = 1.5            # 30 px
 CENTRE_RANGE_M = (0.5, 23.5)   # obstacle centres, uniform along x and y: [10, 470] px

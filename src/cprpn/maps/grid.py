@@ -3,7 +3,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-import cv2
 import numpy as np
 
 from cprpn.errors import InvalidPointError, MapFormatError
@@ -13,6 +12,21 @@ Point = tuple[float, float]
 # The robot radius every command and the dataset inflate by unless told otherwise: the paper's
 # point robot grown to 0.1 m (2 px at the forests' 0.05 m/px). Callers pass "not given" (None).
 ROBOT_RADIUS_M = 0.1
+MAX_ROBOT_RADIUS_M = 10.0  # a larger "robot" blocks every map we know; one bound for every interface
+DEFAULT_RESOLUTION_M = 0.05  # m/px of a map that states none (the forests' resolution, DESIGN §2)
+
+
+def check_robot_radius(value, name: str = "robot radius") -> float:
+    """``value`` as a robot radius in metres, [0, MAX_ROBOT_RADIUS_M], else ConfigError naming
+    ``name`` (e.g. ``--robot-radius-m``). The one check the CLI, ROS node and HTTP service use;
+    an int is accepted (``robot_radius:=1`` is a ROS habit), a bool or a string is not."""
+    from cprpn.errors import ConfigError
+
+    ok = isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, (bool, np.bool_))
+    v = float(value) if ok else float("nan")
+    if not (np.isfinite(v) and 0.0 <= v <= MAX_ROBOT_RADIUS_M):
+        raise ConfigError(f"{name} must be a number of metres in [0, {MAX_ROBOT_RADIUS_M:g}], got {value!r}")
+    return v
 
 
 @dataclass(frozen=True)
@@ -25,7 +39,7 @@ class OccupancyGrid:
     """
 
     occupied: np.ndarray
-    resolution: float = 0.05
+    resolution: float = DEFAULT_RESOLUTION_M
     origin: tuple[float, float] = (0.0, 0.0)
     meta: dict = field(default_factory=dict, compare=False)
 
@@ -85,6 +99,8 @@ def inflate_mask(occupied: np.ndarray, radius_px: float) -> np.ndarray:
         raise ValueError(f"inflation radius must be >= 0, got {radius_px} px")
     if radius_px == 0 or not occ.any():
         return occ.copy()
+    import cv2  # here, not at import: OpenCV costs ~0.3 s of start-up that most commands never need
+
     dist = cv2.distanceTransform((~occ).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
     return dist <= radius_px + 1e-6
 

@@ -40,14 +40,15 @@ from PIL import Image, UnidentifiedImageError
 
 from cprpn.errors import ConfigError, MapFormatError
 from cprpn.fsutil import atomic_open
-from cprpn.maps.grid import OccupancyGrid
+from cprpn.maps.grid import DEFAULT_RESOLUTION_M, OccupancyGrid
 from cprpn.maps.movingai import (DEFAULT_MOVINGAI_RESOLUTION, MOVINGAI_FREE, ScenarioRow,  # noqa: F401
                                  _load_movingai, load_scen)  # re-exported: io is the formats' front door
 
 DEFAULT_OCCUPIED_THRESH = 0.65
 DEFAULT_FREE_THRESH = 0.196
-DEFAULT_IMAGE_RESOLUTION = 0.05   # m/px for a bare image (the forest maps' resolution)
+DEFAULT_IMAGE_RESOLUTION = DEFAULT_RESOLUTION_M  # m/px for a bare image or array (maps.grid's)
 NPY_PROBABILITY_THRESH = 0.5      # float .npy: p >= 0.5 occupied, else free
+YAW_TOLERANCE_RAD = 1e-6          # a map origin rotated by more than this is refused
 
 IMAGE_EXTENSIONS = (".pgm", ".png", ".jpg", ".jpeg", ".bmp")
 YAML_EXTENSIONS = (".yaml", ".yml")
@@ -69,14 +70,16 @@ def load_map(path: str | os.PathLike, *, unknown_occupied: bool = True,
     """Load any supported map file, chosen by extension.
 
     - ``.yaml``/``.yml``: ROS map_server (image relative to the YAML, resolution, origin
-      [x, y, yaw], negate, occupied_thresh, free_thresh, mode). A non-zero yaw is kept in
-      ``meta["yaw"]``; the grid itself is axis-aligned.
+      [x, y, yaw], negate, occupied_thresh, free_thresh, mode). A rotated origin (yaw not 0) is
+      refused with MapFormatError (:func:`check_origin_yaw`): the grid is axis-aligned, and
+      planning with the yaw ignored would put every metre coordinate in the wrong place.
     - ``.pgm``/``.png``/``.jpg``/``.jpeg``/``.bmp``: a bare image read like a trinary ROS map with
       thresholds 0.65 / 0.196, negate off, resolution 0.05 m/px and origin (0, 0) unless given;
       alpha is ignored.
     - ``.npy``: a 2-D array. bool: True = occupied. Integers only 0/1: 1 = occupied. Other
       integers in [-1, 100] (ROS OccupancyGrid data): -1 unknown, else a percentage thresholded
-      with 0.65 / 0.196. Floats in [0, 1]: occupancy probability, >= 0.5 occupied, NaN unknown.
+      with 0.65 / 0.196. Floats in [0, 1]: occupancy probability, >= 0.5 occupied, NaN unknown
+      (an array with no finite value, all NaN, is refused: it is no map, not a wall).
       Resolution 0.05 m/px unless given.
     - ``.map``: Moving AI grid; ``.``, ``G``, ``S`` are free, every other character is blocked;
       resolution 1.0 unless given.
@@ -114,6 +117,15 @@ def load_map(path: str | os.PathLike, *, unknown_occupied: bool = True,
     occupied = apply_unknown_policy(known_occ, unknown, unknown_occupied)
     meta = {"source": str(p), "unknown": unknown, "yaw": 0.0, **meta}
     return OccupancyGrid(occupied, res, origin, meta)
+
+
+def check_origin_yaw(yaw: float, where: str) -> None:
+    """MapFormatError unless the map origin's yaw is 0 (within YAW_TOLERANCE_RAD): the one rule
+    for rotated maps, for map files and for the ROS node's /map alike."""
+    if abs(float(yaw)) > YAW_TOLERANCE_RAD:
+        raise MapFormatError(f"{where}: the map origin is rotated (yaw {float(yaw):g} rad); only "
+                             f"axis-aligned maps (yaw 0) are supported: rotate the image and set "
+                             f"the yaw to 0")
 
 
 def apply_unknown_policy(known_occupied: np.ndarray, unknown: np.ndarray,
@@ -279,6 +291,7 @@ def _load_ros_yaml(path: Path, *, occupied_thresh, free_thresh, negate, resoluti
                        and math.isfinite(v) for v in origin)):
         raise MapFormatError(f"{path}: 'origin' must be [x, y, yaw] numbers, got {origin!r}")
     yaw = float(origin[2]) if len(origin) == 3 else 0.0
+    check_origin_yaw(yaw, str(path))
     mode = doc.get("mode", "trinary")
     if not isinstance(mode, str) or mode.strip().lower() not in MODES:
         raise MapFormatError(f"{path}: 'mode' must be one of {', '.join(MODES)}, got {mode!r}")
@@ -319,6 +332,9 @@ def _load_npy(path: Path, *, occupied_thresh, free_thresh, negate, resolution):
                                  f"[-1, 100], found {lo}..{hi}")
     elif np.issubdtype(arr.dtype, np.floating):
         finite = arr[np.isfinite(arr)]
+        if not finite.size:
+            raise MapFormatError(f"{path}: every value is NaN (unknown): there is no map to plan "
+                                 f"on (NaN marks unknown cells; give occupancy in [0, 1])")
         if np.isinf(arr).any() or (finite.size and (finite.min() < 0 or finite.max() > 1)):
             raise MapFormatError(f"{path}: float values must be probabilities in [0, 1] or NaN")
         occ_th, free_th = _thresholds(

@@ -2,7 +2,7 @@
 
 ``plan`` is what library users call; ``plan_report`` turns a result into the JSON-ready record
 the CLI writes (result + metrics + independent validation). The default planner is decided in
-``default_planner`` only.
+``default_planner`` only: ``plan()``, ``cprpn plan`` and the services all take it from there.
 """
 from __future__ import annotations
 
@@ -13,12 +13,10 @@ import numpy as np
 
 from cprpn.errors import ConfigError, CprpnError
 from cprpn.maps.grid import OccupancyGrid
-from cprpn.planning.base import PlanResult, Planner, strict_json
+from cprpn.planning.base import PlannerBase, PlanResult, Planner, strict_json
 from cprpn.planning.problem import Problem
-from cprpn.planning.metrics import path_metrics
 from cprpn.planning.registry import get_planner
 from cprpn.planning.stop import StopCondition
-from cprpn.planning.validate import validate_path
 from cprpn.search.geometry import as_free_mask
 
 FALLBACK_PLANNER = "anyangle"  # used while no trained CP-RPN weights ship with the package
@@ -48,22 +46,32 @@ def free_mask(free_or_grid) -> np.ndarray:
     return as_free_mask(free_or_grid)
 
 
-def plan(free_or_grid, start, goal, planner: str | Planner = "region", region: np.ndarray | None = None,
-         stop: StopCondition | None = None, **planner_kwargs) -> PlanResult:
+def plan(free_or_grid, start, goal, planner: str | Planner | None = None,
+         region: np.ndarray | None = None, stop: StopCondition | None = None,
+         **planner_kwargs) -> PlanResult:
     """Plan a path from ``start`` to ``goal`` ((x, y) pixels) on an inflated grid or free mask.
 
     ``planner`` is a registry name (see cprpn.planning.registry) built with ``planner_kwargs``, or
-    a ready planner instance; ``stop`` a :mod:`cprpn.planning.stop` condition (None: the
-    planner's default). Raises InvalidPointError naming "start" or "goal" when a point is outside
-    the map or blocked, ConfigError for a bad planner or region.
+    a ready planner instance; None (the default) is :func:`default_planner`, the same planner
+    ``cprpn plan``, the HTTP service and the ROS node use when none is named ("cprpn" where the
+    trained weights ship). ``region`` goes to the planner in the role it reads (a corridor for
+    the region planner, a restriction for masked planners). ``stop`` is a
+    :mod:`cprpn.planning.stop` condition (None: the planner's default). Raises InvalidPointError
+    naming "start" or "goal" when a point is outside the map or blocked, ConfigError for a bad
+    planner or region.
     """
-    problem = Problem(free_or_grid, start, goal, region)
+    problem = Problem(free_or_grid, start, goal)
+    if planner is None:
+        planner = default_planner()
     if isinstance(planner, str):
         planner = get_planner(planner, **planner_kwargs)
     elif planner_kwargs:
         raise ConfigError("planner options can only be given together with a planner name")
     if not callable(getattr(planner, "solve", None)):
         raise ConfigError(f"{planner!r} is not a planner (it has no solve method)")
+    if region is not None:  # in the role the planner reads (PlannerBase.given); a corridor otherwise
+        problem = planner.given(problem, region) if isinstance(planner, PlannerBase) else \
+            problem.with_region(region)
     return planner.solve(problem, stop)
 
 
@@ -72,6 +80,9 @@ def plan_report(free_or_grid, result: PlanResult, start, goal, *,
     """Strict-JSON record of a plan: ``result.to_dict`` (metres too when given a grid) plus
     ``metrics`` (planning.metrics; ``ratio`` only with a ``reference_length``) and
     ``validation`` (the independent validator). The same record for the CLI and the services."""
+    from cprpn.planning.metrics import path_metrics  # here: scipy's spatial index, reports only
+    from cprpn.planning.validate import validate_path
+
     grid = free_or_grid if isinstance(free_or_grid, OccupancyGrid) else None
     free = free_mask(free_or_grid)
     d = result.to_dict(grid)

@@ -5,6 +5,12 @@ OMPL's roles in Python: a :class:`~cprpn.planning.problem.Problem` (validated qu
 ``solve(problem, stop)`` returns a :class:`PlanResult` with one :class:`Status`. Failures are a
 status with a reason under ``info[REASON_KEY]``, never None and never an exception (bad *queries*
 raise when the Problem is made; ``plan`` turns that into status INVALID).
+
+``PlannerBase.solve`` is the one template every planner runs through: it starts the clock
+(:func:`cprpn.planning.stop.start_clock`: the deadline is fixed here and shared by every stage
+and inner planner), checks that the problem carries only the region this planner reads
+(``region_role``), calls the planner's ``_solve`` and sets ``timings["total"]``; a
+:class:`~cprpn.planning.stop.DeadlineExceeded` raised by any stage becomes TIMEOUT.
 """
 from __future__ import annotations
 
@@ -15,9 +21,11 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from cprpn.errors import InvalidPointError
-from cprpn.planning.problem import Problem
-from cprpn.planning.stop import StopCondition
+from cprpn.errors import ConfigError, InvalidPointError
+from cprpn.planning.problem import REGION_ROLES, Problem
+from cprpn.planning.proposal import Proposal
+from cprpn.planning.stop import StopCondition, start_clock
+from cprpn.search.cancel import Interrupted
 from cprpn.search.geometry import polyline_length as path_length  # noqa: F401 (re-export)
 
 
@@ -25,7 +33,9 @@ class Status(str, Enum):
     """What happened; a ``str`` so ``result.status == "ok"`` and JSON output keep working."""
 
     OK = "ok"                  # a path was found
-    NO_PATH = "no_path"        # proven: start and goal are not connected (in the searched space)
+    NO_PATH = "no_path"        # proven: start and goal are not connected in free space
+    NOT_FOUND = "not_found"    # no path inside the planner's own restriction (a mask, a neural
+    #                            rollout, a ladder without the full map); one may still exist
     TIMEOUT = "timeout"        # the stop condition fired before any (good enough) path
     INVALID = "invalid_input"  # start/goal outside the map or in an obstacle, or a bad region
 
@@ -33,7 +43,8 @@ class Status(str, Enum):
         return self.value
 
 
-OK, NO_PATH, TIMEOUT, INVALID = Status.OK, Status.NO_PATH, Status.TIMEOUT, Status.INVALID
+OK, NO_PATH, NOT_FOUND, TIMEOUT, INVALID = (Status.OK, Status.NO_PATH, Status.NOT_FOUND, Status.TIMEOUT,
+                                            Status.INVALID)
 REASON_KEY = "reason"  # the one key of PlanResult.info that explains a failure (or a fallback)
 
 
@@ -49,6 +60,8 @@ class PlanResult:
     path was found. ``rung`` is the fallback-ladder rung that produced the path for region-based
     planners (0 = inside the given region; see planning.region), None for the others.
     ``timings`` maps stage name to seconds; ``timings["total"]`` is always present.
+    ``proposal``: what a propose-then-plan planner proposed (the corridor shown to users), None
+    for planners that propose nothing or when the fast path answered.
     """
 
     status: Status
@@ -58,6 +71,7 @@ class PlanResult:
     region_px: int | None = None
     timings: dict[str, float] = field(default_factory=dict)
     info: dict = field(default_factory=dict)
+    proposal: Proposal | None = field(default=None, repr=False, compare=False)
 
     @property
     def success(self) -> bool:
@@ -109,12 +123,14 @@ def strict_json(obj):
 class Planner(Protocol):
     """Every planner: ``solve(problem, stop)`` plus the convenience ``plan(free, start, goal)``.
 
-    ``problem.region`` is used by region planners (the corridor to plan in) and masked planners
-    (the mask they are restricted to); the others ignore it. ``stop`` None means the planner's
-    ``default_stop()`` (exact planners: run to completion; sampling planners: a time budget).
+    ``region_role`` names the one region field of the Problem the planner reads: "corridor"
+    (region planners: where to plan, the ladder may leave it), "restriction" (masked planners:
+    a hard bound) or None; a problem that carries another region is refused (INVALID), never
+    silently ignored. ``stop`` None means the planner's ``default_stop()``.
     """
 
     name: str
+    region_role: str | None
 
     def solve(self, problem: Problem, stop: StopCondition | None = None) -> PlanResult:
         ...
@@ -125,23 +141,51 @@ class Planner(Protocol):
 
 
 class PlannerBase:
-    """Shared ``plan`` wrapper: build (validate) the Problem once, then ``solve`` it."""
+    """The planner template: ``solve`` owns the clock, the region check and the total time;
+    subclasses implement ``_solve(problem, stop)`` (``stop`` already clocked, or None)."""
 
     name: str = ""
+    region_role: str | None = None  # "corridor", "restriction" or None (see Planner)
 
     def default_stop(self) -> StopCondition | None:
         """The stop condition used when ``solve`` is given none (None: run to completion)."""
         return None
 
     def solve(self, problem: Problem, stop: StopCondition | None = None) -> PlanResult:
+        """Plan ``problem`` until ``stop`` (default :meth:`default_stop`); the clock starts now."""
+        t0 = time.perf_counter()
+        stop = start_clock(stop if stop is not None else self.default_stop(), t0)
+        for role in REGION_ROLES:
+            if role != self.region_role and getattr(problem, role) is not None:
+                what = f"a {self.region_role}" if self.region_role else "no region"
+                return self.failed(INVALID, f"planner {self.name!r} takes {what}, but the problem "
+                                            f"has a {role}", t0)
+        try:
+            result = self._solve(problem, stop)
+        except Interrupted as e:  # a stage or a kernel saw the deadline pass
+            return self.failed(TIMEOUT, str(e), t0)
+        result.timings["total"] = time.perf_counter() - t0
+        return result
+
+    def _solve(self, problem: Problem, stop: StopCondition | None) -> PlanResult:
         raise NotImplementedError
+
+    def given(self, problem: Problem, region: np.ndarray | None) -> Problem:
+        """``problem`` with ``region`` in the field this planner reads (its ``region_role``);
+        ConfigError when the planner takes no region. How the CLI and services pass ``--region``."""
+        if region is None:
+            return problem
+        if self.region_role is None:
+            raise ConfigError(f"planner {self.name!r} plans on the whole map and takes no region")
+        return problem.with_region(region, self.region_role)
 
     def plan(self, free: np.ndarray, start, goal, region: np.ndarray | None = None,
              stop: StopCondition | None = None) -> PlanResult:
-        """Plan on a free mask (or OccupancyGrid); an invalid start/goal gives status INVALID."""
+        """Plan on a free mask (or OccupancyGrid); ``region`` goes to this planner's role; an
+        invalid start/goal gives status INVALID."""
         t0 = time.perf_counter()
         try:
-            problem = Problem(free, start, goal, region)
+            problem = self.given(Problem(free, start, goal), region)
         except InvalidPointError as e:
             return self.failed(INVALID, str(e), t0)
         return self.solve(problem, stop)

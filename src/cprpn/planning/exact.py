@@ -1,8 +1,10 @@
 """The exact planners behind the Planner interface: 8-connected A* and any-angle Theta*.
 
 They are the references the learned planner is measured against. ``masked=True`` restricts the
-search to ``region ∩ free`` (a region-constrained exact search, useful as an ablation); otherwise
-the region is ignored. ``check_query`` and ``pin_endpoints`` are shared with the other planners.
+search to ``restriction ∩ free`` (a region-constrained exact search, useful as an ablation; the
+problem's ``restriction``); otherwise they take no region. ``check_query`` and ``pin_endpoints``
+are shared with the other planners. Their per-node buffers are reused between queries
+(:class:`cprpn.search.astar.Workspace`), so a deadline is not spent clearing map-sized arrays.
 """
 from __future__ import annotations
 
@@ -13,9 +15,9 @@ import numpy as np
 
 from cprpn.errors import ConfigError, InvalidPointError
 from cprpn.maps.grid import check_point
-from cprpn.planning.base import INVALID, NO_PATH, OK, REASON_KEY, TIMEOUT, PlannerBase, PlanResult
+from cprpn.planning.base import NO_PATH, NOT_FOUND, OK, REASON_KEY, TIMEOUT, PlannerBase, PlanResult
 from cprpn.planning.problem import Problem
-from cprpn.planning.stop import Progress, StopCondition
+from cprpn.planning.stop import Progress, StopCondition, kernel_flag
 from cprpn.search.geometry import line_of_sight
 
 
@@ -47,10 +49,11 @@ def pin_endpoints(free: np.ndarray, path: np.ndarray, start, goal) -> np.ndarray
     return p
 
 
-def stop_callback(stop: StopCondition | None, progress: Progress) -> Callable[[], bool] | None:
+def stop_callback(stop: StopCondition | None, progress: Progress | None = None) -> Callable[[], bool] | None:
     """A no-argument callback for the interruptible searches (None when nothing can stop them)."""
     if stop is None:
         return None
+    progress = Progress() if progress is None else progress
 
     def should_stop() -> bool:
         progress.iterations += 1
@@ -59,52 +62,70 @@ def stop_callback(stop: StopCondition | None, progress: Progress) -> Callable[[]
 
 
 class _ExactPlanner(PlannerBase):
-    """Exact search on ``free`` (or ``region ∩ free`` when masked).
+    """Exact search on ``free`` (or ``restriction ∩ free`` when masked).
 
     Stop conditions: exact planners return their optimum as soon as they have it, so only a time
     limit or an iteration cap (one iteration = one chunk of node expansions) can cut them short:
-    then the status is TIMEOUT.
+    then the status is TIMEOUT. Masked, a restriction that does not join start and goal gives
+    NOT_FOUND (NO_PATH when they are not connected in free space at all).
     """
 
     name = ""
 
     def __init__(self, masked: bool = False) -> None:
         self.masked = bool(masked)
+        self.region_role = "restriction" if self.masked else None
 
     def _search(self, free: np.ndarray, start, goal, should_stop):
         raise NotImplementedError
 
-    def solve(self, problem: Problem, stop: StopCondition | None = None) -> PlanResult:
-        """Plan on the whole free mask (or region ∩ free when masked)."""
+    def _solve(self, problem: Problem, stop: StopCondition | None) -> PlanResult:
+        """Plan on the whole free mask (or restriction ∩ free when masked)."""
         t0 = time.perf_counter()
-        stop = stop if stop is not None else self.default_stop()
         free, start, goal = problem.free, problem.start, problem.goal
         mask, region_px = free, None
-        if self.masked and problem.region is not None:
-            mask = np.ascontiguousarray(free & problem.region)
+        info: dict = {"masked": self.masked}
+        if self.masked and problem.restriction is not None:
+            mask = np.ascontiguousarray(free & problem.restriction)
             region_px = int(np.count_nonzero(mask))
             try:
                 start, goal = check_query(mask, start, goal)
             except InvalidPointError as e:
-                return self.failed(INVALID, f"{e} (outside region ∩ free)", t0, region_px=region_px)
-        progress = Progress(started=t0)
-        res = self._search(mask, start, goal, stop_callback(stop, progress))
-        t1 = time.perf_counter()
-        info = {"expanded": int(res.expanded), "masked": self.masked}
-        timings = {"search": t1 - t0}
+                return self._outside(problem, stop, f"{e} (outside restriction ∩ free)", region_px, info)
+        res = self._search(mask, start, goal, stop_callback(stop))
+        info["expanded"] = int(res.expanded)
+        timings = {"search": time.perf_counter() - t0}
         if getattr(res, "stopped", False):
             info[REASON_KEY] = "stop condition fired before the search finished"
-            return PlanResult(TIMEOUT, planner=self.name, region_px=region_px,
-                              timings={**timings, "total": time.perf_counter() - t0}, info=info)
+            return PlanResult(TIMEOUT, planner=self.name, region_px=region_px, timings=timings, info=info)
         if not res.found:
-            info[REASON_KEY] = ("start and goal are not connected inside region ∩ free" if mask is not free
-                                else "start and goal are not connected in free space")
-            return PlanResult(NO_PATH, planner=self.name, region_px=region_px,
-                              timings={**timings, "total": time.perf_counter() - t0}, info=info)
+            if mask is not free:
+                return self._outside(problem, stop, "start and goal are not connected inside restriction "
+                                     "∩ free", region_px, info, timings)
+            info[REASON_KEY] = "start and goal are not connected in free space"
+            return PlanResult(NO_PATH, planner=self.name, region_px=region_px, timings=timings, info=info)
         path = pin_endpoints(mask, res.path, start, goal)
         info["search_length_px"] = float(res.length)
-        return PlanResult(OK, path, planner=self.name, region_px=region_px,
-                          timings={**timings, "total": time.perf_counter() - t0}, info=info)
+        return PlanResult(OK, path, planner=self.name, region_px=region_px, timings=timings, info=info)
+
+    def _outside(self, problem: Problem, stop, reason: str, region_px, info, timings=None) -> PlanResult:
+        """The restriction holds no path: NOT_FOUND, or NO_PATH when free space has none either."""
+        return restricted_failure(self.name, problem, stop, reason, region_px, info, timings)
+
+
+def restricted_failure(name: str, problem: Problem, stop: StopCondition | None, reason: str,
+                       region_px: int | None = None, info: dict | None = None,
+                       timings: dict | None = None) -> PlanResult:
+    """What a planner that found nothing inside its own restriction returns: NOT_FOUND with
+    ``reason`` when start and goal are connected in free space, NO_PATH when they are not (a
+    full-map flood that stops at the deadline: then the Interrupted reaches ``solve``)."""
+    from cprpn.search.connectivity import reachable
+
+    info = dict(info or {})
+    connected = reachable(problem.free, problem.start, problem.goal, cancel=kernel_flag(stop))
+    info[REASON_KEY] = reason if connected else "start and goal are not connected in free space"
+    return PlanResult(NOT_FOUND if connected else NO_PATH, planner=name, region_px=region_px,
+                      timings=dict(timings or {}), info=info)
 
 
 class AStarPlanner(_ExactPlanner):

@@ -1,128 +1,92 @@
-"""The learned planner (the ``cprpn`` planner): predictor -> region rule -> region planner.
+"""The learned planner (the ``cprpn`` planner): CP-RPN proposes a corridor, a planner plans in it.
 
-The paper's full pipeline behind the one planner contract, composed of parts with one job each:
+The paper's full pipeline is one :class:`~cprpn.planning.compose.ProposeThenPlan`: a
+:class:`CPRPNProposer` (a :class:`~cprpn.planning.predictor.Predictor` -> corridor probability,
+then a region rule from :mod:`cprpn.planning.region_rule`: fixed or connecting threshold,
+``prob >= t``) and any planner that takes a corridor (default the skeleton region planner with
+its fallback ladder) or a restriction (``cprpn-rrtstar``: OMPL RRT* inside the region).
 
-- a :class:`~cprpn.planning.predictor.Predictor` (weights -> corridor probability),
-- a region rule (:mod:`cprpn.planning.region_rule`: fixed or connecting threshold, ``prob >= t``),
-- any region planner (default the skeleton planner with its fallback ladder).
+Deadline-aware: with a time limit, the proposer picks the finest view whose predicted cost (a
+per-pixel model of the view build, the forward and the rule, :class:`ProposalCost`, calibrated
+by every proposal it makes) fits in PROPOSAL_SHARE of the time left, coarser than usual when the
+budget is short (``info["deadline_view"]``); when not even a MIN_VIEW_SIDE view fits it proposes
+nothing and the composition plans without the network. A deadline far beyond need changes
+nothing: the usual view fits.
 
-Trivial queries never pay for the network: start == goal, or start sees goal (one straight,
-collision-free segment, which is optimal), return at once (``info["fast_path"]``).
-
-A second, finer look: when the region does not hold a path (the region planner needed its
-ladder), the network looks once more at FINER_LOOK times the resolution, as long as that view
-stays within the predictor's bound (twice the input cap) and the stop condition has not fired,
-and its region is used when a path lies inside it (``info["finer_look"]``: its factor;
-``finer_look_used``, ``first_look_rung``; ``timings["first_look"]``). Why: walls thinner than
-a view pixel vanish from the view (2-px maze walls at the 0.2 m view), the hint then runs
-through them and the corridor with it; at twice the resolution they stand. It costs a second
-forward only where the first failed (measured: none of 200 dense and sparse forests, 6 of 20
-mazes).
+A second, finer look: when the region does not hold a path (the planner needed its ladder), the
+network looks once more at FINER_LOOK times the resolution, as long as that view stays within the
+predictor's bound (``PlanningMeta.max_view_side``) and fits in the time left; its region is used
+when a path lies inside it (``info["finer_look"]``: its factor; ``finer_look_used``,
+``first_look_rung``; ``timings["first_look"]``). Why: walls thinner than a view pixel vanish from
+the view (2-px maze walls at the 0.2 m view), the hint then runs through them and the corridor
+with it; at twice the resolution they stand. It costs a second forward only where the first
+failed (measured: none of 200 dense and sparse forests, 6 of 20 mazes).
 """
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from cprpn.data.rescale import network_shape, upsample_mask, upsample_prob
-from cprpn.planning.base import OK, PlannerBase, PlanResult
-from cprpn.planning.predictor import NetworkView, Predictor
+from cprpn.data.rescale import network_shape, upsample_mask
+from cprpn.planning.base import PlannerBase
+from cprpn.planning.compose import ProposerBase, ProposeThenPlan
+from cprpn.planning.compose import fast_path  # noqa: F401 (re-export)
+from cprpn.planning.predictor import Predictor
 from cprpn.planning.problem import Problem
+from cprpn.planning.proposal import PROPOSAL_SHARE, Proposal, ProposalCost
 from cprpn.planning.region import RegionPlanner
 from cprpn.planning.region_rule import connecting_threshold  # noqa: F401 (re-export)
 from cprpn.planning.region_rule import RegionRule, apply_rule, rule_from_options
-from cprpn.planning.stop import Progress, StopCondition
-from cprpn.search.geometry import line_of_sight
+from cprpn.planning.stop import StopCondition, deadline_of, remaining_s
 
-FINER_LOOK = 2.0  # the second look sees the map at this many times the first view's resolution
-
-
-@dataclass
-class Proposal:
-    """What the network proposed for one problem.
-
-    The rule runs on the network's view (``view``, see cprpn.data.rescale); ``region`` is mapped
-    back to the map's pixels. ``prob`` is on the view's grid; :meth:`prob_on_map` resamples it.
-    """
-
-    prob: np.ndarray      # (h, w) float32 corridor probability on the network's view
-    region: np.ndarray    # (H, W) bool on the map: {prob >= cutoff} upsampled
-    cutoff: float         # the cut-off the rule chose
-    inference_s: float    # predictor time (view + forward)
-    rule_s: float         # region-rule time (+ mapping back)
-    view: NetworkView
-
-    def prob_on_map(self) -> np.ndarray:
-        """(H, W) float32 probability on the map's pixels (bilinear; for pictures)."""
-        return upsample_prob(self.prob, self.view.map_shape)
+FINER_LOOK = 2.0        # the second look sees the map at this many times the first view's resolution
+MIN_VIEW_SIDE = 64      # px: a coarser view is not worth a forward; plan without the network
+_COARSEN = 1.25         # factor by which a deadline view shrinks until it fits
 
 
-class LearnedPlanner(PlannerBase):
-    """CP-RPN + planning inside the predicted region.
+def _view_px(shape: tuple[int, int], k: float) -> int:
+    h, w = network_shape(shape, k)
+    return (h + (-h % 32)) * (w + (-w % 32))  # the network pads to multiples of 32
 
-    ``weights``/``backend``/``threads``/``max_bytes``/``max_input_side`` build the
-    :class:`Predictor` (or pass ``predictor``).
-    The region rule is ``rule``, else the one ``threshold`` (fixed cut-off) or ``threshold_range``
-    (connecting threshold) asks for, else the rule stored with the weights. Remaining keyword
-    arguments go to the :class:`RegionPlanner` (e.g. ``allow_full_map``), or pass ``region_planner``.
-    """
+
+class CPRPNProposer(ProposerBase):
+    """CP-RPN's region: predictor -> probability on the network's view -> region rule -> mask on
+    the map. ``rule`` None: the rule stored with the weights."""
 
     name = "cprpn"
 
-    def __init__(self, weights: str | Path | None = None, threshold: float | None = None,
-                 threshold_range: tuple[float, float] | None = None, backend: str = "auto",
-                 threads: int | None = None, max_bytes: int | str | None = None,
-                 max_input_side: int | None = None, *, predictor: Predictor | None = None,
-                 rule: RegionRule | None = None, region_planner: PlannerBase | None = None,
-                 **region_kwargs) -> None:
-        self.predictor = predictor if predictor is not None else \
-            Predictor(weights, backend, threads, max_bytes=max_bytes, max_input_side=max_input_side)
-        asked = rule_from_options(threshold, threshold_range)
-        self.rule: RegionRule = rule or asked or self.predictor.meta.region_rule
-        self.region_planner = region_planner if region_planner is not None else RegionPlanner(**region_kwargs)
+    def __init__(self, predictor: Predictor, rule: RegionRule | None = None) -> None:
+        self.predictor = predictor
+        self.rule: RegionRule = rule or predictor.meta.region_rule
+        self.cost = ProposalCost()
 
-    def propose(self, problem: Problem, factor: float | None = None) -> Proposal:
-        """Probability, region and cut-off for ``problem`` (no planning); ``factor``: see
-        :meth:`Predictor.view`."""
-        t0 = time.perf_counter()
-        prob, view = self.predictor.predict(problem, factor)
-        t1 = time.perf_counter()
-        region, cutoff = apply_rule(self.rule, view.free, prob, view.start, view.goal, view.strict)
-        region = upsample_mask(region, problem.shape)
-        return Proposal(prob, region, cutoff, t1 - t0, time.perf_counter() - t1, view)
+    def propose(self, problem: Problem, stop: StopCondition | None = None, *,
+                factor: float | None = None) -> Proposal | None:
+        """Probability, region and cut-off for ``problem``; ``factor``: the view's map pixels per
+        view pixel (default: the weights' view rule, coarser when ``stop``'s deadline is near).
+        None when no view of at least MIN_VIEW_SIDE px fits in the time left."""
+        info: dict = {"weights": self.predictor.name}
+        if factor is None and deadline_of(stop) is not None:
+            k = self.predictor.view_factor(problem)
+            fit = self._fitting_factor(problem, k, remaining_s(stop))
+            if fit is None:
+                return None
+            if fit != k:
+                info["deadline_view"] = True
+                factor = fit
+        return self._propose_at(problem, factor, stop, info)
 
-    def solve(self, problem: Problem, stop: StopCondition | None = None) -> PlanResult:
-        """Fast path, or propose a region and plan in it (with the region planner's ladder)."""
-        return self.solve_with_proposal(problem, stop)[0]
-
-    def solve_with_proposal(self, problem: Problem, stop: StopCondition | None = None
-                            ) -> tuple[PlanResult, Proposal | None]:
-        """:meth:`solve`, also returning what the network proposed (None on a fast path), for
-        callers that show the corridor (services, viewers) without running the network twice."""
-        t0 = time.perf_counter()
-        fast = fast_path(problem)
-        if fast is not None:
-            return PlanResult(OK, fast, planner=self.name, rung=0,
-                              timings={"total": time.perf_counter() - t0},
-                              info={"fast_path": "start sees goal", "weights": self.predictor.name}), None
-        proposal = self.propose(problem)
-        result = self.plan_in(problem.with_region(proposal.region), proposal, stop, t0)
-        finer = self.finer_factor(problem, proposal) if result.status == OK and result.rung != 0 else None
-        if finer is None or (stop is not None and stop(Progress(started=t0))):
-            return result, proposal
-        second = self.propose(problem, finer)
-        retry = self.plan_in(problem.with_region(second.region), second, stop, t0)
-        look = {"finer_look": second.view.factor, "first_look_rung": result.rung}  # scalars: bench records
-        if retry.status == OK and retry.rung == 0:
-            retry.info.update(look, finer_look_used=True)
-            retry.timings["first_look"] = result.timings["total"]
-            return retry, second
-        result.timings["total"] = time.perf_counter() - t0  # the second look is paid for either way
-        result.info.update(look, finer_look_used=False)
-        return result, proposal
+    def second_look(self, problem: Problem, first: Proposal,
+                    stop: StopCondition | None = None) -> Proposal | None:
+        k = self.finer_factor(problem, first)
+        if k is None:
+            return None
+        if deadline_of(stop) is not None and \
+                self.cost.estimate(problem.free.size, _view_px(problem.shape, k)) > PROPOSAL_SHARE * remaining_s(stop):
+            return None
+        return self._propose_at(problem, k, stop, {"weights": self.predictor.name})
 
     def finer_factor(self, problem: Problem, proposal: Proposal) -> float | None:
         """The factor of the second look (FINER_LOOK x the resolution, never finer than the map),
@@ -133,25 +97,75 @@ class LearnedPlanner(PlannerBase):
             return None
         return k
 
-    def plan_in(self, problem: Problem, proposal: Proposal, stop: StopCondition | None = None,
-                t0: float | None = None) -> PlanResult:
-        """Run the region planner on ``problem`` (whose region is ``proposal.region``)."""
-        t0 = time.perf_counter() - proposal.inference_s - proposal.rule_s if t0 is None else t0
-        result = self.region_planner.solve(problem, stop)
-        planner_s = result.timings.get("total", 0.0)
-        result.timings = {"inference": proposal.inference_s, "threshold": proposal.rule_s,
-                          **{k: v for k, v in result.timings.items() if k != "total"},
-                          "planner": planner_s, "total": time.perf_counter() - t0}
-        result.planner = self.name
-        result.info = {**result.info, "threshold": proposal.cutoff, "region_rule": self.rule.to_dict(),
-                       "weights": self.predictor.name, "network_input": list(proposal.prob.shape),
-                       "network_factor": proposal.view.factor}
-        return result
+    def _fitting_factor(self, problem: Problem, k: float, left_s: float) -> float | None:
+        """The finest factor >= ``k`` whose estimated cost fits in PROPOSAL_SHARE x ``left_s``."""
+        budget = PROPOSAL_SHARE * left_s
+        while self.cost.estimate(problem.free.size, _view_px(problem.shape, k)) > budget:
+            k *= _COARSEN
+            if max(network_shape(problem.shape, k)) < MIN_VIEW_SIDE:
+                return None
+        return k
+
+    def _propose_at(self, problem: Problem, factor: float | None, stop: StopCondition | None,
+                    info: dict) -> Proposal:
+        deadline = deadline_of(stop)
+        t0 = time.perf_counter()
+        view = self.predictor.view(problem, factor)
+        t1 = time.perf_counter()
+        if deadline is not None:
+            deadline.check("the network's view")
+        prob = self.predictor.forward(view)
+        t2 = time.perf_counter()
+        if deadline is not None:
+            deadline.check("the network's forward")
+        region, cutoff = apply_rule(self.rule, view.free, prob, view.start, view.goal, view.strict)
+        t3 = time.perf_counter()
+        region = upsample_mask(region, problem.shape)
+        t4 = time.perf_counter()
+        self.cost.observe(problem.free.size, _view_px(problem.shape, view.factor), t4 - t0)
+        info.update(network_input=list(prob.shape), network_factor=view.factor,
+                    region_rule=self.rule.to_dict())
+        return Proposal(region, prob, view, cutoff, {"inference": t2 - t0, "threshold": t4 - t2}, info)
 
 
-def fast_path(problem: Problem) -> np.ndarray | None:
-    """The straight path when the start sees the goal (start == goal included), else None."""
-    s, g = problem.start, problem.goal
-    if s == g or line_of_sight(problem.free, s, g):
-        return np.array([s, g], dtype=float)
-    return None
+class LearnedPlanner(ProposeThenPlan):
+    """CP-RPN + planning inside the predicted region (the ``cprpn`` planner).
+
+    ``weights``/``backend``/``threads``/``max_bytes``/``max_input_side`` build the
+    :class:`Predictor` (or pass ``predictor``). The region rule is ``rule``, else the one
+    ``threshold`` (fixed cut-off) or ``threshold_range`` (connecting threshold) asks for, else the
+    rule stored with the weights. ``planner``: what plans in the region (default a
+    :class:`RegionPlanner` built from the remaining keyword arguments, e.g. ``allow_full_map``).
+    """
+
+    def __init__(self, weights: str | Path | None = None, threshold: float | None = None,
+                 threshold_range: tuple[float, float] | None = None, backend: str = "auto",
+                 threads: int | None = None, max_bytes: int | str | None = None,
+                 max_input_side: int | None = None, *, predictor: Predictor | None = None,
+                 rule: RegionRule | None = None, planner: PlannerBase | None = None,
+                 name: str = "cprpn", **region_kwargs) -> None:
+        predictor = predictor if predictor is not None else \
+            Predictor(weights, backend, threads, max_bytes=max_bytes, max_input_side=max_input_side)
+        proposer = CPRPNProposer(predictor, rule or rule_from_options(threshold, threshold_range))
+        super().__init__(proposer, planner if planner is not None else RegionPlanner(**region_kwargs), name=name)
+
+    @property
+    def predictor(self) -> Predictor:
+        return self.proposer.predictor
+
+    @property
+    def rule(self) -> RegionRule:
+        return self.proposer.rule
+
+
+def cprpn_masked(algorithm: str = "rrtstar", name: str = "cprpn-rrtstar", **kwargs) -> LearnedPlanner:
+    """CP-RPN's region as OMPL's restriction (the ``cprpn-rrtstar`` planner): the network options
+    of :class:`LearnedPlanner`, the rest to :class:`~cprpn.planning.sampling.OMPLPlanner`."""
+    from cprpn.planning.sampling import OMPLPlanner
+
+    net = {k: kwargs.pop(k) for k in ("weights", "threshold", "threshold_range", "backend", "threads",
+                                      "max_bytes", "max_input_side", "predictor", "rule") if k in kwargs}
+    return LearnedPlanner(**net, planner=OMPLPlanner(algorithm, masked=True, **kwargs), name=name)
+
+
+__all__ = ["CPRPNProposer", "LearnedPlanner", "ProposalCost", "cprpn_masked"]

@@ -10,10 +10,11 @@ so the 45° steps of a grid path count and the tiny bends smoothing leaves do no
 segments are ignored.
 
 The length ratio needs a reference: :func:`reference_length` gives the exact any-angle optimum
-(the obstacle-corner visibility graph) when the map has at most ``EXACT_REFERENCE_MAX_CORNERS``
-convex corners (its cost grows with their square: about 0.3 s for the 2,900 corners of a dense
-480 px forest), else Lazy Theta* and says so: Theta* is not the optimum (on random-32-32-20 it is
-15.0 px where the optimum is 14.216), so a ratio against it must not be called one.
+(a visibility graph over the convex obstacle corners inside Theta*'s ellipse, searched per query:
+a few ms on a dense 480 px forest) when that ellipse holds at most
+``visibility.REFERENCE_MAX_CORNERS`` corners, else Lazy Theta* and says so: Theta* is not the
+optimum (on random-32-32-20 it is 15.0 px where the optimum is 14.216), so a ratio against it
+must not be called one.
 """
 from __future__ import annotations
 
@@ -27,7 +28,6 @@ from scipy.spatial import cKDTree
 from cprpn.search.geometry import polyline_length
 
 CLEARANCE_STEP_PX = 0.25
-EXACT_REFERENCE_MAX_CORNERS = 6000  # above this the visibility graph takes seconds: use Theta*
 
 
 @dataclass(frozen=True)
@@ -60,18 +60,16 @@ class Reference:
                 "exact": self.exact}
 
 
-def reference_length(free: np.ndarray, start, goal, *,
-                     max_corners: int = EXACT_REFERENCE_MAX_CORNERS) -> Reference:
-    """The any-angle reference between the start and goal pixels of the ``free`` mask: exact
-    when the map has at most ``max_corners`` convex obstacle corners, else Lazy Theta*."""
-    from cprpn.search.anyangle import corner_count, theta_star, visibility_graph_shortest
+def reference_length(free: np.ndarray, start, goal, *, max_corners: int | None = None) -> Reference:
+    """The any-angle reference between the start and goal pixels of the ``free`` mask: the exact
+    optimum (a visibility graph over the convex corners inside Theta*'s ellipse,
+    :func:`cprpn.search.visibility.anyangle_reference`) when that ellipse holds at most
+    ``max_corners`` corners (None: REFERENCE_MAX_CORNERS), else Lazy Theta*, labelled so."""
+    from cprpn.search.visibility import REFERENCE_MAX_CORNERS, anyangle_reference
 
-    m = corner_count(free)
-    if m <= max_corners:
-        r, method = visibility_graph_shortest(free, start, goal), "visibility-graph"
-    else:
-        r, method = theta_star(free, start, goal), "theta-star"
-    return Reference(float(r.length) if r.found else math.inf, method, m)
+    r = anyangle_reference(free, start, goal,
+                           max_corners=REFERENCE_MAX_CORNERS if max_corners is None else max_corners)
+    return Reference(r.length if r.result.found else math.inf, r.kind, r.corners)
 
 
 def path_metrics(free: np.ndarray, path, *, reference_length: float | None = None,

@@ -196,6 +196,11 @@ class Predictor:
     def name(self) -> str:
         return self.weights.name
 
+    def view_factor(self, problem: Problem) -> float:
+        """Map pixels per view pixel by the weights' view rule (:func:`view_factor`)."""
+        m = self.meta
+        return view_factor(problem, m.resolution_m, m.max_input_side, m.view_growth, m.max_coarsening)
+
     def view(self, problem: Problem, factor: float | None = None) -> NetworkView:
         """The network's view of ``problem``: resampled, capped, its longer side snapped down to
         the network's padding multiple when that costs under 5 % of the resolution, and coarsened
@@ -205,9 +210,7 @@ class Predictor:
         from cprpn.models.cprpn import PAD_MULTIPLE
         from cprpn.models.memory import estimate_peak_bytes
 
-        m = self.meta
-        k = factor if factor is not None else view_factor(
-            problem, m.resolution_m, m.max_input_side, m.view_growth, m.max_coarsening)
+        k = factor if factor is not None else self.view_factor(problem)
         shape = network_shape(problem.shape, k)
         side = max(shape)
         snapped = side - side % PAD_MULTIPLE
@@ -228,7 +231,11 @@ class Predictor:
         """(C, h, w) float32 network input of a view (C = the model's input channels)."""
         return encode_input(view.free, view.start, view.goal, channels=self.model.config.in_chans)
 
+    def forward(self, view: NetworkView) -> np.ndarray:
+        """Corridor probability (h, w) float32 on ``view``."""
+        return self.session.predict_proba(self.encode(view))
+
     def predict(self, problem: Problem, factor: float | None = None) -> tuple[np.ndarray, NetworkView]:
         """Corridor probability (h, w) float32 on the network's view, and that view."""
         v = self.view(problem, factor)
-        return self.session.predict_proba(self.encode(v)), v
+        return self.forward(v), v

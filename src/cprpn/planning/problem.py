@@ -1,5 +1,9 @@
 """The planning problem (OMPL's ProblemDefinition): free mask, start, goal, optional region, grid.
 
+A region has one of two roles, each its own field: ``corridor`` (where a region planner plans;
+its ladder may leave it to stay complete) and ``restriction`` (a hard bound a masked planner
+never leaves). A planner reads at most one of them (``PlannerBase.region_role``).
+
 Why one object: the query is validated once, when the problem is made (start and goal inside the
 map, on free cells of the *inflated* mask; a region of the map's shape), and every planner, the
 learned planner's parts and the reports read the same validated values. It carries the grid
@@ -16,20 +20,25 @@ from cprpn.maps.grid import OccupancyGrid, Point, check_point
 from cprpn.search.geometry import as_free_mask
 
 
+REGION_ROLES = ("corridor", "restriction")
+
+
 class Problem:
     """A validated planning query; construction raises InvalidPointError / ConfigError /
     MapFormatError, so a Problem that exists is well formed.
 
     ``free``: C-contiguous bool (H, W), True = traversable (an inflated map). ``start``/``goal``:
-    (x, y) pixel points (x = column, y = row). ``region``: optional bool (H, W) mask (a proposed
-    corridor, or the mask a masked planner is restricted to). ``grid``: the OccupancyGrid the free
+    (x, y) pixel points (x = column, y = row). ``corridor``: optional bool (H, W) mask a region
+    planner plans in; ``restriction``: optional bool (H, W) mask a masked planner must stay in
+    (at most one of the two). ``grid``: the OccupancyGrid the free
     mask came from, when known. ``resolution``: metres per pixel of a bare mask (a grid brings
     its own; giving both must agree).
     """
 
-    __slots__ = ("free", "start", "goal", "region", "grid", "_resolution")
+    __slots__ = ("free", "start", "goal", "corridor", "restriction", "grid", "_resolution")
 
-    def __init__(self, free_or_grid, start, goal, region=None, resolution: float | None = None) -> None:
+    def __init__(self, free_or_grid, start, goal, corridor=None, *, restriction=None,
+                 resolution: float | None = None) -> None:
         grid = free_or_grid if isinstance(free_or_grid, OccupancyGrid) else None
         free = as_free_mask(grid.free if grid is not None else free_or_grid)
         if resolution is not None:
@@ -43,7 +52,10 @@ class Problem:
         self.grid: OccupancyGrid | None = grid
         self.start: Point = check_point(free, start, "start")
         self.goal: Point = check_point(free, goal, "goal")
-        self.region: np.ndarray | None = _check_region(region, free.shape)
+        self.corridor: np.ndarray | None = _check_region(corridor, free.shape)
+        self.restriction: np.ndarray | None = _check_region(restriction, free.shape)
+        if self.corridor is not None and self.restriction is not None:
+            raise ConfigError("a problem has a corridor or a restriction, not both")
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -54,27 +66,34 @@ class Problem:
         """Metres per pixel when known (from the grid or given), else None."""
         return self._resolution
 
-    def with_region(self, region) -> Problem:
-        """The same query with another region (start and goal are not checked again)."""
+    def with_region(self, region, role: str = "corridor") -> Problem:
+        """The same query with ``region`` as its ``role`` ("corridor" or "restriction") and no
+        other region (start and goal are not checked again)."""
+        if role not in REGION_ROLES:
+            raise ConfigError(f"a region's role is one of {REGION_ROLES}, got {role!r}")
         p = copy.copy(self)
-        p.region = _check_region(region, self.free.shape)
+        p.corridor = p.restriction = None
+        setattr(p, role, _check_region(region, self.free.shape))
         return p
+
+    def without_region(self) -> Problem:
+        p = copy.copy(self)
+        p.corridor = p.restriction = None
+        return p
+
+    @property
+    def region(self) -> np.ndarray | None:
+        """The region given, whichever its role (for reports and pictures; planners read the
+        field of their role)."""
+        return self.corridor if self.corridor is not None else self.restriction
 
     def __repr__(self) -> str:
         h, w = self.free.shape
-        reg = "none" if self.region is None else f"{int(self.region.sum())} px"
+        reg = "none"
+        for role in REGION_ROLES:
+            if getattr(self, role) is not None:
+                reg = f"{role} {int(getattr(self, role).sum())} px"
         return f"Problem({w}x{h}, start={self.start}, goal={self.goal}, region={reg})"
-
-
-def as_problem(problem_or_free, start=None, goal=None, region=None) -> Problem:
-    """A Problem as given, or one made from (free mask or grid, start, goal, region)."""
-    if isinstance(problem_or_free, Problem):
-        if start is not None or goal is not None:
-            raise ConfigError("give either a Problem or (map, start, goal), not both")
-        return problem_or_free if region is None else problem_or_free.with_region(region)
-    if start is None or goal is None:
-        raise ConfigError("a planning query needs a start and a goal")
-    return Problem(problem_or_free, start, goal, region)
 
 
 def _check_region(region, shape: tuple[int, int]) -> np.ndarray | None:

@@ -18,16 +18,22 @@ This is the paper's "Path Generation" step. Given a region (the network's corrid
    collision check with the shared line of sight.
 
 Fallback ladder when R does not join start and goal; ``rung`` in the result:
-  0  inside the region (hook-ups, hole filling and refinements included);
-  1  the region dilated by each of ``dilation_steps`` px (∩ free) and retried;
-  2  the gap between the start's and the goal's components bridged by an A* in free space
-     limited to a window around the gap, then around both components (``bridge_margin_px``);
-  3  full-map any-angle search (only with ``allow_full_map``).
+
+- 0: inside the region (hook-ups, hole filling and refinements included);
+- 1: the region dilated by each of ``dilation_steps`` px (∩ free) and retried;
+- 2: the gap between the start's and the goal's components bridged by an A* in free space
+  limited to a window around the gap, then around both components (``bridge_margin_px``);
+- 3: full-map any-angle search (only with ``allow_full_map``).
+
 An empty region, or a start/goal that cannot be hooked onto it (farther than ``hookup_max_px``
 or walled off locally), goes straight to rung 3. NO_PATH is returned only when start and goal are
 disconnected in free space (the full-map search or connectivity.reachable proves it); with
-``allow_full_map=False`` rungs 0-2 failing on a connected query is also NO_PATH, and
+``allow_full_map=False`` rungs 0-2 failing on a connected query is NOT_FOUND, and
 ``info[REASON_KEY]`` says so. Everything is deterministic: same inputs, same path.
+
+Deadline: the stop condition is checked between stages and rungs, and the kernels that scale
+with the region (flood, thinning, the skeleton's Dijkstra) poll the deadline's flag, so a
+whole-map region (``corridor=None``) on a huge map still returns TIMEOUT on time.
 
 Cost follows the region, not the map: rungs 0-2 flood the planner's own copy of R in place,
 work on the component's pixel list (hole filling, thinning and the skeleton graph in
@@ -37,6 +43,7 @@ vectorised mask passes (R = region ∩ free, the dilation's occupancy bands).
 """
 from __future__ import annotations
 
+import threading
 import time
 from collections import defaultdict
 from contextlib import contextmanager
@@ -47,14 +54,15 @@ from scipy.spatial import cKDTree
 
 from cprpn.errors import ConfigError
 from cprpn.maps.grid import point_cell
-from cprpn.planning.base import NO_PATH, OK, REASON_KEY, TIMEOUT, PlannerBase, PlanResult
+from cprpn.planning.base import NO_PATH, NOT_FOUND, OK, REASON_KEY, TIMEOUT, PlannerBase, PlanResult
 from cprpn.planning.exact import pin_endpoints, stop_callback
 from cprpn.planning.problem import Problem
 from cprpn.planning.skeleton import SKELETONS, graph_route, skeleton_nodes
 from cprpn.planning.smooth import shortcut as shortcut_path
 from cprpn.planning.smooth import simplify
 from cprpn.planning.smooth import smooth as smooth_path
-from cprpn.planning.stop import Progress, StopCondition
+from cprpn.planning.stop import StopCondition, deadline_of, kernel_flag
+from cprpn.search.cancel import NO_FLAG
 from cprpn.search.anyangle import theta_star
 from cprpn.search.astar import SearchResult, astar
 from cprpn.search.connectivity import flood, reachable, small_holes
@@ -70,23 +78,24 @@ ROUTES = ("skeleton", "anyangle")  # RegionPlanner(route=...): how a path is fou
 class RegionPlanner(PlannerBase):
     """Skeleton ("Voronoi") planner inside a region, with the dilate / bridge / full-map ladder.
 
-    skeleton: "thin" (Guo-Hall thinning visiting only border pixels, numba; the default: the same
-        result as skimage.morphology.thin and several times faster than skimage's skeletonize on
-        corridor crops), "skeletonize" (skimage, Zhang-Suen) or "medial_axis" (skimage; slowest).
-    dilation_steps: rung-1 dilation radii in px, tried in order.
-    bridge_margin_px: margin of the rung-2 bridging windows.
-    hookup_max_px: a start/goal farther than this from the region is not hooked onto it.
-    fill_holes_px: holes of the region's component up to this many px are filled with their free
-        pixels before skeletonising (0: off); obstacles stay out, so only noise is removed.
-    shortcut / smooth: post-processing of the skeleton path (smoothing after shortcutting).
-    allow_full_map: allow rung 3; full_map_planner: "anyangle" (Theta*) or "astar".
-    route: how a rung finds its path inside the region's component: "skeleton" (the paper's
-        Voronoi-style route: skeleton graph, local refinement, shortcutting) or "anyangle" (Lazy
-        Theta* on the component's crop: the shortest any-angle path the region holds, at a cost
-        that grows with the crop instead of the skeleton; see README "Planning").
+    - skeleton: "thin" (Guo-Hall thinning visiting only border pixels, numba; the default: the same
+      result as skimage.morphology.thin and several times faster than skimage's skeletonize on
+      corridor crops), "skeletonize" (skimage, Zhang-Suen) or "medial_axis" (skimage; slowest).
+    - dilation_steps: rung-1 dilation radii in px, tried in order.
+    - bridge_margin_px: margin of the rung-2 bridging windows.
+    - hookup_max_px: a start/goal farther than this from the region is not hooked onto it.
+    - fill_holes_px: holes of the region's component up to this many px are filled with their free
+      pixels before skeletonising (0: off); obstacles stay out, so only noise is removed.
+    - shortcut / smooth: post-processing of the skeleton path (smoothing after shortcutting).
+    - allow_full_map: allow rung 3; full_map_planner: "anyangle" (Theta*) or "astar".
+    - route: how a rung finds its path inside the region's component: "skeleton" (the paper's
+      Voronoi-style route: skeleton graph, local refinement, shortcutting) or "anyangle" (Lazy
+      Theta* on the component's crop: the shortest any-angle path the region holds, at a cost
+      that grows with the crop instead of the skeleton; see README "Planning").
     """
 
     name = "region"
+    region_role = "corridor"
 
     def __init__(self, skeleton: str = "thin", dilation_steps: tuple[int, ...] = (2, 4, 8),
                  bridge_margin_px: int = 16, hookup_max_px: float = 48.0, fill_holes_px: int = 64,
@@ -115,18 +124,19 @@ class RegionPlanner(PlannerBase):
         self.full_map_planner = full_map_planner
 
     # ------------------------------------------------------------------ entry point
-    def solve(self, problem: Problem, stop: StopCondition | None = None) -> PlanResult:
-        """Plan from ``problem.start`` to ``problem.goal`` inside ``problem.region``.
+    def _solve(self, problem: Problem, stop: StopCondition | None) -> PlanResult:
+        """Plan from ``problem.start`` to ``problem.goal`` inside ``problem.corridor``.
 
-        ``region=None`` plans on the skeleton of the whole free map: a classic Voronoi-roadmap
+        ``corridor=None`` plans on the skeleton of the whole free map: a classic Voronoi-roadmap
         planner, about 80 ms on a 480 px forest and up to ~20 % longer than any-angle where the
         roadmap picks another way round the obstacles (use "anyangle" for the full-map optimum).
-        ``stop`` is checked before each ladder rung: when it fires, the result is TIMEOUT.
+        ``stop`` is checked between stages and before each ladder rung: when it fires, TIMEOUT.
         """
         t0 = time.perf_counter()
         tm: dict[str, float] = defaultdict(float)
-        free, start, goal, region = problem.free, problem.start, problem.goal, problem.region
-        should_stop = stop_callback(stop, Progress(started=t0))  # None without a stop condition
+        free, start, goal, region = problem.free, problem.start, problem.goal, problem.corridor
+        should_stop = stop_callback(stop)  # None without a stop condition
+        self._call.deadline, self._call.flag = deadline_of(stop), kernel_flag(stop)
 
         def expired() -> bool:
             return should_stop is not None and should_stop()
@@ -162,6 +172,7 @@ class RegionPlanner(PlannerBase):
             # rung 1: dilate the region
             for d in self.dilation_steps:
                 info["rungs_tried"].append(1)
+                self._check("the ladder's dilation")
                 with _stage(tm, "dilate"):
                     rd = _dilate(r, free, d)
                 path = self._attempt(free, rd, start, goal, tm, info)
@@ -170,6 +181,7 @@ class RegionPlanner(PlannerBase):
                     return done(OK, path, 1)
             # rung 2: bridge the gap between the start's and the goal's components
             info["rungs_tried"].append(2)
+            self._check("the ladder's bridge")
             with _stage(tm, "bridge"):
                 rb = self._bridge(free, r, start, goal, info)
             if rb is not None:
@@ -178,10 +190,10 @@ class RegionPlanner(PlannerBase):
                     return done(OK, path, 2)
         if not self.allow_full_map:
             with _stage(tm, "reachable"):
-                connected = reachable(free, start, goal)
+                connected = reachable(free, start, goal, cancel=self._flag)
             info[REASON_KEY] = ("region ladder (rungs 0-2) found no path and full-map search is disabled"
                               if connected else "start and goal are not connected in free space")
-            return done(NO_PATH, None, None)
+            return done(NOT_FOUND if connected else NO_PATH, None, None)
         # rung 3: full-map search; it also proves disconnection
         if expired():
             info[REASON_KEY] = "stop condition fired before the full-map rung"
@@ -205,8 +217,9 @@ class RegionPlanner(PlannerBase):
         not join them."""
         h, w = free.shape
         (sr, sc), (gr, gc) = point_cell(start), point_cell(goal)
+        self._check("the region's components")
         with _stage(tm, "components"):
-            cells, reached = _component(r, sr * w + sc, gr * w + gc)
+            cells, reached = _component(r, sr * w + sc, gr * w + gc, self._flag)
             if not reached:
                 return None
             # the component's crop (bounding box + 1 px); `local` lists its pixels there, so
@@ -215,6 +228,7 @@ class RegionPlanner(PlannerBase):
             r0, r1 = max(int(rows.min()) - 1, 0), min(int(rows.max()) + 2, h)
             c0, c1 = max(int(cols.min()) - 1, 0), min(int(cols.max()) + 2, w)
             local = (rows - r0) * (c1 - c0) + (cols - c0)
+            self._check("the region's components")
             comp = np.zeros((r1 - r0, c1 - c0), dtype=bool)
             comp.reshape(-1)[local] = True
             if self.fill_holes_px and fill_holes:
@@ -225,21 +239,26 @@ class RegionPlanner(PlannerBase):
             return self._postprocess(free, np.array([start, goal], dtype=float), tm, info)
         off = np.array([c0, r0], dtype=float)
         s_loc, g_loc = np.array(start) - off, np.array(goal) - off
+        self._check("the region's skeleton")
         if self.route == "anyangle":
             return self._anyangle_route(free, comp, s_loc, g_loc, off, tm, info)
         with _stage(tm, "skeleton"):
-            nodes = skeleton_nodes(comp, self.skeleton, local)
+            nodes = skeleton_nodes(comp, self.skeleton, local, cancel=self._flag)
             if len(nodes) == 0:
                 nodes = np.sort(local)
         with _stage(tm, "graph"):
             xy = np.stack([nodes % comp.shape[1], nodes // comp.shape[1]], axis=1).astype(float)
             info["skeleton_nodes"] = int(len(nodes))
+        self._check("the skeleton route")
         with _stage(tm, "search"):
-            chain = graph_route(comp, nodes, xy, s_loc, g_loc)
+            chain = graph_route(comp, nodes, xy, s_loc, g_loc, cancel=self._flag)
             if chain is None:  # skeleton gap (not expected for one component): A* in the component
                 info["skeleton_gap"] = True
-                res = astar(comp, s_loc, g_loc)
+                res = astar(comp, s_loc, g_loc, should_stop=self._expired)
+                if res.stopped:
+                    self._check("the skeleton route")
                 chain = pin_endpoints(comp, res.path, s_loc, g_loc)
+        self._check("the route's refinement")
         with _stage(tm, "refine"):
             path, n_fixed = _refine(free, chain + off, (r0, r1, c0, c1))
             info["refined_segments"] = n_fixed
@@ -251,9 +270,33 @@ class RegionPlanner(PlannerBase):
     def _anyangle_route(self, free, comp, s_loc, g_loc, off, tm, info) -> np.ndarray | None:
         """Lazy Theta* on the component's crop ``comp`` (it holds both points, so it finds a path)."""
         with _stage(tm, "search"):
-            res = theta_star(comp, s_loc, g_loc)
+            res = theta_star(comp, s_loc, g_loc, should_stop=self._expired)
+            if res.stopped:
+                self._check("the any-angle route")
             path = pin_endpoints(comp, res.path, s_loc, g_loc) + off
         return self._postprocess(free, path, tm, info)
+
+    # this call's deadline: per thread, since services share one planner across threads
+    @property
+    def _call(self) -> threading.local:
+        local = self.__dict__.get("_local")
+        if local is None:
+            local = self.__dict__.setdefault("_local", threading.local())
+        return local
+
+    @property
+    def _flag(self) -> np.ndarray:
+        return getattr(self._call, "flag", NO_FLAG)
+
+    def _check(self, stage: str) -> None:
+        """Raise DeadlineExceeded naming ``stage`` when this call's deadline has passed."""
+        d = getattr(self._call, "deadline", None)
+        if d is not None:
+            d.check(stage)
+
+    def _expired(self) -> bool:
+        d = getattr(self._call, "deadline", None)
+        return d is not None and d.expired()
 
     def _postprocess(self, free, path, tm, info) -> np.ndarray | None:
         with _stage(tm, "shortcut"):
@@ -299,8 +342,8 @@ class RegionPlanner(PlannerBase):
         """Region ``r`` plus an A* bridge from the start's component to the goal's, or None."""
         h, w = free.shape
         (sr, sc), (gr, gc) = point_cell(start), point_cell(goal)
-        ps = _border_cells(r, _component(r, sr * w + sc, -1)[0])
-        pg = _border_cells(r, _component(r, gr * w + gc, -1)[0])
+        ps = _border_cells(r, _component(r, sr * w + sc, -1, self._flag)[0])
+        pg = _border_cells(r, _component(r, gr * w + gc, -1, self._flag)[0])
         ps_rc = np.stack([ps // w, ps % w], axis=1)
         pg_rc = np.stack([pg // w, pg % w], axis=1)
         dist, j = cKDTree(pg_rc).query(ps_rc)
@@ -336,11 +379,12 @@ class RegionPlanner(PlannerBase):
 
 
 # ---------------------------------------------------------------------- components and routes
-def _component(r: np.ndarray, src: int, target: int) -> tuple[np.ndarray, bool]:
+def _component(r: np.ndarray, src: int, target: int, cancel: np.ndarray = NO_FLAG) -> tuple[np.ndarray, bool]:
     """connectivity.flood of a region mask this planning call owns (never a caller's array: it
     is changed while the search runs), in place when it can be, so the cost is the component's,
     not the map's."""
-    return flood(r, src, target, in_place=r.flags.writeable and r.flags.c_contiguous and r.dtype == bool)
+    return flood(r, src, target, in_place=r.flags.writeable and r.flags.c_contiguous and r.dtype == bool,
+                 cancel=cancel)
 
 
 def _border_cells(mask: np.ndarray, cells: np.ndarray) -> np.ndarray:

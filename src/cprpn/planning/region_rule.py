@@ -40,6 +40,27 @@ def _cutoff(name: str, v, closed: bool = False) -> float:
     return t
 
 
+THRESHOLD_RANGE_TEXT = "[0, 1]"  # what help texts and errors say a fixed threshold may be
+
+
+def check_threshold(value, name: str = "threshold") -> float:
+    """A fixed corridor cut-off in [0, 1] (0 keeps all free space), else ConfigError naming
+    ``name``. The one check behind ``--threshold``, the ROS ``threshold`` parameter and HTTP."""
+    return _cutoff(name, value, closed=True)
+
+
+def check_threshold_range(value, name: str = "threshold range") -> tuple[float, float]:
+    """(lo, hi) of a connecting threshold, 0 < lo <= hi < 1, else ConfigError naming ``name``."""
+    try:
+        lo, hi = value
+    except (TypeError, ValueError):
+        raise ConfigError(f"{name} must be two numbers (lo, hi), got {value!r}") from None
+    lo, hi = _cutoff(f"{name} low", lo), _cutoff(f"{name} high", hi)
+    if lo > hi:
+        raise ConfigError(f"{name} needs lo <= hi, got ({lo:g}, {hi:g})")
+    return lo, hi
+
+
 @dataclass(frozen=True)
 class FixedThreshold:
     """Region = {prob >= cutoff}; 0 keeps all free space, 1 only certain pixels."""
@@ -47,7 +68,7 @@ class FixedThreshold:
     cutoff: float = DEFAULT_CUTOFF
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "cutoff", _cutoff("threshold", self.cutoff, closed=True))
+        object.__setattr__(self, "cutoff", check_threshold(self.cutoff))
 
     def choose(self, free: np.ndarray, prob: np.ndarray, start, goal,
                strict: np.ndarray | None = None) -> float:
@@ -68,9 +89,7 @@ class ConnectingThreshold:
     hi: float
 
     def __post_init__(self) -> None:
-        lo, hi = _cutoff("threshold range low", self.lo), _cutoff("threshold range high", self.hi)
-        if lo > hi:
-            raise ConfigError(f"threshold range needs lo <= hi, got ({lo:g}, {hi:g})")
+        lo, hi = check_threshold_range((self.lo, self.hi))
         object.__setattr__(self, "lo", lo)
         object.__setattr__(self, "hi", hi)
 
@@ -126,11 +145,7 @@ def rule_from_options(threshold: float | None = None,
     if threshold is not None:
         return FixedThreshold(threshold)
     if threshold_range is not None:
-        try:
-            lo, hi = threshold_range
-        except (TypeError, ValueError):
-            raise ConfigError(f"threshold range must be two numbers (lo, hi), got {threshold_range!r}") from None
-        return ConnectingThreshold(lo, hi)
+        return ConnectingThreshold(*check_threshold_range(threshold_range))
     return None
 
 

@@ -1,6 +1,9 @@
 """Planner names -> planner classes; the CLI, the bench and the Python API look planners up here.
 
-Imports are lazy so that asking for A* does not import torch or OMPL.
+Imports are lazy so that asking for A* does not import torch or OMPL. An entry names a class or
+a factory function; the learned planners are all one composition
+(:class:`cprpn.planning.compose.ProposeThenPlan`: a region proposer + a planner), built by
+``LearnedPlanner`` / ``cprpn_masked`` / ``masked_baseline``.
 """
 from __future__ import annotations
 
@@ -11,6 +14,7 @@ from cprpn.errors import ConfigError
 # name: (module, class, fixed keyword arguments)
 PLANNERS: dict[str, tuple[str, str, dict]] = {
     "cprpn": ("cprpn.planning.learned", "LearnedPlanner", {}),
+    "cprpn-rrtstar": ("cprpn.planning.learned", "cprpn_masked", {"algorithm": "rrtstar", "name": "cprpn-rrtstar"}),
     "region": ("cprpn.planning.region", "RegionPlanner", {}),
     "astar": ("cprpn.planning.exact", "AStarPlanner", {}),
     "anyangle": ("cprpn.planning.exact", "AnyAnglePlanner", {}),
@@ -19,13 +23,13 @@ PLANNERS: dict[str, tuple[str, str, dict]] = {
     "rrtstar-masked": ("cprpn.planning.sampling", "OMPLPlanner", {"algorithm": "rrtstar", "masked": True}),
     "informed-rrtstar-masked": ("cprpn.planning.sampling", "OMPLPlanner", {"algorithm": "informed-rrtstar", "masked": True}),
     # learned baselines (cprpn.baselines): a predicted mask + OMPL, and MPNet
-    "unet-rrtstar": ("cprpn.baselines.masked", "MaskedPlanner",
+    "unet-rrtstar": ("cprpn.baselines.masked", "masked_baseline",
                      {"family": "unet", "algorithm": "rrtstar", "name": "unet-rrtstar"}),
-    "mpt-rrtstar": ("cprpn.baselines.masked", "MaskedPlanner",
+    "mpt-rrtstar": ("cprpn.baselines.masked", "masked_baseline",
                     {"family": "mpt", "algorithm": "rrtstar", "name": "mpt-rrtstar"}),
-    "mpt-irrtstar": ("cprpn.baselines.masked", "MaskedPlanner",
+    "mpt-irrtstar": ("cprpn.baselines.masked", "masked_baseline",
                      {"family": "mpt", "algorithm": "informed-rrtstar", "name": "mpt-irrtstar"}),
-    "mpt-rrtstar-ee": ("cprpn.baselines.masked", "MaskedPlanner",
+    "mpt-rrtstar-ee": ("cprpn.baselines.masked", "masked_baseline",
                        {"family": "mpt", "algorithm": "rrtstar", "explore": True,
                         "name": "mpt-rrtstar-ee"}),
     "mpnet": ("cprpn.baselines.mpnet_planner", "MPNetPlanner", {"fallback": True}),
@@ -38,7 +42,8 @@ def planner_names() -> list[str]:
 
 
 def get_planner(name: str, **kwargs):
-    """Instantiate the planner registered as ``name``; extra kwargs go to its constructor."""
+    """Instantiate the planner registered as ``name``; extra kwargs go to its constructor (or
+    factory)."""
     if name not in PLANNERS:
         raise ConfigError(f"unknown planner {name!r}; choose one of: {', '.join(PLANNERS)}")
     module, cls, fixed = PLANNERS[name]

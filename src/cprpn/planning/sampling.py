@@ -43,7 +43,8 @@ from cprpn.errors import ConfigError
 from cprpn.maps.grid import point_cell
 from cprpn.planning.base import INVALID, NO_PATH, OK, REASON_KEY, TIMEOUT, PlannerBase, PlanResult, path_length
 from cprpn.planning.problem import Problem
-from cprpn.planning.stop import DEFAULT_BUDGET_S, Progress, StopCondition, time_limit
+from cprpn.planning.exact import restricted_failure
+from cprpn.planning.stop import DEFAULT_BUDGET_S, Progress, StopCondition, kernel_flag, remaining_s, time_limit
 from cprpn.search.connectivity import reachable
 from cprpn.search.geometry import line_of_sight, los, path_collision_free
 from cprpn.search.local import local_astar
@@ -102,13 +103,14 @@ class OMPLPlanner(PlannerBase):
     ``time_limit(1)`` improves for one second (the default, as OMPL's ``solve(1.0)``). A cost
     condition is also given to OMPL as the objective's cost threshold, so RRT* stops by itself.
     Status TIMEOUT means no solution when the condition fired; NO_PATH is returned at once when
-    start and goal are disconnected in ``free`` (or in ``free & mask`` for masked planners: then it
-    means "no path inside the mask", ``info["no_path_scope"] == "mask"``).
+    start and goal are disconnected in ``free``; for masked planners a mask that does not join
+    them (while free space does) is NOT_FOUND ("no path inside the mask",
+    ``info["no_path_scope"] == "mask"``).
 
-    Masked planners need ``problem.region``; a start or goal outside it is not an error: a free
-    disk of 2 px around each is added to the mask (``info["mask_patched"]``), as a mask predicted
-    from the start/goal context is meant to contain them. ``patch_endpoints=False`` keeps the mask
-    as given (MPT's rule: a mask that misses the start or goal is a failure, NO_PATH in the mask).
+    Masked planners need ``problem.restriction``; a start or goal outside it is not an error: a
+    free disk of 2 px around each is added to the mask (``info["mask_patched"]``), as a mask
+    predicted from the start/goal context is meant to contain them. ``patch_endpoints=False`` keeps
+    the mask as given (MPT's rule: a mask that misses the start or goal is a failure, NOT_FOUND).
 
     ``explore_after_s`` (masked only; MPT-RRT*-EE): grow the tree inside the mask for that long;
     without an exact solution by then, the mask is lifted (the validity checker's array is swapped
@@ -141,30 +143,36 @@ class OMPLPlanner(PlannerBase):
                 raise ConfigError("explore_after_s needs a masked planner")
         self.explore_after_s = explore_after_s
         self.name = algorithm + ("-masked" if masked else "")
+        self.region_role = "restriction" if self.masked else None
 
     def default_stop(self) -> StopCondition:
         """OMPL's own default: improve the path for ``stop.DEFAULT_BUDGET_S`` (1 s)."""
         return time_limit(DEFAULT_BUDGET_S)
 
     # -- public ------------------------------------------------------------------------------
-    def solve(self, problem: Problem, stop: StopCondition | None = None) -> PlanResult:
+    def _solve(self, problem: Problem, stop: StopCondition | None) -> PlanResult:
         """Plan ``problem`` until ``stop`` (default :meth:`default_stop`) says to return."""
         t0 = time.perf_counter()
-        stop = stop if stop is not None else self.default_stop()
         free, start, goal = problem.free, problem.start, problem.goal
         info: dict = {"seed": self.seed}
-        allowed, region_px = self._allowed(free, start, goal, problem.region, info)
+        if self.masked and problem.restriction is None:
+            return self.failed(INVALID, f"planner {self.name!r} needs a restriction (a region mask)", t0)
+        allowed, region_px = self._allowed(free, start, goal, problem.restriction, info)
         explore = self.explore_after_s is not None
         scope = allowed if not explore else free  # EE is complete: judged on the full map
+        flag = kernel_flag(stop)
         outside = [n for n, p in (("start", start), ("goal", goal)) if not scope[point_cell(p)]]
         if outside:  # only an unpatched mask can miss them (the Problem checked ``free``)
             info["no_path_scope"] = "mask"
-            info[REASON_KEY] = f"{' and '.join(outside)} outside the mask"
-            return self._result(NO_PATH, t0, {}, info, region_px)
-        if not reachable(scope, start, goal):  # exact under the supercover rule: a proof
-            info["no_path_scope"] = "mask" if self.masked and not explore else "map"
-            info[REASON_KEY] = "start and goal are not connected" + \
-                (" inside the mask" if info["no_path_scope"] == "mask" else "")
+            return restricted_failure(self.name, problem, stop, f"{' and '.join(outside)} outside the mask",
+                                      region_px, info)
+        if not reachable(scope, start, goal, cancel=flag):  # exact under the supercover rule: a proof
+            if scope is not free:
+                info["no_path_scope"] = "mask"
+                return restricted_failure(self.name, problem, stop, "start and goal are not connected "
+                                          "inside the mask", region_px, info)
+            info["no_path_scope"] = "map"
+            info[REASON_KEY] = "start and goal are not connected"
             return self._result(NO_PATH, t0, {}, info, region_px)
 
         target = stop.cost_target()
@@ -182,7 +190,7 @@ class OMPLPlanner(PlannerBase):
                 info["target_reached"] = True
             return self._result(OK, t0, timings, info, region_px, path)
 
-        path, stats = self._solve(allowed, start, goal, stop, t0, full=free if explore else None)
+        path, stats = self._run(allowed, start, goal, stop, full=free if explore else None)
         timings.update(stats.pop("timings"))
         info.update(stats)
         if path is None:
@@ -219,8 +227,8 @@ class OMPLPlanner(PlannerBase):
         info["mask_patched"] = patched
         return np.ascontiguousarray(free & mask), region_px
 
-    def _solve(self, allowed: np.ndarray, start, goal, stop: StopCondition, t0: float,
-               full: np.ndarray | None = None):
+    def _run(self, allowed: np.ndarray, start, goal, stop: StopCondition,
+             full: np.ndarray | None = None):
         """Run OMPL until ``stop``; returns ((N, 2) path or None, stats with a "timings" entry).
 
         With ``full`` (explore mode) the checks read a private copy of ``allowed`` that is
@@ -276,7 +284,7 @@ class OMPLPlanner(PlannerBase):
 
         events = {"first": None, "target": None}
         t_start = time.perf_counter()
-        progress = Progress(started=t0)  # the budget counts from the start of solve()
+        progress = Progress()  # ``stop`` is clocked: its budget counts from the start of solve()
         tol = self.goal_tolerance_px
 
         def poll() -> bool:
@@ -291,10 +299,10 @@ class OMPLPlanner(PlannerBase):
             return events["stopped"]
 
         ptc = ob.PlannerTerminationCondition(poll)
-        limit = stop.time_limit_s()
+        left = remaining_s(stop)
+        limit = None if math.isinf(left) else left
         if limit is not None:  # the C++ clock as well, in case a Python poll is late
-            remaining = max(limit - (time.perf_counter() - t0), 1e-3)
-            ptc = ob.plannerOrTerminationCondition(ptc, ob.timedPlannerTerminationCondition(remaining))
+            ptc = ob.plannerOrTerminationCondition(ptc, ob.timedPlannerTerminationCondition(max(left, 1e-4)))
         t_setup = t_start - t_setup
         explored = None
         if full is None:
@@ -304,7 +312,7 @@ class OMPLPlanner(PlannerBase):
             if allowed[r, c]:  # masked phase (an invalid start would be dropped by OMPL for good)
                 planner.solve(ob.plannerOrTerminationCondition(
                     ptc, ob.timedPlannerTerminationCondition(float(self.explore_after_s))))
-            over = limit is not None and time.perf_counter() - t0 >= limit
+            over = limit is not None and remaining_s(stop) <= 0
             if not pdef.hasExactSolution() and not events.get("stopped") and not over:
                 explored = time.perf_counter() - t_start
                 allowed[...] = full  # same tree, same checkers: the mask is lifted
@@ -318,12 +326,15 @@ class OMPLPlanner(PlannerBase):
             events["first"] = t_plan
         if solved and target is not None and events["target"] is None and cost < threshold:
             events["target"] = t_plan
-        data = ob.PlannerData(si)
-        planner.getPlannerData(data)
+        vertices = None
+        if remaining_s(stop) > 0:  # the tree's size costs a copy of it: not past the deadline
+            data = ob.PlannerData(si)
+            planner.getPlannerData(data)
+            vertices = int(data.numVertices())
         stats = {
             "time_to_first_s": events["first"], "time_to_target_s": events["target"],
             "final_cost": cost if solved else None, "iterations": int(planner.numIterations()),
-            "vertices": int(data.numVertices()), "motion_checks": validator.checks,
+            "vertices": vertices, "motion_checks": validator.checks,
             "timings": {"setup": t_setup, "plan": t_plan},
         }
         if full is not None:
@@ -334,9 +345,9 @@ class OMPLPlanner(PlannerBase):
             return None, stats
 
         omp_path = pdef.getSolutionPath()
-        if self.simplify:
+        if self.simplify and remaining_s(stop) > 0:
             t_simp = time.perf_counter()
-            og.PathSimplifier(si).simplifyMax(omp_path)
+            og.PathSimplifier(si).simplify(omp_path, min(remaining_s(stop), 1e9))
             stats["timings"]["simplify"] = time.perf_counter() - t_simp
         pts = np.array([[omp_path.getState(i)[0], omp_path.getState(i)[1]]
                         for i in range(omp_path.getStateCount())], dtype=float)

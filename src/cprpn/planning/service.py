@@ -8,12 +8,10 @@ was cut from). Doing that in one place keeps the HTTP viewer and the RViz corrid
 from __future__ import annotations
 
 import threading
-from dataclasses import dataclass
-
-import numpy as np
 
 from cprpn.planning.base import PlanResult
 from cprpn.planning.problem import Problem
+from cprpn.planning.proposal import Proposal
 from cprpn.planning.registry import get_planner, planner_names
 from cprpn.planning.stop import StopCondition
 
@@ -44,25 +42,11 @@ class PlannerCache:
         return planner_names()
 
 
-@dataclass
-class Proposal:
-    """What a region-proposing planner looked at: None for planners that plan on the full map."""
-
-    region: np.ndarray | None = None       # bool (H, W): the corridor the planner searched in
-    probability: np.ndarray | None = None  # float32 (H, W): the network's corridor probability
-
-
 def plan_with_proposal(planner, problem: Problem,
                        stop: StopCondition | None = None) -> tuple[PlanResult, Proposal]:
-    """Solve ``problem`` and return what the planner proposed, running the network once.
-
-    A region-proposing planner (the learned one) solves through ``solve_with_proposal``; its
-    trivial queries (start sees goal) and every other planner give an empty Proposal.
-    """
-    if not hasattr(planner, "solve_with_proposal"):
-        return planner.solve(problem, stop), Proposal()
-    result, proposal = planner.solve_with_proposal(problem, stop)
-    if proposal is None:  # a fast path: no network ran
-        return result, Proposal()
-    return result, Proposal(np.asarray(proposal.region, dtype=bool),
-                            np.asarray(proposal.prob_on_map(), dtype=np.float32))
+    """Solve ``problem``; also return the corridor the planner proposed (``result.proposal``;
+    for planners that plan on the full map and for fast paths a Proposal whose ``region`` and
+    ``probability`` are None), so services and pictures show the region without running the
+    network twice."""
+    result = planner.solve(problem, stop)
+    return result, result.proposal if result.proposal is not None else Proposal(None)

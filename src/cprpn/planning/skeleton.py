@@ -19,6 +19,7 @@ from skimage.morphology import medial_axis, skeletonize
 from cprpn.errors import ConfigError
 from cprpn.planning.exact import pin_endpoints
 from cprpn.search.astar import astar
+from cprpn.search.cancel import NO_FLAG, raise_if_set
 from cprpn.search.geometry import los
 
 SQRT2 = float(np.sqrt(2.0))
@@ -41,11 +42,13 @@ def skeleton_of(mask: np.ndarray, method: str = "thin") -> np.ndarray:
     raise ConfigError(f"skeleton must be one of {', '.join(SKELETONS)}, got {method!r}")
 
 
-def skeleton_nodes(mask: np.ndarray, method: str = "thin", cells: np.ndarray | None = None) -> np.ndarray:
+def skeleton_nodes(mask: np.ndarray, method: str = "thin", cells: np.ndarray | None = None,
+                   cancel: np.ndarray = NO_FLAG) -> np.ndarray:
     """Sorted flat indices of the skeleton pixels of a bool (H, W) mask.
 
     ``cells`` (the flat indices of the mask's pixels, any order) lets "thin" work on those pixels
     alone instead of scanning the mask; the other methods always work on the whole mask.
+    ``cancel``: a flag "thin" polls between passes (:mod:`cprpn.search.cancel`; Interrupted).
     """
     m = np.ascontiguousarray(mask, dtype=bool)
     if method != "thin":
@@ -57,7 +60,8 @@ def skeleton_nodes(mask: np.ndarray, method: str = "thin", cells: np.ndarray | N
     img = np.zeros((h + 2) * (w + 2), dtype=np.uint8)  # zero-padded: neighbour reads never leave it
     padded = cells + (cells // w) * 2 + (w + 3)      # (r, c) -> (r + 1, c + 1) in the padded image
     img[padded] = 1
-    _thin_core(img, w + 2, padded, _LUT_A, _LUT_B)
+    _thin_core(img, w + 2, padded, _LUT_A, _LUT_B, cancel)
+    raise_if_set(cancel, "the region's skeleton")
     kept = np.sort(padded[img[padded] != 0])
     return kept - (kept // (w + 2) - 1) * 2 - (w + 3)
 
@@ -82,9 +86,9 @@ _LUT_A, _LUT_B = _guo_hall_luts()
 _LISTED = 2  # bit set on a foreground pixel of the thinning image while it is on the border list
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def _thin_core(flat: np.ndarray, stride: int, cells: np.ndarray, lut_a: np.ndarray,
-               lut_b: np.ndarray) -> None:
+               lut_b: np.ndarray, cancel: np.ndarray) -> None:
     """Guo-Hall thinning in place on a zero-padded flat uint8 image whose foreground pixels are
     ``cells``. Only pixels with a background 4-neighbour can ever be deleted (condition G1), so
     each sub-iteration visits just the current border list, which is updated from the deleted
@@ -102,12 +106,14 @@ def _thin_core(flat: np.ndarray, stride: int, cells: np.ndarray, lut_a: np.ndarr
             flat[p] |= _LISTED
             n += 1
     changed = True
-    while changed:
+    while changed and not cancel[0]:  # a pass is at most one sweep of the border list
         changed = False
         for sub in range(2):
             lut = lut_a if sub == 0 else lut_b
             nd = 0
             for k in range(n):
+                if (k & 65535) == 0 and cancel[0]:
+                    return
                 p = lst[k]
                 code = 0
                 for b in range(8):
@@ -137,10 +143,17 @@ def _thin_core(flat: np.ndarray, stride: int, cells: np.ndarray, lut_a: np.ndarr
             n = m
 
 
-@nb.njit(cache=True)
-def skeleton_route(nodes: np.ndarray, w: int, h: int, a: int, b: int) -> np.ndarray:
+def skeleton_route(nodes: np.ndarray, w: int, h: int, a: int, b: int,
+                   cancel: np.ndarray = NO_FLAG) -> np.ndarray:
+    """Indices into ``nodes`` of a shortest path over skeleton pixels from node a to node b
+    (see :func:`_skeleton_route`); ``cancel``: a flag it polls (empty result when set)."""
+    return _skeleton_route(nodes, int(w), int(h), int(a), int(b), cancel)
+
+
+@nb.njit(cache=True, nogil=True)
+def _skeleton_route(nodes: np.ndarray, w: int, h: int, a: int, b: int, cancel: np.ndarray) -> np.ndarray:
     """Indices into ``nodes`` of a shortest path over skeleton pixels (8-neighbour steps costing
-    1 or sqrt 2) from node a to node b; empty when b is unreachable.
+    1 or sqrt 2) from node a to node b; empty when b is unreachable (or when ``cancel`` was set).
 
     ``nodes`` are the sorted flat indices of the skeleton pixels of an (h, w) crop; neighbours
     are found by binary search in it, so the cost follows the skeleton, not the crop. Dijkstra
@@ -153,7 +166,11 @@ def skeleton_route(nodes: np.ndarray, w: int, h: int, a: int, b: int) -> np.ndar
     hv = np.empty(cap, dtype=np.int64)
     dist[a] = 0.0
     hk[0], hv[0], size = 0.0, a, 1
+    pops = 0
     while size > 0:
+        pops += 1
+        if (pops & 4095) == 0 and cancel[0]:
+            return np.zeros(0, dtype=np.int64)
         k, u = hk[0], hv[0]
         size -= 1  # pop: move the last item to the root and sift it down
         lk, lv = hk[size], hv[size]
@@ -227,7 +244,7 @@ def _hook(comp: np.ndarray, xy: np.ndarray, p: np.ndarray) -> tuple[int, np.ndar
 
 
 def graph_route(comp: np.ndarray, nodes: np.ndarray, xy: np.ndarray, s: np.ndarray,
-                g: np.ndarray) -> np.ndarray | None:
+                g: np.ndarray, cancel: np.ndarray = NO_FLAG) -> np.ndarray | None:
     """start -> hook -> skeleton shortest path -> hook -> goal, as (x, y) points of the crop
     ``comp`` (the region component the skeleton belongs to; ``nodes`` are the skeleton's sorted
     flat indices in it, ``xy`` the same pixels as (x, y) points); None when the skeleton does
@@ -237,7 +254,8 @@ def graph_route(comp: np.ndarray, nodes: np.ndarray, xy: np.ndarray, s: np.ndarr
     b, tail = _hook(comp, xy, g)
     if a == b:
         return np.concatenate([head, tail[::-1][1:]])
-    route = skeleton_route(nodes, w, h, a, b)
+    route = skeleton_route(nodes, w, h, a, b, cancel)
+    raise_if_set(cancel, "the skeleton route")
     if len(route) == 0:
         return None
     return np.concatenate([head, xy[route[1:-1]], tail[::-1]])

@@ -15,14 +15,28 @@ should stop. Conditions combine with ``|`` (stop when either says so) and ``&`` 
 Every planner honours the time limit; a planner that has no solution when it is told to stop
 returns TIMEOUT. Exact planners have no anytime improvement, so for them only the time limit and
 the iteration cap matter (they return their optimum as soon as they have it).
+
+A deadline, not a budget per stage: ``PlannerBase.solve`` starts the clock once
+(:func:`start_clock`, OMPL's timed termination condition) and every stage and inner planner gets
+that same :class:`Clocked` condition, so a composed planner (network + region planner + ladder)
+returns within one limit. The clocked condition carries a :class:`Deadline`: the absolute time
+and a one-byte flag that a watchdog thread sets when it passes, which the numba kernels that scale
+with the map poll (they run without the GIL), so even one long flood or thinning pass stops on
+time; Python stages raise :class:`DeadlineExceeded`, which ``solve`` turns into TIMEOUT.
 """
 from __future__ import annotations
 
+import heapq
+import itertools
 import math
+import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
+
+import numpy as np
 
 from cprpn.errors import ConfigError
+from cprpn.search.cancel import NO_FLAG, Interrupted
 
 PROTOCOLS = ("first", "target", "budget")
 DEFAULT_TIME_LIMIT_S = 10.0  # cap of the "first" and "target" protocols
@@ -76,6 +90,11 @@ class StopCondition:
     def wants_first(self) -> bool:
         """True when the first solution alone satisfies this condition."""
         return False
+
+    @property
+    def deadline(self) -> Deadline | None:
+        """The absolute deadline once the clock runs (:func:`start_clock`), else None."""
+        return None
 
 
 @dataclass(frozen=True)
@@ -226,3 +245,137 @@ def never() -> StopCondition:
 class _Never(StopCondition):
     def __call__(self, progress: Progress) -> bool:
         return False
+
+
+# --------------------------------------------------------------------------- deadlines
+class DeadlineExceeded(Interrupted):
+    """Raised inside a planner when its deadline passed mid-stage; ``solve`` returns TIMEOUT.
+    A cancelled kernel's :class:`~cprpn.search.cancel.Interrupted` is caught the same way."""
+
+
+class Deadline:
+    """An absolute ``time.perf_counter()`` time and the flag a watchdog sets when it passes.
+
+    ``flag`` is a 1-byte array that numba kernels poll every few thousand steps; they run with
+    ``nogil=True`` so the watchdog thread can set it while they work. ``at`` is inf for a
+    condition without a time limit (the flag is then never set).
+    """
+
+    __slots__ = ("at", "flag")
+
+    def __init__(self, at: float) -> None:
+        self.at = float(at)
+        if math.isfinite(self.at):
+            self.flag = np.zeros(1, np.uint8)
+            _WATCHDOG.arm(self.at, self.flag)
+        else:
+            self.flag = NO_FLAG
+
+    def remaining_s(self) -> float:
+        """Seconds left (0 when passed; inf without a limit)."""
+        return max(0.0, self.at - time.perf_counter())
+
+    def expired(self) -> bool:
+        if time.perf_counter() >= self.at:
+            self.flag[0] = 1
+            return True
+        return bool(self.flag[0])
+
+    def check(self, stage: str = "") -> None:
+        """Raise :class:`DeadlineExceeded` naming ``stage`` when the deadline has passed."""
+        if self.expired():
+            raise DeadlineExceeded(stage)
+
+    def kernel_done(self, stage: str) -> None:
+        """After a polling kernel returned early: raise when it was the flag that stopped it."""
+        if self.flag[0]:
+            raise DeadlineExceeded(stage)
+
+
+class _Watchdog:
+    """One daemon thread for the process: sets each armed flag when its time comes."""
+
+    def __init__(self) -> None:
+        self._heap: list[tuple[float, int, np.ndarray]] = []
+        self._count = itertools.count()
+        self._cv = threading.Condition()
+        self._thread: threading.Thread | None = None
+
+    def arm(self, at: float, flag: np.ndarray) -> None:
+        with self._cv:
+            heapq.heappush(self._heap, (at, next(self._count), flag))
+            if self._thread is None or not self._thread.is_alive():
+                self._thread = threading.Thread(target=self._run, name="cprpn-deadline", daemon=True)
+                self._thread.start()
+            self._cv.notify()
+
+    def _run(self) -> None:
+        with self._cv:
+            while True:
+                now = time.perf_counter()
+                while self._heap and self._heap[0][0] <= now:
+                    heapq.heappop(self._heap)[2][0] = 1
+                self._cv.wait(None if not self._heap else self._heap[0][0] - now)
+
+
+_WATCHDOG = _Watchdog()
+
+
+@dataclass(frozen=True)
+class Clocked(StopCondition):
+    """A stop condition whose clock started at ``started``: every time limit inside it counts
+    from there, whoever evaluates it (an inner planner, a later stage). Made by :func:`start_clock`."""
+
+    cond: StopCondition
+    started: float
+    clock: Deadline
+
+    def __call__(self, progress: Progress) -> bool:
+        if self.clock.expired():
+            return True
+        return self.cond(replace(progress, started=self.started)) if progress.started != self.started \
+            else self.cond(progress)
+
+    def time_limit_s(self) -> float | None:
+        return self.cond.time_limit_s()
+
+    def cost_target(self) -> float | None:
+        return self.cond.cost_target()
+
+    def wants_first(self) -> bool:
+        return self.cond.wants_first()
+
+    @property
+    def deadline(self) -> Deadline:
+        return self.clock
+
+    def remaining_s(self) -> float:
+        return self.clock.remaining_s()
+
+
+def start_clock(stop: StopCondition | None, now: float | None = None) -> Clocked | None:
+    """``stop`` with its clock started now (or at ``now``); a condition already running is
+    returned as it is, so inner planners share the outer deadline. None stays None."""
+    if stop is None or isinstance(stop, Clocked):
+        return stop
+    started = time.perf_counter() if now is None else float(now)
+    limit = stop.time_limit_s()
+    return Clocked(_check(stop), started, Deadline(started + limit if limit is not None else math.inf))
+
+
+def deadline_of(stop: StopCondition | None) -> Deadline | None:
+    """The running deadline of a clocked condition (None when there is none or no limit)."""
+    d = stop.deadline if stop is not None else None
+    return d if d is not None and math.isfinite(d.at) else None
+
+
+def remaining_s(stop: StopCondition | None) -> float:
+    """Seconds left before ``stop``'s deadline (inf when it has none)."""
+    d = deadline_of(stop)
+    return math.inf if d is None else d.remaining_s()
+
+
+def kernel_flag(stop: StopCondition | None) -> np.ndarray:
+    """The flag a polling numba kernel should watch for ``stop`` (NO_FLAG without a deadline)."""
+    d = deadline_of(stop)
+    return NO_FLAG if d is None else d.flag

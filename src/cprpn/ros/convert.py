@@ -21,6 +21,7 @@ from nav_msgs.msg import Path as PathMsg
 from cprpn.errors import MapFormatError
 from cprpn.maps.grid import OccupancyGrid
 from cprpn.maps.io import apply_unknown_policy, ros_occupancy
+from cprpn.ros.paths import densify, headings  # noqa: F401 (densify: re-export)
 
 ROS_OCCUPIED, ROS_FREE, ROS_UNKNOWN = 100, 0, -1
 YAW_TOLERANCE_RAD = 1e-6  # an origin rotated by more than this is refused
@@ -106,8 +107,10 @@ def corridor_msg(region: np.ndarray, grid: OccupancyGrid, frame_id: str, stamp=N
 
 def path_msg(path_px: np.ndarray, grid: OccupancyGrid, frame_id: str, stamp=None,
              goal_orientation: Quaternion | None = None) -> PathMsg:
-    """nav_msgs/Path in map metres from an (N, 2) pixel path; each pose faces the next one and
-    the last takes ``goal_orientation`` (the request's) when given. Empty path -> no poses."""
+    """nav_msgs/Path in map metres from an (N, 2) pixel path, one pose per point (pass it through
+    :func:`densify` first for Nav2's one-cell spacing); each pose faces the next one and the last
+    takes ``goal_orientation`` (the request's) when given, else the heading of the last segment.
+    Empty path -> no poses."""
     msg = PathMsg()
     msg.header.frame_id = frame_id
     if stamp is not None:
@@ -116,19 +119,16 @@ def path_msg(path_px: np.ndarray, grid: OccupancyGrid, frame_id: str, stamp=None
     if not len(pts):
         return msg
     xy = grid.pixel_to_world(pts)
+    yaws = headings(xy)
     poses = []
-    for i, (x, y) in enumerate(xy):
+    for i, ((x, y), yaw) in enumerate(zip(xy, yaws)):
         ps = PoseStamped()
         ps.header = msg.header
         ps.pose = Pose()
         ps.pose.position.x, ps.pose.position.y = float(x), float(y)
-        if i + 1 < len(xy):
-            dx, dy = xy[i + 1] - xy[i]
-            ps.pose.orientation = quaternion_from_yaw(math.atan2(dy, dx))
-        elif goal_orientation is not None:
-            ps.pose.orientation = goal_orientation
-        else:
-            ps.pose.orientation = poses[-1].pose.orientation if poses else quaternion_from_yaw(0.0)
+        last = i + 1 == len(xy)
+        ps.pose.orientation = goal_orientation if last and goal_orientation is not None \
+            else quaternion_from_yaw(float(yaw))
         poses.append(ps)
     msg.poses = poses
     return msg

@@ -4,24 +4,37 @@
   a message that cannot be planned on (rotated origin, bad data) is refused with a logged reason
   and the node then has no map;
 - serves ``~/make_plan`` (nav_msgs/srv/GetPlan; ``/cprpn_planner/make_plan``): start and goal
-  poses in the map frame -> nav_msgs/Path in the map frame; an empty path, with the reason
-  logged, for a bad request (no map yet, wrong frame, outside the map, in an obstacle) or when
-  no path exists;
-- publishes the last plan on ``~/plan`` (nav_msgs/Path) and the corridor the planner proposed on
-  ``~/corridor`` (nav_msgs/OccupancyGrid, 100 inside), both latched (transient local);
+  poses in the map frame -> nav_msgs/Path in the map frame, poses at most one map cell apart
+  (as Nav2's planners answer: controllers expect it), each facing the next, the last with the
+  goal's orientation; an empty path, with the reason logged, for a bad request (no map yet, a
+  pose in another frame or with an empty ``frame_id``, outside the map, in an obstacle) or when
+  no path exists. An empty ``frame_id`` is refused, as move_base and Nav2 refuse it: a client
+  that forgot the header would otherwise be planned for in whatever frame the map has;
+- publishes the last plan on ``~/plan`` (nav_msgs/Path) and the corridor the planner searched on
+  ``~/corridor`` (nav_msgs/OccupancyGrid, 100 inside: the proposed region on free cells, the
+  pixels ``region_px`` counts), both latched (transient local);
 - re-plans the last query when a new map arrives.
 
 Parameters (read at every request, checked when set): ``robot_radius`` (m), ``planner`` (a
-registry name), ``threshold`` (fixed corridor cut-off for the learned planner; < 0: the rule
-stored with the weights), ``time_limit`` (s per plan, as ``cprpn plan --time-limit``; 0: the
-planner's own stop condition).
+registry name), ``threshold`` (fixed corridor cut-off in [0, 1] for the learned planner; < 0:
+the rule stored with the weights), ``time_limit`` (s per plan, as ``cprpn plan --time-limit``;
+0: the planner's own stop condition). The numeric ones are dynamically typed so that an integer
+(``-p robot_radius:=1``, a ROS habit) is as good as a double; the checks are the CLI's own
+(``check_robot_radius``, ``check_threshold``).
 The planner is built once per (planner, threshold) and kept: the network loads once.
+
+Stopping (:func:`spin`): SIGINT and SIGTERM (Ctrl-C; ``docker stop``, systemd, ``ros2 launch``)
+both stop the node within about a second, even during a plan (one still running after
+``cprpn.serve.signals.STOP_GRACE_S`` is abandoned); the exit status is 128 + the signal: 130
+after SIGINT, 143 after SIGTERM (for systemd: ``SuccessExitStatus=143``).
 """
 from __future__ import annotations
 
 import math
 import threading
 import traceback
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 import numpy as np
@@ -36,18 +49,24 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
 from cprpn.errors import ConfigError, CprpnError
-from cprpn.maps.grid import ROBOT_RADIUS_M, OccupancyGrid
+from cprpn.maps.grid import ROBOT_RADIUS_M, OccupancyGrid, check_robot_radius
 from cprpn.planning.api import default_planner
 from cprpn.planning.problem import Problem
+from cprpn.planning.region_rule import check_threshold
 from cprpn.planning.registry import planner_names
 from cprpn.planning.service import PlannerCache, plan_with_proposal
 from cprpn.planning.stop import time_limit
 from cprpn.ros.convert import corridor_msg, grid_from_msg, path_msg
+from cprpn.ros.paths import DENSE_STEP_PX, densify
+from cprpn.serve.signals import Interrupted, StopSignals, leave_if_busy
 
 NODE_NAME = "cprpn_planner"
 DEFAULT_FRAME = "map"
 NO_THRESHOLD = -1.0  # the ``threshold`` parameter's "not given": use the weights' rule
 NO_TIME_LIMIT = 0.0  # the ``time_limit`` parameter's "not given": the planner's own stop
+PARAMETERS = ("robot_radius", "planner", "threshold", "time_limit")
+THRESHOLD_PLANNERS = ("cprpn",)  # planners built with a region rule (the ``threshold`` applies)
+SPIN_PERIOD_S = 0.1  # how often the spin loop looks for a stop signal
 
 # map_server's QoS: a late subscriber still gets the last map
 LATCHED = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,
@@ -66,16 +85,17 @@ class PlannerNode(Node):
 
     def __init__(self, **node_kwargs) -> None:
         super().__init__(NODE_NAME, **node_kwargs)
+        numeric = {"dynamic_typing": True}  # an integer is as good as a double (robot_radius:=1)
         self.declare_parameter("robot_radius", ROBOT_RADIUS_M, ParameterDescriptor(
-            description="robot radius in metres: obstacles are inflated by it"))
+            description="robot radius in metres: obstacles are inflated by it", **numeric))
         self.declare_parameter("planner", default_planner(), ParameterDescriptor(
             description=f"planner name: {', '.join(planner_names())}"))
         self.declare_parameter("threshold", NO_THRESHOLD, ParameterDescriptor(
-            description="fixed corridor probability cut-off for the cprpn planner; < 0: the "
-                        "rule stored with the weights"))
+            description="fixed corridor probability cut-off in [0, 1] for the cprpn planner; "
+                        "< 0: the rule stored with the weights", **numeric))
         self.declare_parameter("time_limit", NO_TIME_LIMIT, ParameterDescriptor(
-            description="seconds a plan may take; 0: the planner's own stop condition"))
-        checked = self._check_parameters([self.get_parameter(n) for n in self._params()])
+            description="seconds a plan may take; 0: the planner's own stop condition", **numeric))
+        checked = self._check_parameters([self.get_parameter(n) for n in PARAMETERS])
         if not checked.successful:  # a bad override given at start
             raise ConfigError(checked.reason)
         self.add_on_set_parameters_callback(self._check_parameters)
@@ -85,6 +105,8 @@ class PlannerNode(Node):
         self._map: _MapState | None = None
         self._last_query: tuple[PoseStamped, PoseStamped] | None = None
         self.last_reason: str | None = None  # why the last plan was empty (None: it was not)
+        self._busy = 0                         # callbacks running (see wait_idle)
+        self._idle = threading.Condition()
         self._planner()  # build (load the network) now, not on the first request
 
         self.plan_pub = self.create_publisher(PathMsg, "~/plan", LATCHED)
@@ -93,39 +115,54 @@ class PlannerNode(Node):
                                  callback_group=MutuallyExclusiveCallbackGroup())
         self.create_service(GetPlan, "~/make_plan", self._on_make_plan,
                             callback_group=MutuallyExclusiveCallbackGroup())
+
+    def log_ready(self) -> None:
+        """The line a supervisor or test waits for: logged once the node spins."""
         p = self._params()
-        self.get_logger().info(f"ready: planner {p['planner']}, robot_radius {p['robot_radius']} m, "
+        self.get_logger().info(f"ready: planner {p['planner']}, robot_radius {p['robot_radius']:g} m, "
                                f"waiting for /map")
+
+    @contextmanager
+    def _working(self) -> Iterator[None]:
+        with self._idle:
+            self._busy += 1
+        try:
+            yield
+        finally:
+            with self._idle:
+                self._busy -= 1
+                self._idle.notify_all()
+
+    def wait_idle(self, timeout_s: float) -> bool:
+        """True once no callback runs (False if one still does after ``timeout_s``)."""
+        with self._idle:
+            return self._idle.wait_for(lambda: self._busy == 0, timeout_s)
 
     # ------------------------------------------------------------------ parameters
     def _params(self) -> dict:
-        return {name: self.get_parameter(name).value
-                for name in ("robot_radius", "planner", "threshold", "time_limit")}
+        """The parameters as checked values (floats for the numeric ones)."""
+        return {name: check_parameter(name, self.get_parameter(name).value) for name in PARAMETERS}
 
     def _check_parameters(self, params) -> SetParametersResult:
         for p in params:
-            v = p.value
-            if p.name == "robot_radius" and not (isinstance(v, float) and math.isfinite(v) and v >= 0):
-                return SetParametersResult(successful=False, reason="robot_radius must be >= 0 m")
-            if p.name == "planner" and v not in planner_names():
-                return SetParametersResult(successful=False, reason=f"planner must be one of "
-                                           f"{', '.join(planner_names())}")
-            if p.name == "threshold" and not (isinstance(v, float) and (v < 0 or 0 < v < 1)):
-                return SetParametersResult(successful=False,
-                                           reason="threshold must be in (0, 1), or < 0 for the "
-                                                  "weights' rule")
-            if p.name == "time_limit" and not (isinstance(v, float) and math.isfinite(v) and v >= 0):
-                return SetParametersResult(successful=False, reason="time_limit must be >= 0 s")
+            try:
+                check_parameter(p.name, p.value)
+            except ConfigError as e:
+                return SetParametersResult(successful=False, reason=str(e))
         return SetParametersResult(successful=True)
 
     def _planner(self):
         p = self._params()
-        options = {"threshold": p["threshold"]} if p["planner"] == "cprpn" and p["threshold"] >= 0 \
-            else {}
+        options = {"threshold": p["threshold"]} \
+            if p["planner"] in THRESHOLD_PLANNERS and p["threshold"] >= 0 else {}
         return self.planners.get(p["planner"], **options)
 
     # ------------------------------------------------------------------ map
     def _on_map(self, msg: OccupancyGridMsg) -> None:
+        with self._working():
+            self._take_map(msg)
+
+    def _take_map(self, msg: OccupancyGridMsg) -> None:
         try:
             grid = grid_from_msg(msg)
         except CprpnError as e:
@@ -159,6 +196,10 @@ class PlannerNode(Node):
 
     # ------------------------------------------------------------------ planning
     def _on_make_plan(self, request: GetPlan.Request, response: GetPlan.Response) -> GetPlan.Response:
+        with self._working():
+            return self._answer(request, response)
+
+    def _answer(self, request: GetPlan.Request, response: GetPlan.Response) -> GetPlan.Response:
         try:
             response.plan = self.plan(request.start, request.goal)
         except Exception as e:  # noqa: BLE001 (a planner bug must not take the node down)
@@ -169,8 +210,9 @@ class PlannerNode(Node):
         return response
 
     def plan(self, start: PoseStamped, goal: PoseStamped) -> PathMsg:
-        """Plan start -> goal; publish and return the path (empty, with ``last_reason`` set and
-        logged, when the request is bad or there is no path)."""
+        """Plan start -> goal; publish and return the path, densified to one pose per map cell
+        (empty, with ``last_reason`` set and logged, when the request is bad or there is no
+        path)."""
         with self._lock:
             state = self._map
         stamp = self.get_clock().now().to_msg()
@@ -181,9 +223,11 @@ class PlannerNode(Node):
         problem, grid, reason = self._problem(state, start, goal)
         if problem is not None:
             result, proposal = plan_with_proposal(self._planner(), problem, self._stop())
-            region = proposal.region
+            # the corridor searched: the proposed region on free cells (what region_px counts)
+            region = None if proposal.region is None else proposal.region & grid.free
             if result.success:
-                out = path_msg(result.path, grid, frame, stamp, goal.pose.orientation)
+                out = path_msg(densify(result.path, DENSE_STEP_PX), grid, frame, stamp,
+                               goal.pose.orientation)
                 self._log_plan(result, grid, region)
             else:
                 why = result.info.get("reason", "")
@@ -201,12 +245,15 @@ class PlannerNode(Node):
         if state is None:
             return None, None, "no map yet (nothing valid received on /map)"
         for name, pose in (("start", start), ("goal", goal)):
-            if pose.header.frame_id not in ("", state.frame):
+            if not pose.header.frame_id:
+                return None, None, (f"{name} has an empty frame_id: set it to the map's frame "
+                                    f"{state.frame!r}")
+            if pose.header.frame_id != state.frame:
                 return None, None, (f"{name} is in frame {pose.header.frame_id!r}, the map is in "
                                     f"{state.frame!r}")
         with self._lock:
             self._last_query = (start, goal)
-        grid = self._inflated(state, float(self.get_parameter("robot_radius").value))
+        grid = self._inflated(state, self._params()["robot_radius"])
         xy = np.array([[start.pose.position.x, start.pose.position.y],
                        [goal.pose.position.x, goal.pose.position.y]], dtype=float)
         (sx, sy), (gx, gy) = grid.world_to_pixel(xy)
@@ -218,33 +265,85 @@ class PlannerNode(Node):
                                 f"({bx:.3f}, {by:.3f}) m)")
 
     def _stop(self):
-        t = float(self.get_parameter("time_limit").value)
+        t = self._params()["time_limit"]
         return time_limit(t) if t > 0 else None
 
     def _log_plan(self, result, grid: OccupancyGrid, region) -> None:
         rung = f", rung {result.rung}" if result.rung is not None else ""
         reg = f", region {int(region.sum())} px" if region is not None else ""
         self.get_logger().info(
-            f"plan: {len(result.path)} poses, {result.length_px * grid.resolution:.2f} m, "
+            f"plan: {len(result.path)} points, {result.length_px * grid.resolution:.2f} m, "
             f"{result.timings.get('total', 0.0) * 1e3:.0f} ms ({result.planner}{rung}{reg})")
 
 
-def spin(args: list[str] | None = None, **node_kwargs) -> int:
-    """Run the node until Ctrl-C / shutdown (two threads: a map may arrive while planning)."""
-    from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+def check_parameter(name: str, value):
+    """``value`` as parameter ``name`` holds it (a float for the numeric ones), else ConfigError
+    with a one-line reason: the checks ``cprpn ros``'s options and the CLI use."""
+    if name == "robot_radius":
+        return check_robot_radius(value, "robot_radius")
+    if name == "threshold":
+        t = _number(name, value, "a number in [0, 1], or < 0 for the weights' rule")
+        return t if t < 0 else check_threshold(value, "threshold")
+    if name == "time_limit":
+        t = _number(name, value, "a number of seconds >= 0")
+        if not (math.isfinite(t) and t >= 0):
+            raise ConfigError(f"time_limit must be a number of seconds >= 0, got {value!r}")
+        return t
+    if name == "planner" and value not in planner_names():
+        raise ConfigError(f"planner must be one of {', '.join(planner_names())}, got {value!r}")
+    return value
 
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = PlannerNode(**node_kwargs)
-        executor = MultiThreadedExecutor(num_threads=2)
-        executor.add_node(node)
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
-    return 0
+
+def _number(name: str, value, what: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ConfigError(f"{name} must be {what}, got {value!r}")
+    return float(value)
+
+
+def spin(args: list[str] | None = None, **node_kwargs) -> int:
+    """Run the node until SIGINT/SIGTERM or an external shutdown; returns the exit status
+    (0, or 130 / 143 after SIGINT / SIGTERM). Two executor threads: a map may arrive while
+    planning. ConfigError for a bad parameter or bad ``--ros-args``.
+
+    rclpy's own signal handlers are not installed: they shut the context down and the executor
+    then waits for a running plan however long it takes (a SIGTERM mid-plan kept the node for
+    the whole plan); here the spin loop sees the signal within SPIN_PERIOD_S and a plan still
+    running after STOP_GRACE_S is abandoned."""
+    from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+    from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+    from rclpy.signals import SignalHandlerOptions
+
+    node = executor = None
+    with StopSignals() as stop:
+        try:
+            try:
+                rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+            except _rclpy.RCLError as e:
+                raise ConfigError(f"--ros-args: {_rcl_reason(e)}") from None
+            node = PlannerNode(**node_kwargs)
+            executor = MultiThreadedExecutor(num_threads=2)
+            executor.add_node(node)
+            stop.serving()  # from now on the loop below looks at stop.signum
+            if stop.signum is None:
+                node.log_ready()
+            while stop.signum is None and rclpy.ok():
+                executor.spin_once(timeout_sec=SPIN_PERIOD_S)
+        except (Interrupted, ExternalShutdownException):
+            pass
+        finally:
+            stop.serving()
+            if node is not None:
+                if stop.signum is not None:
+                    node.get_logger().info(f"{stop.name}: stopping")
+                leave_if_busy(node.wait_idle, stop.exit_code, node.get_logger().warning)
+            if executor is not None:
+                executor.shutdown(timeout_sec=0)
+            if node is not None:
+                node.destroy_node()
+            rclpy.try_shutdown()
+    return stop.exit_code
+
+
+def _rcl_reason(e: Exception) -> str:
+    """rcl's message without its source locations (", at /project/src/...")."""
+    return str(e).split(", at /")[0].removeprefix("failed to initialize rcl: ")

@@ -24,7 +24,7 @@ from scipy.sparse import csgraph
 
 from cprpn.search.astar import (
     _DC, _DONE, _DR, _NEW, _RUNNING, CLOSED, SQRT2, SearchResult, _before, _cell_index, _heap_pop,
-    _heap_update, _new_heap, _trace, run_search,
+    _heap_update, _touch, _trace, run_search, workspace,
 )
 from cprpn.search.geometry import as_free_mask, los, los_centres, polyline_length
 
@@ -42,13 +42,15 @@ def _sees(free, a, b, w) -> bool:
 
 
 @nb.njit(cache=True)
-def _lazy_theta_core(free, start, goal, g, parent, hf, hg, hn, pos, state, budget):
-    """Fill ``g`` and ``parent`` (flat arrays); resumable like astar._astar_core (heap and
-    ``state`` = [heap size, phase] in the caller's arrays, at most ``budget`` expansions per
-    call). Returns the number of expansions of this call."""
+def _lazy_theta_core(free, start, goal, g, parent, hf, hg, hn, pos, stamp, gen, state, budget):
+    """Fill ``g`` and ``parent`` (flat arrays, valid where ``stamp`` == ``gen``, see
+    astar.Workspace); resumable like astar._astar_core (heap and ``state`` = [heap size, phase]
+    in the caller's arrays, at most ``budget`` expansions per call). Returns the number of
+    expansions of this call."""
     h, w = free.shape
     size = state[0]
     if state[1] == _NEW:
+        _touch(stamp, gen, g, pos, start)
         g[start] = 0.0
         parent[start] = start
         size = _heap_update(hf, hg, hn, pos, 0, start, _euclid(start, goal, w), 0.0)
@@ -76,7 +78,7 @@ def _lazy_theta_core(free, start, goal, g, parent, hf, hg, hn, pos, state, budge
                 else:
                     step = 1.0
                 v = vr * w + vc
-                if pos[v] == CLOSED and g[v] + step < best:
+                if stamp[v] == gen and pos[v] == CLOSED and g[v] + step < best:
                     best = g[v] + step
                     bp = v
             g[u] = best
@@ -103,6 +105,7 @@ def _lazy_theta_core(free, start, goal, g, parent, hf, hg, hn, pos, state, budge
             if k >= 4 and not (free[vr, uc] and free[ur, vc]):
                 continue
             v = vr * w + vc
+            _touch(stamp, gen, g, pos, v)
             if pos[v] == CLOSED:
                 continue
             gv = gp + _euclid(pu, v, w)  # optimistic: assumes pu sees v, checked on expansion
@@ -171,16 +174,14 @@ def theta_star(free: np.ndarray, start, goal, *, shortcut: bool = True,
     f = as_free_mask(free)
     s = _cell_index(f, start, "start")
     t = _cell_index(f, goal, "goal")
-    g = np.full(f.size, np.inf)
-    parent = np.empty(f.size, dtype=np.int32)  # read only along the found path
-    hf, hg, hn, pos = _new_heap(f.size)
+    g, parent, hf, hg, hn, pos, _, _, stamp, gen = workspace().take(f.size)
     state = np.zeros(2, np.int64)
     expanded, stopped = run_search(
-        lambda budget: _lazy_theta_core(f, s, t, g, parent, hf, hg, hn, pos, state, budget),
+        lambda budget: _lazy_theta_core(f, s, t, g, parent, hf, hg, hn, pos, stamp, gen, state, budget),
         state, should_stop, max_expansions)
     if stopped:
         return SearchResult(False, expanded=expanded, stopped=True)
-    if not np.isfinite(g[t]):
+    if stamp[t] != gen or not np.isfinite(g[t]):
         return SearchResult(False, expanded=expanded)
     path = _trace(parent, s, t, f.shape[1])
     if shortcut and len(path) > 2:

@@ -6,6 +6,7 @@ cutting). Every move of this graph passes :func:`cprpn.search.geometry.line_of_s
 """
 from __future__ import annotations
 
+import threading
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -18,7 +19,7 @@ from cprpn.search.geometry import as_free_mask
 
 SQRT2 = float(np.sqrt(2.0))
 CLOSED = -2  # heap-slot marker of an expanded node
-STOP_CHECK_EXPANSIONS = 20_000  # expansions between two should_stop() calls (~1 ms of search)
+STOP_CHECK_EXPANSIONS = 4096  # expansions between two should_stop() calls (A*: ~0.2 ms, Theta*: ~1 ms)
 _UNLIMITED = np.iinfo(np.int64).max
 _NEW, _RUNNING, _DONE = 0, 1, 2  # state[1] of a resumable search
 
@@ -108,10 +109,58 @@ def _heap_pop(hf, hg, hn, pos, size) -> int:
     return size
 
 
-@nb.njit(cache=True)
-def _new_heap(n):
-    return (np.empty(n, np.float64), np.empty(n, np.float64), np.empty(n, np.int32),
-            np.full(n, -1, np.int32))
+class Workspace:
+    """The per-node buffers of the exact searches, reused from query to query.
+
+    Why: a search touches the nodes it expands, but clearing map-sized arrays (distances to inf,
+    heap positions to -1) touches every node — at 3840² about 0.1 s before the first expansion,
+    which a deadline or a small query should not pay. Instead each node carries the number of the
+    search that last wrote it (``stamp``): a node whose stamp is not the current search's is
+    unvisited, whatever its other entries hold. The buffers are allocated lazily (``np.empty``,
+    zeroed stamps: pages are mapped when first written) and kept per thread (:func:`workspace`),
+    since the HTTP service runs one planner on several worker threads.
+    """
+
+    def __init__(self) -> None:
+        self.capacity = 0
+        self.generation = 0
+
+    def take(self, n: int):
+        """(dist, parent, hf, hg, hn, pos, ns, nd, stamp, generation) for a search of ``n`` nodes."""
+        if n > self.capacity:
+            self.dist = np.empty(n, np.float64)
+            self.parent = np.empty(n, np.int32)
+            self.hf, self.hg = np.empty(n, np.float64), np.empty(n, np.float64)
+            self.hn, self.pos = np.empty(n, np.int32), np.empty(n, np.int32)
+            self.ns, self.nd = np.empty(n, np.int32), np.empty(n, np.int32)
+            self.stamp = np.zeros(n, np.int32)
+            self.capacity, self.generation = n, 0
+        self.generation += 1
+        if self.generation >= np.iinfo(np.int32).max:
+            self.stamp[:] = 0
+            self.generation = 1
+        return (self.dist, self.parent, self.hf, self.hg, self.hn, self.pos, self.ns, self.nd,
+                self.stamp, self.generation)
+
+
+_LOCAL = threading.local()
+
+
+def workspace() -> Workspace:
+    """This thread's search buffers (see :class:`Workspace`)."""
+    ws = getattr(_LOCAL, "workspace", None)
+    if ws is None:
+        ws = _LOCAL.workspace = Workspace()
+    return ws
+
+
+@nb.njit(cache=True, inline="always")
+def _touch(stamp, gen, dist, pos, v) -> None:
+    """Make node ``v`` a fresh node of search ``gen`` unless this search wrote it already."""
+    if stamp[v] != gen:
+        stamp[v] = gen
+        dist[v] = np.inf
+        pos[v] = -1
 
 
 @nb.njit(cache=True, inline="always")
@@ -122,12 +171,13 @@ def _octile(r, c, gr, gc) -> float:
 
 
 @nb.njit(cache=True)
-def _astar_core(free, start, goal, weight, dist, parent, hf, hg, hn, pos, ns, nd, state, budget):
+def _astar_core(free, start, goal, weight, dist, parent, hf, hg, hn, pos, ns, nd, stamp, gen, state, budget):
     """Best-first search on the 8-connected no-corner-cutting grid, resumable.
 
-    ``dist`` (H*W, inf) and ``parent`` (H*W) are filled in place. goal < 0 means no goal
+    ``dist`` and ``parent`` (H*W) are filled in place; a node's entries count only where
+    ``stamp`` holds this search's ``gen`` (see :class:`Workspace`). goal < 0 means no goal
     (full Dijkstra when weight is 0). All search state lives in the caller's arrays (the heap
-    hf/hg/hn/pos from _new_heap, the move counts ns/nd, ``state`` = [heap size, phase]), so a
+    hf/hg/hn/pos of a Workspace, the move counts ns/nd, ``state`` = [heap size, phase]), so a
     call runs at most ``budget`` expansions and the next call goes on exactly where it stopped;
     phase becomes _DONE when the goal is expanded or the open list is empty. Returns the number
     of expansions of this call.
@@ -144,6 +194,7 @@ def _astar_core(free, start, goal, weight, dist, parent, hf, hg, hn, pos, ns, nd
     exact_f = use_h and weight == 1.0
     size = state[0]
     if state[1] == _NEW:
+        _touch(stamp, gen, dist, pos, start)
         ns[start] = 0  # ns / nd: straight and diagonal moves on the best known path
         nd[start] = 0
         dist[start] = 0.0
@@ -174,6 +225,7 @@ def _astar_core(free, start, goal, weight, dist, parent, hf, hg, hn, pos, ns, nd
             else:
                 sv += 1
             v = vr * w + vc
+            _touch(stamp, gen, dist, pos, v)
             if pos[v] == CLOSED:
                 continue
             gv = sv + dv * SQRT2
@@ -262,19 +314,16 @@ def astar(free: np.ndarray, start, goal, *, heuristic_weight: float = 1.0,
         raise ConfigError(f"heuristic_weight must be a number >= 1, got {heuristic_weight!r}")
     s = _cell_index(f, start, "start")
     g = _cell_index(f, goal, "goal")
-    n = f.size
-    dist = np.full(n, np.inf)
-    parent = np.empty(n, dtype=np.int32)  # read only along the found path
-    hf, hg, hn, pos = _new_heap(n)
-    ns, nd = np.empty(n, np.int32), np.empty(n, np.int32)
+    dist, parent, hf, hg, hn, pos, ns, nd, stamp, gen = workspace().take(f.size)
     state = np.zeros(2, np.int64)
     weight = float(heuristic_weight)
     expanded, stopped = run_search(
-        lambda budget: _astar_core(f, s, g, weight, dist, parent, hf, hg, hn, pos, ns, nd, state, budget),
+        lambda budget: _astar_core(f, s, g, weight, dist, parent, hf, hg, hn, pos, ns, nd, stamp, gen,
+                                   state, budget),
         state, should_stop, max_expansions)
     if stopped:
         return SearchResult(False, expanded=expanded, stopped=True)
-    if not np.isfinite(dist[g]):
+    if stamp[g] != gen or not np.isfinite(dist[g]):
         return SearchResult(False, expanded=expanded)
     return SearchResult(True, _trace(parent, s, g, f.shape[1]), float(dist[g]), expanded)
 

@@ -12,15 +12,18 @@ import numpy as np
 from scipy import ndimage
 
 from cprpn.maps.grid import check_point, point_cell
+from cprpn.search.cancel import NO_FLAG, POLL_MASK, raise_if_set
 from cprpn.search.geometry import as_free_mask
 
 
-@nb.njit(cache=True)
-def _bfs(open_: np.ndarray, h: int, w: int, src: int, target: int, stop_at_target: bool):
+@nb.njit(cache=True, nogil=True)
+def _bfs(open_: np.ndarray, h: int, w: int, src: int, target: int, stop_at_target: bool,
+         cancel: np.ndarray):
     """4-neighbour BFS over the cells of the flat bool array ``open_`` (an (h, w) grid), from
     ``src``, clearing each cell of ``open_`` as it is queued (``open_`` is the unvisited set, so no
     map-sized visited array is needed). Returns (queued cells, whether ``target`` was queued);
-    with ``stop_at_target`` it returns as soon as the target is queued."""
+    with ``stop_at_target`` it returns as soon as the target is queued; it returns early (the
+    caller looks at the flag) when ``cancel[0]`` is set."""
     if not open_[src]:
         return np.zeros(0, np.int64), False
     queue = np.empty(h * w, np.int64)  # written only as far as the component reaches
@@ -29,6 +32,8 @@ def _bfs(open_: np.ndarray, h: int, w: int, src: int, target: int, stop_at_targe
     head, tail = 0, 1
     reached = src == target
     while head < tail and not (reached and stop_at_target):
+        if (head & POLL_MASK) == 0 and cancel[0]:
+            break
         u = queue[head]
         head += 1
         ur = u // w
@@ -60,7 +65,7 @@ def _bfs(open_: np.ndarray, h: int, w: int, src: int, target: int, stop_at_targe
 
 
 def flood(mask: np.ndarray, src: int, target: int = -1, *, in_place: bool = False,
-          stop_at_target: bool = False) -> tuple[np.ndarray, bool]:
+          stop_at_target: bool = False, cancel: np.ndarray = NO_FLAG) -> tuple[np.ndarray, bool]:
     """The 4-connected component of a bool (H, W) ``mask`` holding the flat index ``src``.
 
     Returns (flat indices of the component in BFS order, empty when ``src`` is not in the mask;
@@ -70,6 +75,8 @@ def flood(mask: np.ndarray, src: int, target: int = -1, *, in_place: bool = Fals
     ``in_place=True`` uses ``mask`` itself as the unvisited set and restores it before returning,
     so the cost is that of the component, not of the map; the mask must be a writable
     C-contiguous bool array that nobody reads meanwhile. Otherwise the search runs on a copy.
+    ``cancel``: a flag (:mod:`cprpn.search.cancel`); when it is set mid-search the mask is
+    restored and Interrupted is raised.
     """
     if in_place:
         if mask.dtype != np.bool_ or not mask.flags.c_contiguous or not mask.flags.writeable:
@@ -78,9 +85,10 @@ def flood(mask: np.ndarray, src: int, target: int = -1, *, in_place: bool = Fals
     else:
         work = np.array(mask, dtype=bool, order="C").reshape(-1)
     h, w = mask.shape
-    cells, reached = _bfs(work, h, w, int(src), int(target), bool(stop_at_target))
+    cells, reached = _bfs(work, h, w, int(src), int(target), bool(stop_at_target), cancel)
     if in_place:
         work[cells] = True
+    raise_if_set(cancel, "a connectivity search")
     return cells, bool(reached)
 
 
@@ -157,16 +165,17 @@ def small_holes(shape: tuple[int, int], cells: np.ndarray, max_px: int) -> np.nd
     return _holes(int(h), int(w), np.asarray(cells, dtype=np.int64), int(max_px))
 
 
-def reachable(free: np.ndarray, start, goal) -> bool:
+def reachable(free: np.ndarray, start, goal, cancel: np.ndarray = NO_FLAG) -> bool:
     """True iff a grid (and hence any collision-free) path joins the start and goal pixels.
 
     Start and goal are (x, y) points, validated like astar()'s (InvalidPointError naming which).
+    ``cancel``: see :func:`flood`.
     """
     f = as_free_mask(free)
     w = f.shape[1]
     (sr, sc) = point_cell(check_point(f, start, "start"))
     (gr, gc) = point_cell(check_point(f, goal, "goal"))
-    return flood(f, sr * w + sc, gr * w + gc, stop_at_target=True)[1]
+    return flood(f, sr * w + sc, gr * w + gc, stop_at_target=True, cancel=cancel)[1]
 
 
 def free_components(free: np.ndarray) -> tuple[np.ndarray, int]:

@@ -4,7 +4,11 @@ Why this shape: planning is CPU work, so every request that plans, decodes an up
 map runs in a thread pool sized to the cores, never on the event loop; a gate admits a bounded
 number of such jobs and answers the rest with 503 + Retry-After, so an overloaded service stays
 responsive (``/healthz`` answers at once) instead of queueing without bound. Every bad input is a
-4xx with ``{"error": "..."}``; the planners' answers are the JSON ``cprpn plan --out`` writes.
+4xx with ``{"error": "..."}``: 422 for every bad field (types are strict: ``true`` or ``"1"`` is
+not a coordinate), 400 for a bad or truncated file, 404 for an unknown map, 413 for too much.
+The planners' answers are the JSON ``cprpn plan --out`` writes. The field checks are the CLI's
+own functions (``check_robot_radius``, ``check_threshold``, ``check_threshold_range``), so a
+value is refused with the same bound and words everywhere.
 """
 from __future__ import annotations
 
@@ -20,23 +24,26 @@ from pathlib import Path
 from typing import Annotated, Literal
 
 import numpy as np
-from fastapi import FastAPI, File, Request, UploadFile
+from fastapi import FastAPI, File, HTTPException, Request, UploadFile
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import FileResponse, JSONResponse, Response
 from fastapi.staticfiles import StaticFiles
 from PIL import Image
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, StrictBool, StrictFloat, StrictStr
+from pydantic_core import PydanticCustomError
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from cprpn.planning.base import strict_json  # the one JSON rule, as `cprpn plan --out`
 from cprpn.errors import ConfigError, CprpnError, InvalidPointError, MapFormatError
-from cprpn.maps.grid import ROBOT_RADIUS_M
+from cprpn.maps.grid import ROBOT_RADIUS_M, check_robot_radius
 from cprpn.maps.io import map_picture
 from cprpn.planning.api import default_planner, plan_report
 from cprpn.planning.problem import Problem
-from cprpn.planning.registry import planner_names
-from cprpn.planning.service import PlannerCache, Proposal, plan_with_proposal
+from cprpn.planning.region_rule import THRESHOLD_RANGE_TEXT, check_threshold, check_threshold_range
+from cprpn.planning.registry import get_planner, planner_names
+from cprpn.planning.service import PlannerCache, plan_with_proposal
 from cprpn.planning.stop import time_limit
+from cprpn.ros.paths import DENSE_STEP_PX, densify
 from cprpn.serve.limits import MAX_ROBOT_RADIUS_M, LimitExceeded, Limits
 from cprpn.serve.store import MapStore, UnknownMap
 
@@ -44,6 +51,39 @@ log = logging.getLogger(__name__)
 
 API_VERSION = "1"
 WEB_DIR = Path(str(package_files("cprpn") / "web"))
+THRESHOLD_PLANNERS = ("cprpn",)  # planners built with a region rule: threshold(_range) apply
+
+
+def _cprpn_check(check, name: str, what: str | None = None):
+    """A before-validator running one of cprpn's own checks, its ConfigError as the field's
+    message. With ``what``, a bool or a string is refused first, as ``what`` (check_threshold
+    takes ``float("0.5")``; check_robot_radius refuses both itself)."""
+    def validate(value):
+        if value is None:
+            return value
+        try:
+            if what is not None and (isinstance(value, bool) or
+                                     not isinstance(value, (int, float, list, tuple))):
+                raise ConfigError(f"{name} must be {what}, got {value!r}")
+            return check(value, name)
+        except ConfigError as e:
+            raise PydanticCustomError("cprpn_check", "{reason}", {"reason": str(e)}) from None
+    return BeforeValidator(validate)
+
+
+def _check_range(value, name: str) -> tuple[float, float]:
+    """Two JSON numbers (a bool or a string is refused), then check_threshold_range."""
+    if not isinstance(value, (list, tuple)) or len(value) != 2 or \
+            any(isinstance(v, bool) or not isinstance(v, (int, float)) for v in value):
+        raise ConfigError(f"{name} must be two numbers [lo, hi], got {value!r}")
+    return check_threshold_range(value, name)
+
+
+RobotRadius = Annotated[float, _cprpn_check(check_robot_radius, "robot_radius_m")]
+Threshold = Annotated[float, _cprpn_check(check_threshold, "threshold",
+                                          f"a number in {THRESHOLD_RANGE_TEXT}")]
+ThresholdRange = Annotated[tuple[float, float], _cprpn_check(_check_range, "threshold_range")]
+Point = tuple[StrictFloat, StrictFloat]  # JSON numbers: 3 and 3.0 are, true and "3" are not
 
 
 class Busy(Exception):
@@ -57,18 +97,34 @@ class PlanRequest(BaseModel):
         "examples": [{"map_id": "ros-lse_arena", "start": [10, 10], "goal": [60, 45],
                       "units": "px", "planner": "astar"}]})
 
-    map_id: str = Field(min_length=1, max_length=200, description="an id from GET /v1/maps")
-    start: tuple[float, float] = Field(description="(x, y): pixels (x = column, y = row) or metres")
-    goal: tuple[float, float] = Field(description="(x, y), same units as start")
+    map_id: StrictStr = Field(min_length=1, max_length=200, description="an id from GET /v1/maps")
+    start: Point = Field(description="(x, y): pixels (x = column, y = row) or metres")
+    goal: Point = Field(description="(x, y), same units as start")
     units: Literal["px", "m"] = Field("px", description="px, or map metres (ROS origin convention)")
-    robot_radius_m: float = Field(ROBOT_RADIUS_M, ge=0, le=MAX_ROBOT_RADIUS_M,
-                                  description="obstacles are inflated by this radius")
+    robot_radius_m: RobotRadius = Field(ROBOT_RADIUS_M, ge=0, le=MAX_ROBOT_RADIUS_M,
+                                        description="obstacles are inflated by this radius (m)")
     planner: Literal[tuple(planner_names())] | None = Field(  # type: ignore[valid-type]
         None, description="planner name; default: the learned planner when its weights ship")
-    time_limit: float | None = Field(None, gt=0, description="seconds the planner may take, as "
-                                     "`cprpn plan --time-limit` (default: the planner's own stop "
-                                     "condition); at most the service's request timeout")
-    layers: bool = Field(True, description="include the region and probability as PNG images")
+    time_limit: StrictFloat | None = Field(None, gt=0, description="seconds the planner may take, "
+                                           "as `cprpn plan --time-limit` (default: the planner's "
+                                           "own stop condition); at most the service's request "
+                                           "timeout")
+    threshold: Threshold | None = Field(None, ge=0, le=1, description=(
+        "fixed corridor cut-off in [0, 1] for planner cprpn, as `cprpn plan --threshold` "
+        "(default: the rule stored with the weights)"))
+    threshold_range: ThresholdRange | None = Field(None, description=(
+        "[lo, hi], 0 < lo <= hi < 1: the connecting threshold for planner cprpn, as `cprpn plan "
+        "--threshold-range`"))
+    layers: StrictBool = Field(True, description="include the region and probability as PNG images")
+    dense: StrictBool = Field(False, description=(
+        "also return the path with points at most one map cell apart (path_dense_px, "
+        "path_dense_m), as the ROS node answers"))
+
+
+def _field_error(field: str, message: str) -> RequestValidationError:
+    """A 422 for one field, in the shape pydantic's own errors take (see the handler)."""
+    return RequestValidationError([{"type": "value_error", "loc": ("body", field), "msg": message,
+                                    "input": None}])
 
 
 class _Gate:
@@ -142,22 +198,53 @@ class PlanningService:
             cf.cancel()  # only succeeds while it still waits for a worker
             raise Busy(f"the request did not finish within {self.limits.request_timeout_s:g} s") \
                 from None
+        except asyncio.CancelledError:  # the server stops (cprpn serve's graceful timeout)
+            cf.cancel()
+            raise Busy("the service is stopping") from None
 
     # ------------------------------------------------------------------ jobs (worker threads)
-    def plan_job(self, req: PlanRequest) -> dict:
+    def check_request(self, req: PlanRequest) -> None:
+        """The field rules that need the service: RequestValidationError (422) when broken."""
+        timeout = self.limits.request_timeout_s
+        if req.time_limit is not None and req.time_limit > timeout:
+            raise _field_error("time_limit", f"time_limit must be at most the service's request "
+                                             f"timeout, {timeout:g} s; got {req.time_limit:g}")
         name = req.planner or self.default_planner
+        for field in ("threshold", "threshold_range"):
+            if getattr(req, field) is not None and name not in THRESHOLD_PLANNERS:
+                raise _field_error(field, f"{field} applies to planner "
+                                          f"{' or '.join(THRESHOLD_PLANNERS)} only, not {name}")
+        if req.threshold is not None and req.threshold_range is not None:
+            raise _field_error("threshold_range", "give threshold or threshold_range, not both")
+
+    def planner_for(self, req: PlanRequest):
+        """The cached planner, or for a threshold one sharing the cached planner's network (a
+        planner per threshold value would load the network once per value a client sends)."""
+        name = req.planner or self.default_planner
+        planner = self.planners.get(name)
+        if req.threshold is None and req.threshold_range is None:
+            return planner
+        return get_planner(name, predictor=planner.predictor, threshold=req.threshold,
+                           threshold_range=req.threshold_range)
+
+    def plan_job(self, req: PlanRequest) -> dict:
         grid = self.store.inflated(req.map_id, req.robot_radius_m)
         start, goal = req.start, req.goal
         if req.units == "m":
             start, goal = (tuple(float(v) for v in grid.world_to_pixel(np.array(p))[0])
                            for p in (start, goal))
         problem = Problem(grid, start, goal)  # InvalidPointError -> 422
-        planner = self.planners.get(name)
+        planner = self.planner_for(req)
         stop = time_limit(req.time_limit) if req.time_limit is not None else None
-        result, proposal = plan_with_proposal(planner, problem, stop)
+        result, shown = plan_with_proposal(planner, problem, stop)
         report = plan_report(grid, result, problem.start, problem.goal)
         report.update(map_id=req.map_id, robot_radius_m=req.robot_radius_m, units=req.units)
-        report.update(_layers(proposal) if req.layers else {"region": None, "probability": None})
+        if req.dense:
+            dense = densify(result.path, DENSE_STEP_PX) if result.success else np.zeros((0, 2))
+            report.update(path_dense_px=dense.tolist(),
+                          path_dense_m=grid.pixel_to_world(dense).tolist() if len(dense) else [])
+        report.update(_layers(shown, grid.free) if req.layers else
+                      {"region": None, "probability": None})
         return strict_json(report)
 
     def upload_job(self, files: list[tuple[str, bytes]]) -> dict:
@@ -182,13 +269,35 @@ def _b64png(a: np.ndarray) -> str:
     return base64.b64encode(_png(a)).decode("ascii")
 
 
-def _layers(p: Proposal) -> dict:
-    """Region (255 inside) and probability (0..255) as base64 PNGs the viewer draws."""
-    region = None if p.region is None else {
-        "pixels": int(p.region.sum()), "png": _b64png(np.where(p.region, 255, 0).astype(np.uint8))}
-    prob = None if p.probability is None else {
-        "png": _b64png(np.clip(np.rint(p.probability * 255), 0, 255).astype(np.uint8))}
+def _layers(shown, free: np.ndarray) -> dict:
+    """Region (255 inside) and probability (0..255) as base64 PNGs the viewer draws. The region
+    is the proposed one on free cells: what the planner searched and the report's ``region_px``
+    counts (the proposal also covers obstacle cells, 43 of 1104 on the README's tb3 query)."""
+    region = None if shown.region is None else {
+        "png": _b64png(np.where(shown.region & free, 255, 0).astype(np.uint8))}
+    prob = None if shown.probability is None else {
+        "png": _b64png(np.clip(np.rint(shown.probability * 255), 0, 255).astype(np.uint8))}
     return {"region": region, "probability": prob}
+
+
+def _hex(colour) -> str:
+    """A matplotlib colour of cprpn.viz ("#rrggbb" or an (r, g, b) tuple in [0, 1]) as "#rrggbb"."""
+    if isinstance(colour, str):
+        return colour.lower()
+    return "#" + "".join(f"{round(255 * float(c)):02x}" for c in colour[:3])
+
+
+def viewer_style() -> dict:
+    """The CLI pictures' colours (cprpn.viz), so the viewer draws a map as ``cprpn plan --png``
+    does: its one source, read here rather than copied into the JavaScript."""
+    from cprpn import viz
+
+    return {"obstacle": _hex(viz.OBSTACLE_RGB), "free": _hex(viz.FREE_RGB),
+            "probability": _hex(viz.PROB_RGB), "probability_alpha": viz.PROB_ALPHA,
+            "region": _hex(viz.REGION_RGB), "region_alpha": viz.REGION_ALPHA,
+            "region_edge": _hex(viz.REGION_EDGE_RGB),
+            "paths": [_hex(c) for c in viz.PATH_COLOURS],
+            "start": _hex(viz.START_RGB), "goal": _hex(viz.GOAL_RGB)}
 
 
 def _error(status: int, message: str, headers: dict | None = None) -> JSONResponse:
@@ -196,8 +305,10 @@ def _error(status: int, message: str, headers: dict | None = None) -> JSONRespon
 
 
 class BodyLimit:
-    """Refuse request bodies over ``max_bytes`` with 413 before they are parsed or spooled:
-    by Content-Length when given, else by counting the chunks as they arrive."""
+    """Refuse request bodies over ``max_bytes`` with 413 before they are parsed or spooled (by
+    Content-Length when given, else by counting the chunks as they arrive), and a multipart body
+    that ends before its closing boundary with 400: the form parser would silently drop the cut
+    part, and the client would hear "files: Field required" for a file it did send."""
 
     def __init__(self, app, max_bytes: int) -> None:
         self.app = app
@@ -208,7 +319,8 @@ class BodyLimit:
             await self.app(scope, receive, send)
             return
         too_big = f"request body over the limit of {self.max_bytes} bytes"
-        length = dict(scope.get("headers") or []).get(b"content-length")
+        headers = dict(scope.get("headers") or [])
+        length = headers.get(b"content-length")
         if length is not None:
             try:
                 n = int(length)
@@ -218,18 +330,41 @@ class BodyLimit:
             if n > self.max_bytes:
                 await _error(413, too_big)(scope, receive, send)
                 return
-        seen = 0
+        closing = _multipart_closing(headers.get(b"content-type", b""))
+        seen, tail, closed = 0, b"", closing is None
 
         async def counted():
-            nonlocal seen
+            nonlocal seen, tail, closed
             message = await receive()
             if message["type"] == "http.request":
-                seen += len(message.get("body", b""))
-                if seen > self.max_bytes:
-                    raise StarletteHTTPException(413, too_big)
+                body = message.get("body", b"")
+                seen += len(body)
+                if seen > self.max_bytes:  # fastapi's HTTPException: the body parser re-raises it
+                    raise HTTPException(413, too_big)
+                if not closed:
+                    window = tail + body
+                    closed = closing in window
+                    tail = window[-len(closing):]
+                    if not closed and not message.get("more_body", False):
+                        raise HTTPException(400, f"truncated multipart upload: the body ends "
+                                                 f"after {seen} bytes without the closing "
+                                                 f"boundary; send the whole file again")
             return message
 
         await self.app(scope, counted, send)
+
+
+def _multipart_closing(content_type: bytes) -> bytes | None:
+    """The close delimiter (``--boundary--``) of a multipart body, None for other bodies (and
+    for a multipart type without a boundary, which the form parser refuses itself)."""
+    kind, _, params = content_type.decode("latin-1").partition(";")
+    if kind.strip().lower() != "multipart/form-data":
+        return None
+    for param in params.split(";"):
+        key, _, value = param.strip().partition("=")
+        if key.strip().lower() == "boundary" and value.strip().strip('"'):
+            return b"--" + value.strip().strip('"').encode("latin-1") + b"--"
+    return None
 
 
 def create_app(limits: Limits | None = None, maps_dir: str | Path | None = "shared",
@@ -272,10 +407,16 @@ def create_app(limits: Limits | None = None, maps_dir: str | Path | None = "shar
     @app.get("/v1/planners", summary="planner names, the default and the request defaults")
     async def planners() -> dict:
         return {"planners": planner_names(), "default": svc.default_planner,
-                "defaults": {"robot_radius_m": ROBOT_RADIUS_M, "time_limit": None, "units": "px"},
+                "defaults": {"robot_radius_m": ROBOT_RADIUS_M, "time_limit": None, "units": "px",
+                             "threshold": None, "threshold_range": None, "dense": False},
+                "threshold_planners": list(THRESHOLD_PLANNERS),
                 "limits": {"max_upload_bytes": limits.max_upload_bytes,
                            "max_map_pixels": limits.max_map_pixels,
                            "request_timeout_s": limits.request_timeout_s}}
+
+    @app.get("/v1/style", summary="the colours of the CLI pictures, for the viewer")
+    async def style() -> dict:
+        return {"colours": viewer_style()}
 
     @app.get("/v1/maps", summary="the maps this service plans on")
     async def list_maps() -> dict:
@@ -303,12 +444,14 @@ def create_app(limits: Limits | None = None, maps_dir: str | Path | None = "shar
 
     @app.post("/v1/plan", summary="plan a path",
               description="The JSON `cprpn plan --out` writes (status, path in pixels and metres, "
-                          "metrics, validation, per-stage timings), plus map_id, units, and the "
-                          "planner's region and probability as base64 PNGs (null when it has "
-                          "none). No path is status no_path with 200; bad input is a 4xx.")
+                          "metrics, validation, per-stage timings, region_px: the pixels of the "
+                          "region searched), plus map_id, units, the planner's region (on free "
+                          "cells: region_px of them) and probability as base64 PNGs (null when it "
+                          "has none), and with dense: true path_dense_px / path_dense_m (points "
+                          "at most one cell apart). No path is 200 with status no_path (or "
+                          "not_found, timeout); a bad field is 422.")
     async def plan(req: PlanRequest) -> JSONResponse:
-        if req.time_limit is not None and req.time_limit > limits.request_timeout_s:
-            raise ConfigError(f"time_limit must be at most {limits.request_timeout_s:g} s")
+        svc.check_request(req)  # 422
         svc.store.get(req.map_id)  # 404 before queueing
         return JSONResponse(await svc.offload(svc.plan_job, req))
 
@@ -327,7 +470,8 @@ def _install_error_handlers(app: FastAPI, limits: Limits) -> None:
         parts = []
         for e in exc.errors()[:5]:
             loc = ".".join(str(x) for x in e.get("loc", ()) if x != "body")
-            parts.append(f"{loc}: {e.get('msg', 'invalid')}" if loc else e.get("msg", "invalid"))
+            msg = e.get("msg", "invalid")
+            parts.append(f"{loc}: {msg}" if loc and not msg.startswith(loc) else msg)
         return _error(422, "; ".join(parts) or "invalid request")
 
     @app.exception_handler(UnknownMap)
@@ -344,7 +488,8 @@ def _install_error_handlers(app: FastAPI, limits: Limits) -> None:
 
     @app.exception_handler(CprpnError)
     async def bad_input(request: Request, exc: CprpnError) -> JSONResponse:
-        return _error(400 if isinstance(exc, (MapFormatError, ConfigError)) else 422, str(exc))
+        # a bad file is 400; anything else cprpn refuses is a bad field of the request: 422
+        return _error(400 if isinstance(exc, MapFormatError) else 422, str(exc))
 
     @app.exception_handler(Exception)
     async def internal(request: Request, exc: Exception) -> JSONResponse:

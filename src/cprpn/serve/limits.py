@@ -18,7 +18,7 @@ DEFAULT_QUEUE_PER_WORKER = 8                 # requests admitted per worker befo
 DEFAULT_RETRY_AFTER_S = 1                    # what a 503 tells the client to wait
 DEFAULT_MAX_UPLOADED_MAPS = 64               # uploads kept in memory (oldest dropped first)
 DEFAULT_INFLATED_CACHE = 16                  # (map, robot radius) grids kept inflated
-MAX_ROBOT_RADIUS_M = 10.0                    # a larger "robot" blocks every map we know
+from cprpn.maps.grid import MAX_ROBOT_RADIUS_M  # noqa: F401,E402 (re-export: one home, maps.grid)
 
 
 def default_workers() -> int:

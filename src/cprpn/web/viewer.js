@@ -3,19 +3,35 @@
 "use strict";
 
 (function () {
-  const MAX_CANVAS_PX = 720;          // longest canvas side; small maps are scaled up
-  const OTHER_COLOURS = ["#8e44ad", "#e67e22", "#2c3e50", "#16a085", "#c0392b", "#7f8c8d"];
+  const MIN_CANVAS_PX = 320;          // the canvas is fitted to the page, never smaller than this
+  const UNKNOWN_GREY = 205;           // map_picture's unknown cells (0 occupied, 254 free)
+  const FIT_MARGIN = 0.04;            // margin around the known part of the map, of its size
+  const SCALE_BAR_FRACTION = 0.2;     // the scale bar is at most this part of the view's width
+  // the CLI pictures' colours (GET /v1/style, from cprpn.viz); these only until it answers
+  let colours = {
+    obstacle: "#292b33", free: "#f5f5f0", probability: "#5e3dc4", probability_alpha: 0.75,
+    region: "#298cf2", region_alpha: 0.45, region_edge: "#0d59d9",
+    paths: ["#e8590c", "#7048e8", "#0ca678", "#d6336c", "#1c7ed6", "#f59f00", "#495057"],
+    start: "#2f9e44", goal: "#e03131",
+  };
   const $ = (id) => document.getElementById(id);
   const canvas = $("map-canvas");
   const ctx = canvas.getContext("2d");
 
   const state = {
-    maps: [], map: null, mapImage: null, scale: 1,
+    maps: [], map: null, mapImage: null, mapGrey: null, scale: 1,
+    view: { x: 0, y: 0, w: 1, h: 1 },  // the part of the map on the canvas, in map pixels
+    known: null,                       // bounding box of the map's known cells
     start: null, goal: null,           // [x, y] pixel centres (x = column, y = row)
     results: {},                       // planner name -> last report for this map and query
-    layers: { prob: null, region: null },
+    layers: { prob: null, region: null, regionFill: null },
     planners: [], defaults: {}, busy: false, runs: 0,
   };
+
+  function rgb(hex) {
+    const v = parseInt(hex.slice(1), 16);
+    return [(v >> 16) & 255, (v >> 8) & 255, v & 255];
+  }
 
   function setState(s) { document.body.dataset.state = s; }
 
@@ -62,33 +78,103 @@
     return off;
   }
 
-  function probColour(src, dst) {
+  // The map as the CLI draws it: obstacles dark, free light; unknown (occupied for planning)
+  // halfway between, so the explored part stands out.
+  function mapColour(src, dst) {
+    const occ = rgb(colours.obstacle), free = rgb(colours.free);
     for (let i = 0; i < src.length; i += 4) {
-      const p = src[i] / 255;
-      dst[i] = 255; dst[i + 1] = 120; dst[i + 2] = 0; dst[i + 3] = Math.round(150 * p);
+      const g = src[i];
+      const c = g === UNKNOWN_GREY ? occ.map((v, k) => (v + free[k]) / 2) : g > 127 ? free : occ;
+      dst[i] = c[0]; dst[i + 1] = c[1]; dst[i + 2] = c[2]; dst[i + 3] = 255;
     }
   }
 
-  function regionColour(src, dst, w, h) {
-    const inside = (x, y) => x >= 0 && y >= 0 && x < w && y < h && src[4 * (y * w + x)] > 127;
+  // Probability over free cells: the CLI's ramp from the free colour to the probability colour,
+  // at probability_alpha (as an overlay: alpha = probability_alpha x p).
+  function probColour(src, dst) {
+    const c = rgb(colours.probability), grey = state.mapGrey;
+    for (let i = 0; i < src.length; i += 4) {
+      const free = !grey || (grey[i] > 127 && grey[i] !== UNKNOWN_GREY);
+      dst[i] = c[0]; dst[i + 1] = c[1]; dst[i + 2] = c[2];
+      dst[i + 3] = free ? Math.round(255 * colours.probability_alpha * src[i] / 255) : 0;
+    }
+  }
+
+  function inRegion(src, w, h) {
+    return (x, y) => x >= 0 && y >= 0 && x < w && y < h && src[4 * (y * w + x)] > 127;
+  }
+
+  // The region's outline (the CLI's region edge colour).
+  function regionEdgeColour(src, dst, w, h) {
+    const inside = inRegion(src, w, h), c = rgb(colours.region_edge);
     for (let y = 0; y < h; y++) {
       for (let x = 0; x < w; x++) {
         if (!inside(x, y)) continue;
+        if (inside(x - 1, y) && inside(x + 1, y) && inside(x, y - 1) && inside(x, y + 1)) continue;
         const i = 4 * (y * w + x);
-        const edge = !inside(x - 1, y) || !inside(x + 1, y) || !inside(x, y - 1) || !inside(x, y + 1);
-        dst[i] = 0; dst[i + 1] = 160; dst[i + 2] = 176; dst[i + 3] = edge ? 255 : 35;
+        dst[i] = c[0]; dst[i + 1] = c[1]; dst[i + 2] = c[2]; dst[i + 3] = 255;
       }
     }
   }
 
-  // ------------------------------------------------------------------ drawing
-  function toCanvas(p) { return [(p[0] + 0.5) * state.scale, (p[1] + 0.5) * state.scale]; }
+  // The region's tint, drawn (as the CLI does) only when the probability is not shown.
+  function regionFillColour(src, dst) {
+    const c = rgb(colours.region), a = Math.round(255 * colours.region_alpha);
+    for (let i = 0; i < src.length; i += 4) {
+      if (src[i] <= 127) continue;
+      dst[i] = c[0]; dst[i + 1] = c[1]; dst[i + 2] = c[2]; dst[i + 3] = a;
+    }
+  }
+
+  // Bounding box of the map's known cells (not UNKNOWN_GREY), or null when there are none.
+  function knownBox(grey, w, h) {
+    let x0 = w, y0 = h, x1 = -1, y1 = -1;
+    for (let y = 0; y < h; y++) {
+      for (let x = 0; x < w; x++) {
+        if (grey[4 * (y * w + x)] === UNKNOWN_GREY) continue;
+        if (x < x0) x0 = x; if (x > x1) x1 = x; if (y < y0) y0 = y; if (y > y1) y1 = y;
+      }
+    }
+    return x1 < 0 ? null : { x: x0, y: y0, w: x1 - x0 + 1, h: y1 - y0 + 1 };
+  }
+
+  // ------------------------------------------------------------------ view and drawing
+  // Fit the view (the known part of the map with a margin, or the whole map) to the page: the
+  // canvas takes the view's aspect and as much of the page as it can.
+  function fitView() {
+    const m = state.map;
+    if (!m) return;
+    let v = { x: 0, y: 0, w: m.width, h: m.height };
+    if ($("fit-known").checked && state.known) {
+      const k = state.known, pad = Math.max(2, Math.round(FIT_MARGIN * Math.max(k.w, k.h)));
+      const x0 = Math.max(0, k.x - pad), y0 = Math.max(0, k.y - pad);
+      const x1 = Math.min(m.width, k.x + k.w + pad), y1 = Math.min(m.height, k.y + k.h + pad);
+      v = { x: x0, y: y0, w: x1 - x0, h: y1 - y0 };
+    }
+    const box = $("view").getBoundingClientRect();
+    const availW = Math.max(MIN_CANVAS_PX, box.width - 4);
+    const availH = Math.max(MIN_CANVAS_PX, window.innerHeight - box.top - 90);
+    state.view = v;
+    state.scale = Math.min(availW / v.w, availH / v.h);
+    canvas.width = Math.max(1, Math.round(v.w * state.scale));
+    canvas.height = Math.max(1, Math.round(v.h * state.scale));
+    draw();
+  }
+
+  function toCanvas(p) {
+    return [(p[0] + 0.5 - state.view.x) * state.scale, (p[1] + 0.5 - state.view.y) * state.scale];
+  }
+
+  function drawLayer(img) {
+    const v = state.view;
+    ctx.drawImage(img, v.x, v.y, v.w, v.h, 0, 0, canvas.width, canvas.height);
+  }
 
   function drawPath(path, colour, width, dashed) {
     if (!path || path.length < 2) return;
     ctx.save();
     ctx.strokeStyle = colour; ctx.lineWidth = width; ctx.lineJoin = "round"; ctx.lineCap = "round";
-    if (dashed) ctx.setLineDash([6, 4]);
+    if (dashed) ctx.setLineDash([3 * width, 2 * width]);
     ctx.beginPath();
     path.forEach((p, i) => { const [x, y] = toCanvas(p); if (i) ctx.lineTo(x, y); else ctx.moveTo(x, y); });
     ctx.stroke();
@@ -105,24 +191,78 @@
     ctx.restore();
   }
 
+  // Which planner's path is drawn in which colour: the current one in the first path colour
+  // (solid), earlier ones in the next colours (dashed), in the order they were run.
+  function pathStyles() {
+    const current = $("planner-select").value;
+    const out = [];
+    const others = $("show-others").checked ? Object.keys(state.results).filter((n) => n !== current) : [];
+    others.forEach((name, i) => {
+      out.push({ name, dashed: true, colour: colours.paths[1 + (i % (colours.paths.length - 1))] });
+    });
+    if (state.results[current]) out.push({ name: current, dashed: false, colour: colours.paths[0] });
+    return out;
+  }
+
   function draw() {
     ctx.imageSmoothingEnabled = false;
     ctx.clearRect(0, 0, canvas.width, canvas.height);
-    if (state.mapImage) ctx.drawImage(state.mapImage, 0, 0, canvas.width, canvas.height);
-    if ($("show-prob").checked && state.layers.prob) ctx.drawImage(state.layers.prob, 0, 0, canvas.width, canvas.height);
-    if ($("show-region").checked && state.layers.region) ctx.drawImage(state.layers.region, 0, 0, canvas.width, canvas.height);
-    const current = $("planner-select").value;
-    const width = Math.max(2.5, state.scale * 0.5);
-    if ($("show-others").checked) {
-      Object.keys(state.results).filter((n) => n !== current).forEach((name, i) => {
-        drawPath(state.results[name].path_px, OTHER_COLOURS[i % OTHER_COLOURS.length], width * 0.7, true);
-      });
+    if (state.mapImage) drawLayer(state.mapImage);
+    const prob = $("show-prob").checked && state.layers.prob;
+    if (prob) drawLayer(state.layers.prob);
+    if ($("show-region").checked && state.layers.region) {
+      if (!prob && state.layers.regionFill) drawLayer(state.layers.regionFill);
+      drawLayer(state.layers.region);
     }
-    const mine = state.results[current];
-    drawPath(mine ? mine.path_px : null, "#1565c0", width, false);
+    const width = Math.max(2.5, Math.min(6, state.scale * 0.5));
+    const styles = pathStyles();
+    styles.forEach((st) => drawPath(state.results[st.name].path_px, st.colour,
+                                    st.dashed ? width * 0.7 : width, st.dashed));
+    const mine = state.results[$("planner-select").value];
     canvas.dataset.pathPoints = mine && mine.path_px ? String(mine.path_px.length) : "0";
-    drawPoint(state.start, "#19a34a");
-    drawPoint(state.goal, "#d93025");
+    drawPoint(state.start, colours.start);
+    drawPoint(state.goal, colours.goal);
+    showKey(styles);
+    showScaleBar();
+  }
+
+  // The colour key of the drawn paths: one entry per planner, dashed as on the map.
+  function showKey(styles) {
+    const key = $("path-key");
+    key.textContent = "";
+    styles.slice().reverse().forEach((st) => {
+      const r = state.results[st.name];
+      const li = document.createElement("li");
+      li.dataset.planner = st.name;
+      const sw = document.createElement("span");
+      sw.className = "line" + (st.dashed ? " dashed" : "");
+      sw.style.borderTopColor = st.colour;
+      li.appendChild(sw);
+      const len = r.length_m != null ? " " + r.length_m.toFixed(2) + " m" : " (" + r.status + ")";
+      li.appendChild(document.createTextNode(st.name + len + (st.dashed ? " (earlier)" : "")));
+      key.appendChild(li);
+    });
+  }
+
+  // The largest of 1, 2, 5 x 10^k not above ``target`` (as cprpn.viz's scale bar).
+  function niceLength(target) {
+    const k = Math.pow(10, Math.floor(Math.log10(target)));
+    return [5, 2, 1].map((f) => f * k).find((v) => v <= target) || k;
+  }
+
+  // A bar of a round number of metres, at most a fifth of the view, under the map's left edge.
+  function showScaleBar() {
+    const el = $("scale-bar"), m = state.map;
+    if (!m || !(m.resolution_m > 0)) { el.hidden = true; return; }
+    const metres = niceLength(SCALE_BAR_FRACTION * state.view.w * m.resolution_m);
+    const rect = canvas.getBoundingClientRect();
+    const cssPerCanvas = rect.width > 0 ? rect.width / canvas.width : 1;
+    const px = metres / m.resolution_m * state.scale * cssPerCanvas;
+    el.hidden = false;
+    el.querySelector(".bar").style.width = px.toFixed(1) + "px";
+    el.querySelector(".label").textContent = (+metres.toPrecision(3)) + " m";
+    el.dataset.metres = String(metres);
+    el.dataset.barPx = px.toFixed(2);
   }
 
   // ------------------------------------------------------------------ panels
@@ -169,9 +309,12 @@
   }
 
   async function showLayers(report) {
-    state.layers = { prob: null, region: null };
+    state.layers = { prob: null, region: null, regionFill: null };
     if (report && report.probability) state.layers.prob = await layerFromPng(report.probability.png, probColour);
-    if (report && report.region) state.layers.region = await layerFromPng(report.region.png, regionColour);
+    if (report && report.region) {
+      state.layers.region = await layerFromPng(report.region.png, regionEdgeColour);
+      state.layers.regionFill = await layerFromPng(report.region.png, regionFillColour);
+    }
   }
 
   // ------------------------------------------------------------------ actions
@@ -213,11 +356,11 @@
     const rect = canvas.getBoundingClientRect();
     const cx = (ev.clientX - rect.left) * canvas.width / rect.width;
     const cy = (ev.clientY - rect.top) * canvas.height / rect.height;
-    const p = [Math.min(state.map.width - 1, Math.max(0, Math.floor(cx / state.scale))),
-               Math.min(state.map.height - 1, Math.max(0, Math.floor(cy / state.scale)))];
+    const p = [Math.min(state.map.width - 1, Math.max(0, Math.floor(cx / state.scale + state.view.x))),
+               Math.min(state.map.height - 1, Math.max(0, Math.floor(cy / state.scale + state.view.y)))];
     if (!state.start || state.goal) {
       state.start = p; state.goal = null; state.results = {};
-      state.layers = { prob: null, region: null };
+      state.layers = { prob: null, region: null, regionFill: null };
       showTimings(null);
       status("");
       setState("ready");
@@ -234,23 +377,31 @@
     if (!m) return;
     setState("loading");
     state.map = m; state.start = state.goal = null; state.results = {};
-    state.layers = { prob: null, region: null };
+    state.layers = { prob: null, region: null, regionFill: null };
     $("map-select").value = id;
     $("map-info").textContent = m.width + " × " + m.height + " px, " + m.resolution_m + " m/px, origin (" +
       m.origin_m.map((v) => v.toFixed(2)).join(", ") + ")";
-    state.scale = MAX_CANVAS_PX / Math.max(m.width, m.height);
-    canvas.width = Math.max(1, Math.round(m.width * state.scale));
-    canvas.height = Math.max(1, Math.round(m.height * state.scale));
     showPoints(); showTimings(null); status("");
     try {
-      state.mapImage = await loadImage("/v1/maps/" + encodeURIComponent(id) + "/image.png");
+      const img = await loadImage("/v1/maps/" + encodeURIComponent(id) + "/image.png");
+      const off = document.createElement("canvas");
+      off.width = img.naturalWidth; off.height = img.naturalHeight;
+      const octx = off.getContext("2d");
+      octx.drawImage(img, 0, 0);
+      const src = octx.getImageData(0, 0, off.width, off.height);
+      state.mapGrey = src.data;
+      state.known = knownBox(src.data, off.width, off.height);
+      const out = octx.createImageData(off.width, off.height);
+      mapColour(src.data, out.data);
+      octx.putImageData(out, 0, 0);
+      state.mapImage = off;
       setState("ready");
     } catch (err) {
-      state.mapImage = null;
+      state.mapImage = null; state.mapGrey = null; state.known = null;
       status(err.message, "error");
       setState("error");
     }
-    draw();
+    fitView();
   }
 
   async function refreshMaps(selectId) {
@@ -285,8 +436,21 @@
     }
   }
 
+  // The legend's swatches in the drawing colours.
+  function paintLegend() {
+    const occ = rgb(colours.obstacle), free = rgb(colours.free);
+    const named = { ...colours, unknown: "rgb(" + occ.map((v, k) => (v + free[k]) / 2).join(",") + ")" };
+    document.querySelectorAll("#legend .sw").forEach((sw) => {
+      const c = named[sw.dataset.colour];
+      if (sw.classList.contains("edge")) sw.style.borderColor = c;
+      else sw.style.background = c;
+    });
+  }
+
   async function init() {
     try {
+      colours = (await api("/v1/style")).colours;
+      paintLegend();
       const p = await api("/v1/planners");
       state.planners = p.planners; state.defaults = p.defaults;
       const sel = $("planner-select");
@@ -310,19 +474,23 @@
   $("map-select").addEventListener("change", (e) => selectMap(e.target.value));
   $("replan").addEventListener("click", plan);
   $("clear").addEventListener("click", () => {
-    state.start = state.goal = null; state.results = {}; state.layers = { prob: null, region: null };
+    state.start = state.goal = null; state.results = {};
+    state.layers = { prob: null, region: null, regionFill: null };
     showPoints(); showTimings(null); status(""); draw(); setState("ready");
   });
   ["show-prob", "show-region", "show-others"].forEach((id) => $(id).addEventListener("change", draw));
+  $("fit-known").addEventListener("change", fitView);
+  window.addEventListener("resize", fitView);
   $("upload-form").addEventListener("submit", upload);
 
-  // For tests and the console: where a map pixel is on the page.
+  // For tests and the console: where a map pixel (its centre) is on the canvas and on the page.
   window.cprpnViewer = {
     state: state,
+    colours: () => colours,
+    pixelToCanvas: (x, y) => toCanvas([x, y]),
     pixelToClient: function (x, y) {
-      const rect = canvas.getBoundingClientRect();
-      return [rect.left + (x + 0.5) * state.scale * rect.width / canvas.width,
-              rect.top + (y + 0.5) * state.scale * rect.height / canvas.height];
+      const rect = canvas.getBoundingClientRect(), [cx, cy] = toCanvas([x, y]);
+      return [rect.left + cx * rect.width / canvas.width, rect.top + cy * rect.height / canvas.height];
     },
   };
   init();

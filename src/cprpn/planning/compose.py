@@ -1,0 +1,139 @@
+"""Propose, then plan: the one composition behind every learned region planner.
+
+A :class:`RegionProposer` turns a problem into a :class:`~cprpn.planning.proposal.Proposal`
+(CP-RPN's predictor + region rule, the UNet and MPT masks); :class:`ProposeThenPlan` hands that
+region to any planner in the role the planner reads (a corridor for the region planner, a
+restriction for masked OMPL) and owns what every such pairing needs once:
+
+- the fast path: start == goal, or start sees goal (one straight collision-free segment, which
+  is optimal), answers at once without the network (``info["fast_path"]``);
+- the deadline: one clock for the proposer and the planner (``PlannerBase.solve`` starts it);
+  a proposer that cannot propose in the time left returns None and the problem is planned
+  without the network by ``fallback`` with the time that is left (``info["proposal"]``);
+- the second look: when the planner needed its ladder (rung > 0), the proposer may look once
+  more (e.g. at a finer view) and its region is used when the path then lies inside it;
+- timing (``timings``: the proposer's stages, the planner's stages, ``planner``) and the
+  corridor returned to callers (``PlanResult.proposal``).
+"""
+from __future__ import annotations
+
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+from cprpn.planning.base import OK, PlannerBase, PlanResult
+from cprpn.planning.problem import Problem
+from cprpn.planning.proposal import Proposal
+from cprpn.planning.stop import StopCondition
+from cprpn.search.geometry import line_of_sight
+
+
+@runtime_checkable
+class RegionProposer(Protocol):
+    """Makes the region a planner works in. ``propose`` returns None when no proposal fits in
+    the time ``stop`` leaves (the composition then plans without it)."""
+
+    name: str
+
+    def propose(self, problem: Problem, stop: StopCondition | None = None) -> Proposal | None:
+        ...
+
+    def second_look(self, problem: Problem, first: Proposal,
+                    stop: StopCondition | None = None) -> Proposal | None:
+        ...
+
+
+class ProposerBase:
+    """Defaults for proposers: no second look, no description beyond the name."""
+
+    name: str = ""
+
+    def propose(self, problem: Problem, stop: StopCondition | None = None) -> Proposal | None:
+        raise NotImplementedError
+
+    def second_look(self, problem: Problem, first: Proposal,
+                    stop: StopCondition | None = None) -> Proposal | None:
+        """A second proposal after the planner needed its ladder on the first (None: none)."""
+        return None
+
+
+def fast_path(problem: Problem) -> np.ndarray | None:
+    """The straight path when the start sees the goal (start == goal included), else None."""
+    s, g = problem.start, problem.goal
+    if s == g or line_of_sight(problem.free, s, g):
+        return np.array([s, g], dtype=float)
+    return None
+
+
+class ProposeThenPlan(PlannerBase):
+    """``proposer`` proposes a region, ``planner`` plans with it (in its ``region_role``).
+
+    ``fallback``: the planner used when no proposal fits in the time left (default: any-angle
+    Theta* on the full map, which the region planner's last rung uses too). ``name``: the
+    registry name results carry.
+    """
+
+    region_role = None  # it makes its own region
+
+    def __init__(self, proposer: RegionProposer, planner: PlannerBase, *, name: str,
+                 fallback: PlannerBase | None = None) -> None:
+        if planner.region_role is None:
+            raise TypeError(f"planner {planner.name!r} takes no region to plan in")
+        self.proposer = proposer
+        self.planner = planner
+        self.name = name
+        if fallback is None:
+            from cprpn.planning.exact import AnyAnglePlanner
+            fallback = AnyAnglePlanner()
+        self.fallback = fallback
+
+    def default_stop(self) -> StopCondition | None:
+        return self.planner.default_stop()
+
+    def propose(self, problem: Problem, stop: StopCondition | None = None) -> Proposal | None:
+        """The proposer's region for ``problem`` (no planning), e.g. for figures."""
+        return self.proposer.propose(problem, stop)
+
+    def _solve(self, problem: Problem, stop: StopCondition | None) -> PlanResult:
+        fast = fast_path(problem)
+        if fast is not None:
+            return PlanResult(OK, fast, planner=self.name, rung=0,
+                              info={"fast_path": "start sees goal", "proposer": self.proposer.name})
+        proposal = self.proposer.propose(problem, stop)
+        if proposal is None:  # no proposal fits in the time left: plan without the network
+            result = self.fallback.solve(problem, stop)
+            result.timings = {k: v for k, v in result.timings.items() if k != "total"}
+            result.timings["planner"] = result.timings.get("search", 0.0)
+            result.planner = self.name
+            result.info = {**result.info, "proposal": "skipped: the network's view does not fit "
+                           "in the time left", "fallback": self.fallback.name, "proposer": self.proposer.name}
+            return result
+        result = self._plan_in(problem, proposal, stop)
+        if result.status != OK or result.rung in (0, None) or (stop is not None and stop.deadline is not None
+                                                               and stop.deadline.expired()):
+            return result
+        second = self.proposer.second_look(problem, proposal, stop)
+        if second is None:
+            return result
+        retry = self._plan_in(problem, second, stop)
+        look = {"finer_look": second.info.get("network_factor"), "first_look_rung": result.rung}
+        if retry.status == OK and retry.rung == 0:
+            retry.info.update(look, finer_look_used=True)
+            retry.timings["first_look"] = sum(v for k, v in result.timings.items())
+            return retry
+        result.info.update(look, finer_look_used=False)
+        result.timings["second_look"] = sum(retry.timings.values())  # paid for either way
+        return result
+
+    def _plan_in(self, problem: Problem, proposal: Proposal, stop: StopCondition | None) -> PlanResult:
+        """Run the planner with ``proposal.region`` in its role; timings and info merged."""
+        result = self.planner.solve(problem.with_region(proposal.region, self.planner.region_role), stop)
+        inner = result.timings
+        result.timings = {**proposal.timings, **{k: v for k, v in inner.items() if k != "total"},
+                          "planner": inner.get("total", 0.0)}
+        result.planner = self.name
+        result.info = {**result.info, **proposal.info, "proposer": self.proposer.name}
+        if proposal.cutoff is not None:
+            result.info["threshold"] = proposal.cutoff
+        result.proposal = proposal
+        return result
