@@ -85,7 +85,7 @@ def test_plan_json_is_what_cprpn_plan_out_writes(client, tmp_path):
     r = client.post("/v1/plan", json={**TB3, "planner": "astar"})
     assert r.status_code == 200, r.text
     svc = r.json()
-    assert set(cli) - {"map"} <= set(svc)
+    assert set(cli) - {"map", "load_s"} <= set(svc)  # load_s: the CLI process's one-time loading
     for key in ("status", "success", "planner", "length_px", "length_m", "path_px", "path_m",
                 "start_px", "goal_px", "metrics", "validation", "resolution_m", "origin_m",
                 "robot_radius_m"):
