@@ -1,5 +1,6 @@
 """nav_msgs <-> cprpn conversions: the same cells, origin and rules as the map file loaders."""
 import math
+import re
 
 import numpy as np
 import pytest
@@ -66,7 +67,8 @@ def test_map_server_round_trip_of_a_shared_map():
 
 
 @pytest.mark.parametrize("mutate, words", [
-    (lambda m: setattr(m.info.origin, "orientation", quaternion_from_yaw(0.3)), "rotated"),
+    (lambda m: setattr(m.info.origin, "orientation", quaternion_from_yaw(0.3)),
+     "the map origin is rotated (yaw 0.3 rad)"),  # maps.io.check_origin_yaw: the files' words
     (lambda m: setattr(m.info, "width", 5), "cells"),
     (lambda m: setattr(m.info, "resolution", 0.0), "resolution"),
     (lambda m: setattr(m, "data", [101] * 12), "[-1, 100]"),
@@ -74,7 +76,7 @@ def test_map_server_round_trip_of_a_shared_map():
 def test_bad_messages_are_refused_with_a_reason(mutate, words):
     m = _msg(np.zeros((3, 4), np.int8))
     mutate(m)
-    with pytest.raises(MapFormatError, match=words.replace("[", r"\[").replace("]", r"\]")):
+    with pytest.raises(MapFormatError, match=re.escape(words)):
         grid_from_msg(m)
 
 

@@ -45,17 +45,19 @@ STOP_WITHIN_S = 5.0  # a signal stops the node in about a second (~1.4 s here, m
 class Peer:
     """The test's side: a latched /map publisher, a make_plan client, plan/corridor listeners."""
 
-    def __init__(self, proc: subprocess.Popen, log) -> None:
+    def __init__(self, proc: subprocess.Popen, log, ns: str = "") -> None:
+        """``ns``: the namespace the node runs in (``own_namespace``), "" for the root."""
         self.proc, self.log = proc, log
         self.context = rclpy.context.Context()
         rclpy.init(context=self.context)
-        self.node = rclpy.create_node("cprpn_test_peer", context=self.context)
-        self.map_pub = self.node.create_publisher(OccupancyGridMsg, "/map", LATCHED)
-        self.client = self.node.create_client(GetPlan, "/cprpn_planner/make_plan")
+        self.node = rclpy.create_node("cprpn_test_peer", namespace=ns or "/", context=self.context)
+        self.map_pub = self.node.create_publisher(OccupancyGridMsg, f"{ns}/map", LATCHED)
+        self.client = self.node.create_client(GetPlan, f"{ns}/cprpn_planner/make_plan")
         self.plans: list[PathMsg] = []
         self.corridors: list[OccupancyGridMsg] = []
-        self.node.create_subscription(PathMsg, "/cprpn_planner/plan", self.plans.append, LATCHED)
-        self.node.create_subscription(OccupancyGridMsg, "/cprpn_planner/corridor",
+        self.node.create_subscription(PathMsg, f"{ns}/cprpn_planner/plan", self.plans.append,
+                                      LATCHED)
+        self.node.create_subscription(OccupancyGridMsg, f"{ns}/cprpn_planner/corridor",
                                       self.corridors.append, LATCHED)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
@@ -99,6 +101,12 @@ class Peer:
         self.node.destroy_node()
         rclpy.shutdown(context=self.context)
         self.thread.join(timeout=5)
+
+
+def own_namespace(ns: str) -> list[str]:
+    """ROS arguments that put a node, its /map included, in namespace ``ns``: the module's node
+    (and its latched maps) still run while the start/stop tests start their own."""
+    return ["-r", f"__ns:={ns}", "-r", f"/map:={ns}/map"]
 
 
 def start_node(log, *args: str) -> subprocess.Popen:
@@ -258,7 +266,8 @@ def test_integer_parameters_and_sigterm(tmp_path):
     """``-p robot_radius:=1 -p time_limit:=2`` (integers for double parameters) start the node;
     SIGTERM (docker stop, systemd, ros2 launch) stops it promptly with 143, no traceback."""
     log = tmp_path / "ros.log"
-    proc = start_node(log, "--ros-args", "-p", "robot_radius:=1", "-p", "time_limit:=2")
+    proc = start_node(log, "--ros-args", "-p", "robot_radius:=1", "-p", "time_limit:=2",
+                      *own_namespace("/int_params"))
     wait_for_log(proc, log, "ready")
     assert "robot_radius 1 m" in log.read_text()
     rc, took = stop_node(proc, log, signal.SIGTERM)
@@ -271,8 +280,10 @@ def test_sigterm_during_a_long_plan_stops_at_once(tmp_path, tb3):
     SIGTERM mid-plan stops it within seconds (today's bug: it waited for the whole plan)."""
     raw, _ = tb3
     log = tmp_path / "ros.log"
-    proc = start_node(log, "--planner", "rrtstar", "--time-limit", "60")
-    p = Peer(proc, log)
+    ns = "/long_plan"
+    proc = start_node(log, "--planner", "rrtstar", "--time-limit", "60", "--ros-args",
+                      *own_namespace(ns))
+    p = Peer(proc, log, ns)
     try:
         assert p.client.wait_for_service(timeout_sec=90), p.status()
         p.publish_map(raw)
@@ -294,8 +305,8 @@ def test_sigterm_during_a_long_plan_stops_at_once(tmp_path, tb3):
 
 def test_bad_parameter_is_one_line(tmp_path):
     r = subprocess.run([sys.executable, "-m", "cprpn.cli", "ros", "--ros-args", "-p",
-                        "robot_radius:=abc"], capture_output=True, text=True, timeout=120,
-                       env=os.environ.copy())
+                        "robot_radius:=abc", *own_namespace("/bad_param")], capture_output=True,
+                       text=True, timeout=120, env=os.environ.copy())
     assert r.returncode == 1, r.stderr
     lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
     assert lines == ["cprpn ros: error: robot_radius must be a number of metres in [0, 10], "

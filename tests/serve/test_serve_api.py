@@ -155,6 +155,9 @@ def test_upload_movingai_and_png_maps(client):
     ([("notes.txt", b"hello")], "unsupported"),
     ([("a.map", b"type octile\nheight 2\nwidth 2\nmap\n..\n")], "height"),
     ([("a.png", b"x"), ("b.png", b"y")], "upload one map file"),
+    # a rotated origin: the loader's one rule (maps.io.check_origin_yaw), as the ROS node's
+    ([("m.yaml", b"image: x.pgm\nresolution: 0.05\norigin: [0, 0, 0.3]\n"),
+      ("x.pgm", b"P5 2 2 255\n\xfe\xfe\xfe\xfe")], "the map origin is rotated (yaw 0.3 rad)"),
 ])
 def test_bad_uploads_are_400_with_a_reason(client, files, words):
     assert words in error_of(upload(client, *files), 400)
@@ -189,9 +192,9 @@ def test_size_limits_are_413():
     ({**TB3, "time_limit": True}, 422, "time_limit"),
     ({k: v for k, v in TB3.items() if k != "goal"}, 422, "goal"),
     # strict types: a JSON number is a coordinate (3 as well as 3.0), true and "3" are not
-    ({**TB3, "start": [True, False]}, 422, "start"),
-    ({**TB3, "start": ["1", "2"]}, 422, "start"),
-    ({**TB3, "goal": [1, None]}, 422, "goal"),
+    ({**TB3, "start": [True, False]}, 422, "start.0: Input should be a valid number"),
+    ({**TB3, "start": ["-1.5", "-0.5"]}, 422, "start.0: Input should be a valid number"),
+    ({**TB3, "goal": [1, None]}, 422, "goal.1: Input should be a valid number"),
     ({**TB3, "map_id": 5}, 422, "map_id"),
     ({**TB3, "layers": 1}, 422, "layers"),
     ({**TB3, "dense": "yes"}, 422, "dense"),
@@ -227,8 +230,7 @@ def test_truncated_multipart_upload_says_so(client):
 
 
 def test_chunked_body_over_the_limit_is_413():
-    """Without a Content-Length the limit is counted chunk by chunk: still a 413 with the reason
-    (it was fastapi's generic "error parsing the body")."""
+    """Without a Content-Length the limit is counted chunk by chunk: still a 413 with the reason."""
     with TestClient(create_app(Limits(max_upload_bytes=2000), maps_dir=None)) as c:
         def chunks():
             yield b'--B\r\nContent-Disposition: form-data; name="files"; filename="a.map"\r\n\r\n'

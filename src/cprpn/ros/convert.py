@@ -20,11 +20,10 @@ from nav_msgs.msg import Path as PathMsg
 
 from cprpn.errors import MapFormatError
 from cprpn.maps.grid import OccupancyGrid
-from cprpn.maps.io import apply_unknown_policy, ros_occupancy
+from cprpn.maps.io import YAW_TOLERANCE_RAD, apply_unknown_policy, check_origin_yaw, ros_occupancy
 from cprpn.ros.paths import densify, headings  # noqa: F401 (densify: re-export)
 
 ROS_OCCUPIED, ROS_FREE, ROS_UNKNOWN = 100, 0, -1
-YAW_TOLERANCE_RAD = 1e-6  # an origin rotated by more than this is refused
 
 
 def yaw_of(q: Quaternion) -> float:
@@ -51,10 +50,7 @@ def grid_from_msg(msg: OccupancyGridMsg, *, unknown_occupied: bool = True) -> Oc
     q = info.origin.orientation
     if abs(q.x) > YAW_TOLERANCE_RAD or abs(q.y) > YAW_TOLERANCE_RAD:
         raise MapFormatError("map origin is tilted (roll/pitch): only a flat map can be planned on")
-    yaw = yaw_of(q)
-    if abs(yaw) > YAW_TOLERANCE_RAD:
-        raise MapFormatError(f"map origin is rotated by {yaw:.4f} rad: only axis-aligned maps "
-                             f"(yaw 0) are supported")
+    check_origin_yaw(yaw_of(q), "OccupancyGrid message")  # the map files' rule and words
     if w < 1 or h < 1:
         raise MapFormatError(f"map is empty ({w}x{h} cells)")
     data = np.asarray(msg.data, dtype=np.int8)  # array.array('b'): read through its buffer
