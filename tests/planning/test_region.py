@@ -304,3 +304,16 @@ def test_anyangle_route_is_the_shortest_path_the_region_holds(k):
     assert RegionPlanner(route="anyangle").plan(free, start, goal, narrow).status == OK
     with pytest.raises(ConfigError):
         RegionPlanner(route="voronoi-please")
+
+
+def test_a_start_on_a_pixel_border_outside_the_region_is_joined_not_an_exception():
+    """A point on a pixel border touches two pixels; when only its own pixel is in the region,
+    the skeleton hook-up on the region's crop used to raise InvalidPointError (found through
+    the ROS node on a walled warehouse map)."""
+    free = np.ones((40, 60), bool)
+    free[9:14, 30] = False  # a post in the aisle: the start does not see the goal
+    region = np.zeros_like(free)
+    region[7:16, 6:55] = True  # holds the start's own pixel (col 6), not col 5 it also touches
+    res = RegionPlanner().plan(free, (5.5, 11.0), (50.0, 11.0), region)
+    assert res.status == OK and res.rung == 0
+    assert_valid(free, res.path, (5.5, 11.0), (50.0, 11.0))

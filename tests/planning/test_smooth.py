@@ -1,4 +1,5 @@
-"""Shortcutting and smoothing keep paths valid, keep the endpoints and never lengthen them."""
+"""Shortcutting and smoothing keep paths valid, keep the endpoints and never lengthen them;
+densifying keeps the same curve."""
 from __future__ import annotations
 
 import numpy as np
@@ -7,7 +8,7 @@ import pytest
 from cprpn.maps.forest import random_forest
 from cprpn.planning.base import path_length
 from cprpn.planning.exact import pin_endpoints
-from cprpn.planning.smooth import shortcut, simplify, smooth
+from cprpn.planning.smooth import densify, shortcut, simplify, smooth
 from cprpn.planning.validate import assert_valid
 from cprpn.search.anyangle import theta_star
 from cprpn.search.astar import astar
@@ -125,3 +126,22 @@ def test_simplify_keeps_exact_endpoints():
     p = np.array([[0, 0], [0, 0], [2, 0], [2, 1], [2, 1]], dtype=float)
     assert simplify(p).tolist() == [[0, 0], [2, 0], [2, 1]]
     assert simplify(np.array([[1.0, 1.0], [1.0, 1.0], [1.0, 1.0]])).tolist() == [[1, 1], [1, 1]]
+
+
+def test_densify_gives_one_cell_spacing_on_the_same_curve():
+    """A 45 m warehouse route as the planner returns it (5 points, gaps of 860 cells) becomes
+    poses at most one cell apart on the same polyline, every corner kept."""
+    sparse = np.array([[10.0, 50.0], [870.0, 50.0], [870.0, 40.5], [10.0, 40.5], [10.0, 30.0]])
+    dense = densify(sparse)
+    gaps = np.hypot(*np.diff(dense, axis=0).T)
+    assert gaps.max() <= 1.0 + 1e-9 and gaps.min() > 0
+    assert path_length(dense) == pytest.approx(path_length(sparse))
+    for corner in sparse:  # every original point is still there, in order
+        assert np.abs(dense - corner).sum(axis=1).min() == 0.0
+    assert len(dense) == int(sum(np.ceil(np.hypot(*np.diff(sparse, axis=0).T)))) + 1
+    assert np.array_equal(densify(sparse, 1000.0), sparse)  # a coarse step keeps the corners only
+    assert densify(np.zeros((0, 2))).shape == (0, 2) and len(densify([[1.0, 2.0]])) == 1
+    assert np.array_equal(densify([[1.0, 2.0], [1.0, 2.0], [3.0, 2.0]]),
+                          [[1.0, 2.0], [2.0, 2.0], [3.0, 2.0]])  # a repeated point is dropped
+    with pytest.raises(ValueError):
+        densify(sparse, 0.0)

@@ -14,10 +14,8 @@ from cprpn.bench.suites import default_maps_dir
 from cprpn.errors import MapFormatError
 from cprpn.maps.io import load_map
 from cprpn.errors import ConfigError
-from cprpn.search.geometry import polyline_length as path_length
 from cprpn.ros.convert import (
     corridor_msg,
-    densify,
     grid_from_msg,
     grid_to_msg,
     path_msg,
@@ -25,6 +23,7 @@ from cprpn.ros.convert import (
     quaternion_from_yaw,
     yaw_of,
 )
+from cprpn.planning.smooth import densify
 from cprpn.ros.node import check_parameter
 
 SHARED_MAPS = default_maps_dir()
@@ -96,25 +95,6 @@ def test_path_and_corridor_messages():
     c = corridor_msg(region, grid, "map")
     back = grid_from_msg(c)
     assert np.array_equal(back.occupied, region) and back.origin == grid.origin
-
-
-def test_densify_gives_one_cell_spacing_on_the_same_curve():
-    """A 45 m warehouse route as the planner returns it (5 points, gaps of 860 cells) becomes
-    poses at most one cell apart on the same polyline, every corner kept."""
-    sparse = np.array([[10.0, 50.0], [870.0, 50.0], [870.0, 40.5], [10.0, 40.5], [10.0, 30.0]])
-    dense = densify(sparse)
-    gaps = np.hypot(*np.diff(dense, axis=0).T)
-    assert gaps.max() <= 1.0 + 1e-9 and gaps.min() > 0
-    assert path_length(dense) == pytest.approx(path_length(sparse))
-    for corner in sparse:  # every original point is still there, in order
-        assert np.abs(dense - corner).sum(axis=1).min() == 0.0
-    assert len(dense) == int(sum(np.ceil(np.hypot(*np.diff(sparse, axis=0).T)))) + 1
-    assert np.array_equal(densify(sparse, 1000.0), sparse)  # a coarse step keeps the corners only
-    assert densify(np.zeros((0, 2))).shape == (0, 2) and len(densify([[1.0, 2.0]])) == 1
-    assert np.array_equal(densify([[1.0, 2.0], [1.0, 2.0], [3.0, 2.0]]),
-                          [[1.0, 2.0], [2.0, 2.0], [3.0, 2.0]])  # a repeated point is dropped
-    with pytest.raises(ValueError):
-        densify(sparse, 0.0)
 
 
 def test_dense_path_message_faces_the_next_pose():

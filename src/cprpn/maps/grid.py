@@ -118,6 +118,15 @@ def point_cell(p: Point) -> tuple[int, int]:
     return int(np.floor(p[1] + 0.5)), int(np.floor(p[0] + 0.5))
 
 
+def point_pixels(p: Point) -> tuple[set[int], set[int]]:
+    """(rows, cols) of the pixels a point touches: every pixel whose closed square contains it
+    (DESIGN §2): one pixel, or two or four when it lies exactly on a pixel border (e.g. round
+    metre values on a 0.05 m grid)."""
+    x, y = p
+    return ({int(np.floor(y + 0.5)), int(np.ceil(y - 0.5))},
+            {int(np.floor(x + 0.5)), int(np.ceil(x - 0.5))})
+
+
 def check_point(free: np.ndarray, p, name: str = "point") -> Point:
     """Validate that ``p`` = (x, y) lies inside the map on a free cell; raise InvalidPointError."""
     try:
@@ -127,10 +136,7 @@ def check_point(free: np.ndarray, p, name: str = "point") -> Point:
     if not (np.isfinite(x) and np.isfinite(y)):
         raise InvalidPointError(name, (x, y), "not finite")
     h, w = free.shape
-    # A point touches every pixel whose closed square contains it (DESIGN §2): one pixel, or two or
-    # four when it lies exactly on a pixel border (e.g. round metre values on a 0.05 m grid).
-    rows = {int(np.floor(y + 0.5)), int(np.ceil(y - 0.5))}
-    cols = {int(np.floor(x + 0.5)), int(np.ceil(x - 0.5))}
+    rows, cols = point_pixels((x, y))
     if not all(0 <= r < h for r in rows) or not all(0 <= c < w for c in cols):
         raise InvalidPointError(name, (x, y), f"outside the {w}x{h} map")
     if not all(free[r, c] for r in rows for c in cols):

@@ -22,8 +22,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.ndimage import binary_erosion
-from scipy.spatial import cKDTree
 
 from cprpn.search.geometry import polyline_length
 
@@ -102,6 +100,9 @@ def path_metrics(free: np.ndarray, path, *, reference_length: float | None = Non
 def min_clearance(free: np.ndarray, path) -> float:
     """Smallest distance (px) from the finely sampled path to an obstacle pixel centre; inf when
     the map has no obstacles."""
+    from scipy.ndimage import binary_erosion  # here: scipy (~0.3 s of start-up) only for reports
+    from scipy.spatial import cKDTree
+
     free = np.asarray(free, dtype=bool)
     occ = ~free
     if not occ.any():

@@ -53,7 +53,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from cprpn.errors import ConfigError
-from cprpn.maps.grid import point_cell
+from cprpn.maps.grid import point_cell, point_pixels
 from cprpn.planning.base import NO_PATH, NOT_FOUND, OK, REASON_KEY, TIMEOUT, PlannerBase, PlanResult
 from cprpn.planning.exact import pin_endpoints, stop_callback
 from cprpn.planning.problem import Problem
@@ -152,7 +152,9 @@ class RegionPlanner(PlannerBase):
             return PlanResult(status, path if path is not None else np.zeros((0, 2)), planner=self.name,
                               rung=rung, region_px=region_px, timings=dict(tm), info=info)
 
-        # rung 0: the region itself, with the start and goal hooked onto it
+        # rung 0: the region itself, with the start and goal hooked onto it; a point on a pixel
+        # border touches up to four pixels (all free: the Problem checked), and every search on
+        # the region's crop checks them all, so they join the region with the point's own pixel
         hooked = region_px > 0
         if hooked:
             with _stage(tm, "hookup"):
@@ -160,6 +162,9 @@ class RegionPlanner(PlannerBase):
                     how = self._hookup(free, r, p)
                     info[f"hookup_{name}"] = how
                     hooked = hooked and how != "failed"
+                    if how != "failed":
+                        rows, cols = point_pixels(p)
+                        r[np.ix_(sorted(rows), sorted(cols))] = True
         if hooked:  # (without a region every hole is an obstacle: nothing to fill)
             path = self._attempt(free, r, start, goal, tm, info, fill_holes=region is not None)
             if path is not None:

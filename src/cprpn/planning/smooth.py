@@ -1,12 +1,19 @@
-"""Path post-processing: line-of-sight shortcutting and collision-checked corner cutting.
+"""Path post-processing: line-of-sight shortcutting, collision-checked corner cutting and
+densifying.
 
-Both keep a valid path valid (every output segment is checked with the shared line-of-sight test,
-or is an unchanged input segment) and never make it longer (triangle inequality), and both keep
-the exact first and last points. Every vertex they create is rounded to ``QUANTUM_PX`` *before*
+:func:`shortcut` and :func:`smooth` keep a valid path valid (every output segment is checked
+with the shared line-of-sight test, or is an unchanged input segment) and never make it longer
+(triangle inequality), and both keep the exact first and last points. Every vertex they create is rounded to ``QUANTUM_PX`` *before*
 it is checked: PlanResult.to_dict writes 4 decimals, so the written path is exactly the checked
 one (a taut path touches obstacle corners, where rounding afterwards could clip a corner).
 They use :mod:`cprpn.search.geometry`, the one collision checker planners share; the independent
 validator is :mod:`cprpn.planning.validate`.
+
+:func:`densify` changes no geometry: planners return taut paths, one point per corner (a 45 m
+warehouse route can be 5 points 860 cells apart), but Nav2 controllers and GetPlan clients
+expect poses about one map cell apart, as Nav2's own planners return them. It adds points on the
+segments only, so the dense path is the same curve: same length, same validity, every original
+point kept. The HTTP service and the ROS node both use it.
 """
 from __future__ import annotations
 
@@ -16,6 +23,7 @@ import numpy as np
 from cprpn.search.geometry import as_free_mask, first_blocked_segment, los, polyline_length
 
 QUANTUM_PX = 1e-4  # new vertices lie on this grid (np.round(x, 4) leaves them unchanged)
+DENSE_STEP_PX = 1.0  # spacing of a dense path: one map cell
 
 
 @nb.njit(cache=True, inline="always")
@@ -212,3 +220,29 @@ def smooth(free: np.ndarray, path, *, iterations: int = 3, ratio: float = 0.25) 
         p = q
     return p
 
+
+def densify(path, step_px: float = DENSE_STEP_PX) -> np.ndarray:
+    """(M, 2) points of the polyline ``path`` ((N, 2) x, y) at most ``step_px`` apart.
+
+    Each segment is cut into ceil(length / step_px) equal parts; the original points are kept
+    exactly (they are the corners); repeated points are dropped. An empty path stays empty and
+    a one-point path stays one point.
+    """
+    step = float(step_px)
+    if not np.isfinite(step) or step <= 0:
+        raise ValueError(f"step_px must be a positive number of pixels, got {step_px!r}")
+    p = np.asarray(path, dtype=float).reshape(-1, 2)
+    if len(p) < 2:
+        return p.copy()
+    seg = np.diff(p, axis=0)
+    lengths = np.hypot(seg[:, 0], seg[:, 1])
+    keep = lengths > 0
+    if not keep.any():
+        return p[:1].copy()
+    starts, seg, lengths = p[:-1][keep], seg[keep], lengths[keep]
+    parts = np.maximum(1, np.ceil(lengths / step)).astype(int)
+    seg_of = np.repeat(np.arange(len(parts)), parts)          # which segment each point is on
+    first = np.cumsum(parts) - parts                          # index of each segment's first point
+    t = (np.arange(parts.sum()) - first[seg_of]) / parts[seg_of]
+    pts = starts[seg_of] + seg[seg_of] * t[:, None]
+    return np.vstack([pts, p[-1:]])

@@ -21,9 +21,19 @@ from nav_msgs.msg import Path as PathMsg
 from cprpn.errors import MapFormatError
 from cprpn.maps.grid import OccupancyGrid
 from cprpn.maps.io import YAW_TOLERANCE_RAD, apply_unknown_policy, check_origin_yaw, ros_occupancy
-from cprpn.ros.paths import densify, headings  # noqa: F401 (densify: re-export)
 
 ROS_OCCUPIED, ROS_FREE, ROS_UNKNOWN = 100, 0, -1
+
+
+def headings(xy: np.ndarray) -> np.ndarray:
+    """Yaw (rad) of each point of an (N, 2) polyline facing the next point; the last point keeps
+    the heading of the segment before it (0 for a single point)."""
+    xy = np.asarray(xy, dtype=float).reshape(-1, 2)
+    if len(xy) < 2:
+        return np.zeros(len(xy))
+    d = np.diff(xy, axis=0)
+    yaw = np.arctan2(d[:, 1], d[:, 0])
+    return np.append(yaw, yaw[-1])
 
 
 def yaw_of(q: Quaternion) -> float:
@@ -104,9 +114,9 @@ def corridor_msg(region: np.ndarray, grid: OccupancyGrid, frame_id: str, stamp=N
 def path_msg(path_px: np.ndarray, grid: OccupancyGrid, frame_id: str, stamp=None,
              goal_orientation: Quaternion | None = None) -> PathMsg:
     """nav_msgs/Path in map metres from an (N, 2) pixel path, one pose per point (pass it through
-    :func:`densify` first for Nav2's one-cell spacing); each pose faces the next one and the last
-    takes ``goal_orientation`` (the request's) when given, else the heading of the last segment.
-    Empty path -> no poses."""
+    :func:`cprpn.planning.smooth.densify` first for Nav2's one-cell spacing); each pose faces the
+    next one (:func:`headings`) and the last takes ``goal_orientation`` (the request's) when
+    given, else the heading of the last segment. Empty path -> no poses."""
     msg = PathMsg()
     msg.header.frame_id = frame_id
     if stamp is not None:

@@ -55,9 +55,9 @@ from cprpn.planning.problem import Problem
 from cprpn.planning.region_rule import check_threshold
 from cprpn.planning.registry import planner_names
 from cprpn.planning.service import PlannerCache, plan_with_proposal
+from cprpn.planning.smooth import DENSE_STEP_PX, densify
 from cprpn.planning.stop import time_limit
 from cprpn.ros.convert import corridor_msg, grid_from_msg, path_msg
-from cprpn.ros.paths import DENSE_STEP_PX, densify
 from cprpn.serve.signals import Interrupted, StopSignals, leave_if_busy
 
 NODE_NAME = "cprpn_planner"

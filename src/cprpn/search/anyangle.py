@@ -16,17 +16,19 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numba as nb
 import numpy as np
-from scipy import sparse
-from scipy.sparse import csgraph
 
 from cprpn.search.astar import (
     _DC, _DONE, _DR, _NEW, _RUNNING, CLOSED, SQRT2, SearchResult, _before, _cell_index, _heap_pop,
     _heap_update, _touch, _trace, run_search, workspace,
 )
 from cprpn.search.geometry import as_free_mask, los, los_centres, polyline_length
+
+if TYPE_CHECKING:  # scipy.sparse (~0.15 s of start-up) is imported where the graph is built
+    from scipy import sparse
 
 
 @nb.njit(cache=True, inline="always")
@@ -279,6 +281,8 @@ def corner_count(free: np.ndarray) -> int:
 def corner_graph(free: np.ndarray) -> CornerGraph:
     """Build the reduced visibility graph of a free mask (O(M^2) line-of-sight tests for M
     corners; about a second on a dense 480 x 480 forest). Reuse it across queries."""
+    from scipy import sparse
+
     f = as_free_mask(free)
     corners, signs = _convex_corners(f)
     points = corners - CORNER_OFFSET * signs
@@ -297,6 +301,9 @@ def visibility_graph_shortest(free: np.ndarray, start, goal, *,
     bend). A slow exact reference for Theta* and for ground truth; pass ``graph`` (from
     :func:`corner_graph` on the same mask) to amortise its build over many queries.
     ``expanded`` reports the number of graph nodes. Same validation as astar()."""
+    from scipy import sparse
+    from scipy.sparse import csgraph
+
     f = as_free_mask(free)
     s = _cell_index(f, start, "start")
     t = _cell_index(f, goal, "goal")

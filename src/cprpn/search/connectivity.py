@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import numba as nb
 import numpy as np
-from scipy import ndimage
 
 from cprpn.maps.grid import check_point, point_cell
 from cprpn.search.cancel import NO_FLAG, POLL_MASK, raise_if_set
@@ -33,7 +32,7 @@ def _bfs(open_: np.ndarray, h: int, w: int, src: int, target: int, stop_at_targe
     reached = src == target
     while head < tail and not (reached and stop_at_target):
         if (head & POLL_MASK) == 0 and cancel[0]:
-            break
+            return queue[:0].copy(), False  # the caller raises; the cells are not wanted
         u = queue[head]
         head += 1
         ur = u // w
@@ -75,8 +74,9 @@ def flood(mask: np.ndarray, src: int, target: int = -1, *, in_place: bool = Fals
     ``in_place=True`` uses ``mask`` itself as the unvisited set and restores it before returning,
     so the cost is that of the component, not of the map; the mask must be a writable
     C-contiguous bool array that nobody reads meanwhile. Otherwise the search runs on a copy.
-    ``cancel``: a flag (:mod:`cprpn.search.cancel`); when it is set mid-search the mask is
-    restored and Interrupted is raised.
+    ``cancel``: a flag (:mod:`cprpn.search.cancel`); when it is set mid-search Interrupted is
+    raised at once — an ``in_place`` mask is then left part-cleared (restoring it would cost as
+    much as the search did; callers that flood in place own the mask and drop it on Interrupted).
     """
     if in_place:
         if mask.dtype != np.bool_ or not mask.flags.c_contiguous or not mask.flags.writeable:
@@ -86,9 +86,9 @@ def flood(mask: np.ndarray, src: int, target: int = -1, *, in_place: bool = Fals
         work = np.array(mask, dtype=bool, order="C").reshape(-1)
     h, w = mask.shape
     cells, reached = _bfs(work, h, w, int(src), int(target), bool(stop_at_target), cancel)
+    raise_if_set(cancel, "a connectivity search")
     if in_place:
         work[cells] = True
-    raise_if_set(cancel, "a connectivity search")
     return cells, bool(reached)
 
 
@@ -184,6 +184,8 @@ def free_components(free: np.ndarray) -> tuple[np.ndarray, int]:
     4-connectivity, which for the no-corner-cutting 8-connected graph (and for supercover
     segments) gives exactly the same components.
     """
+    from scipy import ndimage  # here: scipy.ndimage costs ~0.2 s of start-up that searches never need
+
     f = as_free_mask(free)
     labels, n = ndimage.label(f)
     return labels.astype(np.int32, copy=False), int(n)

@@ -42,8 +42,8 @@ from cprpn.planning.problem import Problem
 from cprpn.planning.region_rule import THRESHOLD_RANGE_TEXT, check_threshold, check_threshold_range
 from cprpn.planning.registry import get_planner, planner_names
 from cprpn.planning.service import PlannerCache, plan_with_proposal
+from cprpn.planning.smooth import DENSE_STEP_PX, densify
 from cprpn.planning.stop import time_limit
-from cprpn.ros.paths import DENSE_STEP_PX, densify
 from cprpn.serve.limits import MAX_ROBOT_RADIUS_M, LimitExceeded, Limits
 from cprpn.serve.store import MapStore, UnknownMap
 
