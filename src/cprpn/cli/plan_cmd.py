@@ -145,6 +145,7 @@ def network_options(args: argparse.Namespace, name: str) -> dict:
     """--weights/--threshold/--threshold-range as planner keyword arguments, each checked by its
     one rule (planning.region_rule), for the learned planner only."""
     from cprpn.planning.region_rule import check_threshold, check_threshold_range
+    from cprpn.planning.registry import CPRPN_PLANNERS, takes_region_rule
 
     kwargs: dict = {}
     if args.weights is not None:
@@ -153,8 +154,9 @@ def network_options(args: argparse.Namespace, name: str) -> dict:
         kwargs["threshold"] = check_threshold(args.threshold, "--threshold")
     if args.threshold_range is not None:
         kwargs["threshold_range"] = check_threshold_range(args.threshold_range, "--threshold-range")
-    if kwargs and name != "cprpn":
-        raise ConfigError("--weights/--threshold/--threshold-range apply to --planner cprpn only")
+    if kwargs and not takes_region_rule(name):
+        raise ConfigError(f"--weights/--threshold/--threshold-range apply to --planner "
+                          f"{' or '.join(CPRPN_PLANNERS)} only")
     return kwargs
 
 

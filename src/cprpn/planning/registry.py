@@ -37,6 +37,16 @@ PLANNERS: dict[str, tuple[str, str, dict]] = {
 }
 
 
+# planners built on CP-RPN's weights and region rule: --weights / --threshold / --threshold-range
+# (and the services' threshold fields) apply to these; the one place that knows
+CPRPN_PLANNERS = ("cprpn", "cprpn-rrtstar")
+
+
+def takes_region_rule(name: str) -> bool:
+    """Whether planner ``name`` is built with CP-RPN weights and a region rule (threshold)."""
+    return name in CPRPN_PLANNERS
+
+
 def planner_names() -> list[str]:
     return list(PLANNERS)
 

@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import numba as nb
 import numpy as np
-from skimage.morphology import medial_axis, skeletonize
 
 from cprpn.errors import ConfigError
 from cprpn.planning.exact import pin_endpoints
@@ -36,8 +35,12 @@ def skeleton_of(mask: np.ndarray, method: str = "thin") -> np.ndarray:
         out[skeleton_nodes(m, "thin")] = True
         return out.reshape(m.shape)
     if method == "skeletonize":
+        from skimage.morphology import skeletonize  # here: only the two skimage methods need it
+
         return skeletonize(m)
     if method == "medial_axis":
+        from skimage.morphology import medial_axis
+
         return medial_axis(m, rng=0)  # its ties are broken at random: fix them (same input, same path)
     raise ConfigError(f"skeleton must be one of {', '.join(SKELETONS)}, got {method!r}")
 

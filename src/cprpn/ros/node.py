@@ -53,7 +53,7 @@ from cprpn.maps.grid import ROBOT_RADIUS_M, OccupancyGrid, check_robot_radius
 from cprpn.planning.api import default_planner
 from cprpn.planning.problem import Problem
 from cprpn.planning.region_rule import check_threshold
-from cprpn.planning.registry import planner_names
+from cprpn.planning.registry import CPRPN_PLANNERS, planner_names
 from cprpn.planning.service import PlannerCache, plan_with_proposal
 from cprpn.planning.smooth import DENSE_STEP_PX, densify
 from cprpn.planning.stop import time_limit
@@ -65,7 +65,7 @@ DEFAULT_FRAME = "map"
 NO_THRESHOLD = -1.0  # the ``threshold`` parameter's "not given": use the weights' rule
 NO_TIME_LIMIT = 0.0  # the ``time_limit`` parameter's "not given": the planner's own stop
 PARAMETERS = ("robot_radius", "planner", "threshold", "time_limit")
-THRESHOLD_PLANNERS = ("cprpn",)  # planners built with a region rule (the ``threshold`` applies)
+THRESHOLD_PLANNERS = CPRPN_PLANNERS  # the ``threshold`` applies to these (the registry says which)
 SPIN_PERIOD_S = 0.1  # how often the spin loop looks for a stop signal
 
 # map_server's QoS: a late subscriber still gets the last map

@@ -40,7 +40,7 @@ from cprpn.maps.io import map_picture
 from cprpn.planning.api import default_planner, plan_report
 from cprpn.planning.problem import Problem
 from cprpn.planning.region_rule import THRESHOLD_RANGE_TEXT, check_threshold, check_threshold_range
-from cprpn.planning.registry import get_planner, planner_names
+from cprpn.planning.registry import CPRPN_PLANNERS, get_planner, planner_names
 from cprpn.planning.service import PlannerCache, plan_with_proposal
 from cprpn.planning.smooth import DENSE_STEP_PX, densify
 from cprpn.planning.stop import time_limit
@@ -51,7 +51,7 @@ log = logging.getLogger(__name__)
 
 API_VERSION = "1"
 WEB_DIR = Path(str(package_files("cprpn") / "web"))
-THRESHOLD_PLANNERS = ("cprpn",)  # planners built with a region rule: threshold(_range) apply
+THRESHOLD_PLANNERS = CPRPN_PLANNERS  # threshold(_range) apply to these (the registry says which)
 
 
 def _cprpn_check(check, name: str, what: str | None = None):
