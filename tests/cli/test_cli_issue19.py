@@ -49,9 +49,9 @@ def _one_line(capsys, prefix: str) -> str:
 
 # --------------------------------------------------------------------- start-up stays light
 
-def _modules_after(code: str) -> list[str]:
+def _modules_after(code: str, modules: tuple[str, ...] = HEAVY) -> list[str]:
     out = subprocess.run([sys.executable, "-c", f"import sys\n{code}\n"
-                          f"print('loaded:', *(m for m in {HEAVY!r} if m in sys.modules))"],
+                          f"print('loaded:', *(m for m in {modules!r} if m in sys.modules))"],
                          capture_output=True, text=True, timeout=120, env=dict(os.environ))
     assert out.returncode == 0, out.stderr
     return out.stdout.splitlines()[-1].split()[1:]
@@ -61,6 +61,21 @@ def test_building_the_parser_imports_no_heavy_module():
     assert _modules_after("import cprpn.cli; cprpn.cli.build_parser()") == []
     help_only = "import cprpn.cli\ntry:\n    cprpn.cli.main(['--help'])\nexcept SystemExit:\n    pass"
     assert _modules_after(help_only) == []
+
+
+# what an exact plan does not need (numba itself imports scipy and scipy.linalg: those stay)
+NOT_FOR_ASTAR = ("scipy.ndimage", "scipy.sparse", "scipy.spatial", "skimage", "torch", "ompl")
+
+
+def test_an_astar_plan_imports_only_what_it_needs(small_map):
+    library = ("import numpy as np\nimport cprpn.planning.exact\n"
+               "from cprpn.planning.problem import Problem\nfrom cprpn.planning.registry import get_planner\n"
+               "free = np.ones((8, 8), dtype=bool)\nfree[1:7, 4] = False\n"
+               "assert get_planner('astar').solve(Problem(free, (1.0, 1.0), (6.0, 6.0))).success")
+    assert _modules_after(library, NOT_FOR_ASTAR) == []
+    command = (f"from cprpn.cli import main\nassert main(['plan', '--map', {str(small_map)!r}, '--start', "
+               "'5,24', '--goal', '58,24', '--robot-radius-m', '0', '--planner', 'astar']) == 0")
+    assert _modules_after(command, NOT_FOR_ASTAR) == []
 
 
 def test_a_subcommand_still_has_all_its_options():

@@ -21,7 +21,6 @@ than leave a report of nothing that looks like a finished bench.
 """
 from __future__ import annotations
 
-import importlib.util
 import json
 import math
 import os
@@ -41,14 +40,10 @@ from cprpn.bench.methods import (BuiltMethod, MethodSpec, MethodUnavailable, abl
                                  get_method, method_names, quick_method_names)
 from cprpn.bench.record import error_record, make_record
 from cprpn.errors import ConfigError
+from cprpn.models.backends import install_hint, missing_backend  # torch-free: the extras' rule
 
 
 BENCH_VERSION = 1
-# Optional modules by the pip extra that installs them: a method needing a missing one is
-# reported unavailable, naming the extra. ``BACKEND_MODULES``: what an inference backend needs
-# (models.export imports them only when the backend is first used, mid-run).
-EXTRA_OF_MODULE = {"onnx": "onnx", "onnxruntime": "onnx"}
-BACKEND_MODULES = {"onnx": ("onnx", "onnxruntime")}
 QUICK_N, FULL_N = 2, 100
 QUICK_TIME_LIMIT_S, FULL_TIME_LIMIT_S = 0.5, 90.0
 
@@ -218,9 +213,7 @@ def _one_line(e: BaseException) -> str:
 def missing_module_text(e: ModuleNotFoundError) -> str:
     """Why a method cannot run: the missing module, and the extra that installs it if one does."""
     name = e.name or _one_line(e)
-    extra = EXTRA_OF_MODULE.get(str(name).split(".")[0])
-    hint = f"; install the [{extra}] extra: pip install 'cprpn[{extra}]'" if extra else ""
-    return f"module {name!r} is not installed{hint}"
+    return f"module {name!r} is not installed{install_hint(name)}"
 
 
 def unavailable_reason(spec: MethodSpec, cfg: "BenchConfig") -> str | None:
@@ -229,12 +222,7 @@ def unavailable_reason(spec: MethodSpec, cfg: "BenchConfig") -> str | None:
     backend = spec.kwargs.get("backend")
     if backend is None and spec.network and "backend" in spec.net_options:
         backend = cfg.backend
-    for mod in BACKEND_MODULES.get(str(backend), ()):
-        if importlib.util.find_spec(mod) is None:
-            extra = EXTRA_OF_MODULE[mod]
-            return (f"inference backend {backend!r} needs {mod}, which is not installed; "
-                    f"install the [{extra}] extra: pip install 'cprpn[{extra}]'")
-    return None
+    return missing_backend(backend)
 
 
 def _init_worker(threads: int | None) -> None:

@@ -138,14 +138,14 @@ def output_file(path: str | Path, option: str) -> Path:
 
 
 def check_backend(name: str | None, option: str = "--backend") -> str | None:
-    """``name`` when its inference backend can run here: ``onnx`` needs onnxruntime, which only
-    the ``[onnx]`` extra installs; anything else is left to the inference session's check."""
-    import importlib.util
+    """``name`` when its inference backend can run here, else ConfigError naming ``option`` and
+    the extra to install (the rule: :func:`cprpn.models.backends.missing_backend`; an unknown
+    name is left to the inference session's check)."""
+    from cprpn.models.backends import missing_backend
 
-    if name == "onnx" and (importlib.util.find_spec("onnxruntime") is None
-                           or importlib.util.find_spec("onnx") is None):
-        raise ConfigError(f"{option} onnx needs the [onnx] extra (onnx and onnxruntime are not "
-                          f"installed): pip install 'cprpn[onnx]', or use {option} auto")
+    why = missing_backend(name)
+    if why is not None:
+        raise ConfigError(f"{option} {name}: {why}, or use {option} auto")
     return name
 
 

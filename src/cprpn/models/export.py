@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import copy
 import hashlib
+import importlib
 import json
 import logging
 import os
@@ -49,6 +50,7 @@ from torch import nn
 
 from cprpn.errors import ConfigError
 
+from .backends import BACKEND_MODULES
 from .cprpn import CPRPN, PAD_MULTIPLE
 from .memory import check_inference_memory, max_inference_bytes
 
@@ -199,9 +201,8 @@ class InferenceSession:
 
     @staticmethod
     def _check_available(backend: str) -> None:
-        if backend == "onnx":
-            import onnx  # noqa: F401
-            import onnxruntime  # noqa: F401
+        for module in BACKEND_MODULES.get(backend, ()):  # imported, not found: catches broken installs
+            importlib.import_module(module)
 
     def _build(self, backend: str, x: torch.Tensor) -> Callable[[torch.Tensor], torch.Tensor]:
         model = self.model
