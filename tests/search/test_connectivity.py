@@ -17,7 +17,7 @@ def _masks(n: int, seed: int = 0):
         yield rng.random((h, w)) < rng.uniform(0.3, 0.8)
 
 
-def test_flood_is_the_4_connected_component_and_restores_in_place():
+def test_flood_is_the_4_connected_component_and_leaves_the_mask_alone():
     rng = np.random.default_rng(1)
     for m in _masks(40):
         labels, _ = ndimage.label(m)  # 4-connectivity
@@ -27,24 +27,29 @@ def test_flood_is_the_4_connected_component_and_restores_in_place():
             continue
         src, target = rng.choice(cells, size=2)
         before = m.copy()
-        for in_place in (False, True):
-            got, reached = flood(m, src, target, in_place=in_place)
+        for _ in range(2):  # the second search reuses this thread's buffers (visit stamps)
+            got, reached = flood(m, src, target)
             want = np.flatnonzero(labels.ravel() == labels.flat[src])
             assert np.array_equal(np.sort(got), want) and got[0] == src
             assert reached == (labels.flat[target] == labels.flat[src])
-            assert np.array_equal(m, before)  # the in-place search leaves the mask as it was
+            assert np.array_equal(m, before)  # the mask is only read
         part, reached = flood(m, src, target, stop_at_target=True)
         assert reached == (labels.flat[target] == labels.flat[src]) and len(part) <= len(want)
 
 
-def test_flood_from_a_blocked_cell_and_bad_in_place_masks():
+def test_flood_from_a_blocked_cell_and_of_any_mask_layout():
     m = np.zeros((3, 3), bool)
     cells, reached = flood(m, 4, 4)
     assert len(cells) == 0 and not reached
-    with pytest.raises(ValueError):
-        flood(np.ones((4, 4), np.uint8), 0, in_place=True)
-    with pytest.raises(ValueError):
-        flood(np.ones((4, 8), bool)[:, ::2], 0, in_place=True)
+    assert len(flood(np.ones((4, 4), np.uint8), 0)[0]) == 16
+    assert len(flood(np.ones((4, 8), bool)[:, ::2], 0)[0]) == 16
+
+
+def test_a_set_flag_interrupts_a_flood():
+    from cprpn.search.cancel import Interrupted
+
+    with pytest.raises(Interrupted):
+        flood(np.ones((300, 300), bool), 0, cancel=np.ones(1, np.uint8))
 
 
 def test_reachable_matches_labels_and_names_bad_points():

@@ -385,11 +385,8 @@ class RegionPlanner(PlannerBase):
 
 # ---------------------------------------------------------------------- components and routes
 def _component(r: np.ndarray, src: int, target: int, cancel: np.ndarray = NO_FLAG) -> tuple[np.ndarray, bool]:
-    """connectivity.flood of a region mask this planning call owns (never a caller's array: it
-    is changed while the search runs), in place when it can be, so the cost is the component's,
-    not the map's."""
-    return flood(r, src, target, in_place=r.flags.writeable and r.flags.c_contiguous and r.dtype == bool,
-                 cancel=cancel)
+    """connectivity.flood of a region mask (its cost is the component's, not the map's)."""
+    return flood(r, src, target, cancel=cancel)
 
 
 def _border_cells(mask: np.ndarray, cells: np.ndarray) -> np.ndarray:

@@ -18,7 +18,7 @@ import numpy as np
 from cprpn.errors import ConfigError
 from cprpn.planning.exact import pin_endpoints
 from cprpn.search.astar import astar
-from cprpn.search.cancel import NO_FLAG, raise_if_set
+from cprpn.search.cancel import NO_FLAG, flag_set, raise_if_set
 from cprpn.search.geometry import los
 
 SQRT2 = float(np.sqrt(2.0))
@@ -109,13 +109,13 @@ def _thin_core(flat: np.ndarray, stride: int, cells: np.ndarray, lut_a: np.ndarr
             flat[p] |= _LISTED
             n += 1
     changed = True
-    while changed and not cancel[0]:  # a pass is at most one sweep of the border list
+    while changed and not flag_set(cancel):  # a pass is at most one sweep of the border list
         changed = False
         for sub in range(2):
             lut = lut_a if sub == 0 else lut_b
             nd = 0
             for k in range(n):
-                if (k & 65535) == 0 and cancel[0]:
+                if (k & 65535) == 0 and flag_set(cancel):
                     return
                 p = lst[k]
                 code = 0
@@ -172,7 +172,7 @@ def _skeleton_route(nodes: np.ndarray, w: int, h: int, a: int, b: int, cancel: n
     pops = 0
     while size > 0:
         pops += 1
-        if (pops & 4095) == 0 and cancel[0]:
+        if (pops & 4095) == 0 and flag_set(cancel):
             return np.zeros(0, dtype=np.int64)
         k, u = hk[0], hv[0]
         size -= 1  # pop: move the last item to the root and sift it down

@@ -7,31 +7,58 @@ the cheapest search, 4-neighbour BFS, answers the planners' question exactly.
 """
 from __future__ import annotations
 
+import threading
+
 import numba as nb
 import numpy as np
 
 from cprpn.maps.grid import check_point, point_cell
-from cprpn.search.cancel import NO_FLAG, POLL_MASK, raise_if_set
+from cprpn.search.cancel import NO_FLAG, POLL_MASK, flag_set, raise_if_set
 from cprpn.search.geometry import as_free_mask
+
+
+class _BFSBuffers(threading.local):
+    """This thread's BFS queue and unvisited set, reused from search to search.
+
+    Why: allocating (and, worse, freeing the touched pages of) a map-sized queue cost 10-30 ms per
+    flood of a 3840² map — after a deadline as much as before it. The unvisited set is a copy of
+    the mask (one memcpy, ~2 ms at 3840²) that the search clears as it goes: bytes read faster
+    than visit stamps would (reachability on a 3840² forest: 115 ms vs 230 ms).
+    """
+
+    def __init__(self) -> None:
+        self.capacity = 0
+
+    def take(self, mask_flat: np.ndarray):
+        n = mask_flat.size
+        if n > self.capacity:
+            self.queue = np.empty(n, np.int64)
+            self.open = np.empty(n, np.bool_)
+            self.capacity = n
+        work = self.open[:n]
+        np.copyto(work, mask_flat)
+        return self.queue, work
+
+
+_BUFFERS = _BFSBuffers()
 
 
 @nb.njit(cache=True, nogil=True)
 def _bfs(open_: np.ndarray, h: int, w: int, src: int, target: int, stop_at_target: bool,
-         cancel: np.ndarray):
-    """4-neighbour BFS over the cells of the flat bool array ``open_`` (an (h, w) grid), from
-    ``src``, clearing each cell of ``open_`` as it is queued (``open_`` is the unvisited set, so no
-    map-sized visited array is needed). Returns (queued cells, whether ``target`` was queued);
-    with ``stop_at_target`` it returns as soon as the target is queued; it returns early (the
-    caller looks at the flag) when ``cancel[0]`` is set."""
+         queue: np.ndarray, cancel: np.ndarray, want_cells: bool = True):
+    """4-neighbour BFS over the True cells of the flat bool array ``open_`` (an (h, w) grid),
+    from ``src``, clearing each cell of ``open_`` as it is queued (the unvisited set).
+    Returns (queued cells, whether ``target`` was queued); with ``stop_at_target`` it returns as
+    soon as the target is queued; it returns early (the caller looks at the flag) when
+    ``cancel[0]`` is set. ``want_cells`` False returns no cells (a reachability question)."""
     if not open_[src]:
         return np.zeros(0, np.int64), False
-    queue = np.empty(h * w, np.int64)  # written only as far as the component reaches
     queue[0] = src
     open_[src] = False
     head, tail = 0, 1
     reached = src == target
     while head < tail and not (reached and stop_at_target):
-        if (head & POLL_MASK) == 0 and cancel[0]:
+        if (head & POLL_MASK) == 0 and flag_set(cancel):
             return queue[:0].copy(), False  # the caller raises; the cells are not wanted
         u = queue[head]
         head += 1
@@ -60,35 +87,31 @@ def _bfs(open_: np.ndarray, h: int, w: int, src: int, target: int, stop_at_targe
                 tail += 1
                 if v == target:
                     reached = True
-    return queue[:tail].copy(), reached
+    if not want_cells:
+        return queue[:0].copy(), reached
+    out = np.empty(tail, np.int64)  # a whole-map component: ~80 MB, written and polled in slices
+    for i in range(0, tail, 1 << 16):
+        if flag_set(cancel):
+            return queue[:0].copy(), False
+        out[i:min(i + (1 << 16), tail)] = queue[i:min(i + (1 << 16), tail)]
+    return out, reached
 
 
-def flood(mask: np.ndarray, src: int, target: int = -1, *, in_place: bool = False,
-          stop_at_target: bool = False, cancel: np.ndarray = NO_FLAG) -> tuple[np.ndarray, bool]:
+def flood(mask: np.ndarray, src: int, target: int = -1, *, stop_at_target: bool = False,
+          cancel: np.ndarray = NO_FLAG, want_cells: bool = True) -> tuple[np.ndarray, bool]:
     """The 4-connected component of a bool (H, W) ``mask`` holding the flat index ``src``.
 
     Returns (flat indices of the component in BFS order, empty when ``src`` is not in the mask;
     whether it holds the flat index ``target``, -1: none). With ``stop_at_target`` the search ends
-    once the target is found (the cells are then only part of the component).
-
-    ``in_place=True`` uses ``mask`` itself as the unvisited set and restores it before returning,
-    so the cost is that of the component, not of the map; the mask must be a writable
-    C-contiguous bool array that nobody reads meanwhile. Otherwise the search runs on a copy.
-    ``cancel``: a flag (:mod:`cprpn.search.cancel`); when it is set mid-search Interrupted is
-    raised at once — an ``in_place`` mask is then left part-cleared (restoring it would cost as
-    much as the search did; callers that flood in place own the mask and drop it on Interrupted).
+    once the target is found (the cells are then only part of the component). The mask is only
+    read; the search's buffers are this thread's (:class:`_BFSBuffers`). ``cancel``: a flag (:mod:`cprpn.search.cancel`); when it is
+    set mid-search Interrupted is raised at once.
     """
-    if in_place:
-        if mask.dtype != np.bool_ or not mask.flags.c_contiguous or not mask.flags.writeable:
-            raise ValueError("flood(in_place=True) needs a writable C-contiguous bool mask")
-        work = mask.reshape(-1)
-    else:
-        work = np.array(mask, dtype=bool, order="C").reshape(-1)
     h, w = mask.shape
-    cells, reached = _bfs(work, h, w, int(src), int(target), bool(stop_at_target), cancel)
+    queue, work = _BUFFERS.take(np.asarray(mask, dtype=bool).reshape(-1))
+    cells, reached = _bfs(work, h, w, int(src), int(target), bool(stop_at_target), queue, cancel,
+                          bool(want_cells))
     raise_if_set(cancel, "a connectivity search")
-    if in_place:
-        work[cells] = True
     return cells, bool(reached)
 
 
@@ -175,7 +198,7 @@ def reachable(free: np.ndarray, start, goal, cancel: np.ndarray = NO_FLAG) -> bo
     w = f.shape[1]
     (sr, sc) = point_cell(check_point(f, start, "start"))
     (gr, gc) = point_cell(check_point(f, goal, "goal"))
-    return flood(f, sr * w + sc, gr * w + gc, stop_at_target=True, cancel=cancel)[1]
+    return flood(f, sr * w + sc, gr * w + gc, stop_at_target=True, cancel=cancel, want_cells=False)[1]
 
 
 def free_components(free: np.ndarray) -> tuple[np.ndarray, int]:
