@@ -12,7 +12,18 @@ RNG states, position: resuming continues with the very next batch and, with the 
 count, reproduces the uninterrupted run bit for bit), ``log.jsonl`` (one record per log window
 and per validation) and ``summary.json``. ``--max-minutes`` is the run's total training budget
 (wall minutes of training steps, validation excluded; resumes add up), and checkpoints record
-minutes, CPU minutes, steps and samples seen, so the budget is stated beside every result.
+minutes, CPU minutes, steps and samples seen, so the budget is stated beside every result. A
+step's clock runs from the end of the previous step: loading its batch counts; logging,
+validation, checkpoints and evaluations do not.
+
+The budgeted protocol (issue 21, :mod:`cprpn.train.curve`): ``eval_at`` (``--eval-at 7,15,30,45``)
+evaluates the model at those training minutes on the fixed validation problems (UNet/MPT: in-mask
+success of the masked RRT* planner; MPNet: neural-only success) and appends each evaluation to
+``curve.jsonl``; a mark already recorded is not evaluated again on resume, last.pt is written
+after each. ``plateau_from`` (``--plateau-from 30``) ends the run early on a plateau of that
+metric (:func:`cprpn.train.curve.protocol_stop`); a finished run is evaluated once more at its
+end unless its last evaluation was at that step. ``summary.json`` says why it stopped
+(``stopped``, ``stop_note``, ``finished``); resuming a finished run trains nothing.
 :func:`export_run` writes the shippable checkpoint (``cprpn export-baseline RUN OUT.pt``).
 """
 from __future__ import annotations
@@ -40,6 +51,7 @@ from cprpn.errors import ConfigError, WeightsError
 from cprpn.fsutil import atomic_open, atomic_write, atomic_write_json
 from cprpn.planning.predictor import trained_resolution_m
 from cprpn.strict import strict_from_dict
+from cprpn.train.curve import BUDGET, FAMILY_METHOD, EvalProtocol, RunCurve, parse_marks
 from cprpn.train.sampling import _ListSampler, epoch_order, rank_indices
 from cprpn.train.schedule import lr_factor
 from cprpn.train.state import StopFlag, rng_state, seed_all, set_rng_state
@@ -50,7 +62,10 @@ CONFIG_FILE, LAST, LOG, SUMMARY = "config.json", "last.pt", "log.jsonl", "summar
 DEFAULT_RECIPE = {"optimizer": "adam", "lr": 1e-4, "betas": (0.9, 0.999), "eps": 1e-8,
                   "schedule": "constant", "warmup_steps": 0, "batch_size": 8}
 _RUN_CONTROL = {"data", "val_data", "out", "max_minutes", "max_steps", "threads", "workers",
-                "checkpoint_minutes", "log_every", "max_val_samples", "resume"}
+                "checkpoint_minutes", "log_every", "max_val_samples", "resume", "eval_at",
+                "eval_problems", "eval_size_px", "eval_time_limit_s", "plateau_from", "plateau_gain"}
+# stop reasons after which the run is over (a signal or nothing else leaves it to be resumed)
+FINISHED = ("max_minutes", "max_steps", "plateau")
 Say = Callable[[str], None]
 
 
@@ -76,6 +91,13 @@ class BaselineTrainConfig:
     log_every: int = 10             # steps per train log record
     max_val_samples: int = 64       # validation samples at each checkpoint
     resume: bool = False            # continue ``out`` from last.pt
+    # the budgeted protocol (cprpn.train.curve): evaluations at these training minutes, ...
+    eval_at: list[float] = field(default_factory=list)
+    eval_problems: int = 50         # ... on the first N validation problems
+    eval_size_px: int = 480         # ... of this side
+    eval_time_limit_s: float = 2.0  # ... each planned under this limit
+    plateau_from: float | None = None  # stop on a plateau of the metric from this minute on
+    plateau_gain: float = 1.0       # (points: less gain between each of the last two pairs)
 
     def __post_init__(self) -> None:
         family_module(self.name)
@@ -90,6 +112,14 @@ class BaselineTrainConfig:
                 raise ConfigError(f"{key} must be a positive integer, got {v!r}")
         if self.lr is not None and not self.lr > 0:
             raise ConfigError(f"lr must be > 0, got {self.lr}")
+        self.eval_at = parse_marks(self.eval_at)
+        self.protocol()  # checks the protocol's fields
+
+    def protocol(self) -> EvalProtocol:
+        """The run's evaluation marks and stop rule (budget: ``max_minutes``)."""
+        return EvalProtocol(tuple(self.eval_at), self.eval_problems, self.eval_size_px,
+                            self.eval_time_limit_s, self.plateau_from, self.plateau_gain,
+                            self.max_minutes)
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -130,6 +160,7 @@ class Progress:
     samples: int = 0
     train_s: float = 0.0   # wall seconds of training steps (the budget)
     cpu_s: float = 0.0     # process CPU seconds over the same steps
+    wall_s: float = 0.0    # wall seconds of the run's invocations, evaluations included
 
 
 class BaselineTrainer:
@@ -142,6 +173,8 @@ class BaselineTrainer:
         self.module = family_module(cfg.name)
         self.recipe = recipe_of(cfg)
         self.batch = int(self.recipe["batch_size"])
+        self.curve: RunCurve | None = None
+        self.t_invocation, self.wall_before, self.saved_step = time.perf_counter(), 0.0, -1
 
     # -- setup --------------------------------------------------------------------------------
     def setup(self) -> None:
@@ -174,6 +207,11 @@ class BaselineTrainer:
         if cfg.resume and last.is_file():
             self.restore(last)
         atomic_write_json(self.run_dir / CONFIG_FILE, cfg.to_dict())
+        self.saved_step = self.pos.step if last.is_file() else -1
+        self.t_invocation, self.wall_before = time.perf_counter(), self.pos.wall_s
+        protocol = cfg.protocol()
+        self.curve = RunCurve(self.run_dir, FAMILY_METHOD[cfg.name], protocol,
+                              trained_resolution_m(cfg.net_scale), self.say) if protocol.active else None
 
     def restore(self, path: Path) -> None:
         ck = read_run(path)
@@ -196,7 +234,7 @@ class BaselineTrainer:
 
     # -- the loop -----------------------------------------------------------------------------
     def run(self) -> dict[str, Any]:
-        """Train until the budget, the step cap or a signal; returns the summary."""
+        """Train until the budget, the step cap, a plateau or a signal; returns the summary."""
         cfg, pos = self.cfg, self.pos
         self.model.train()
         stopped, window = None, []
@@ -212,8 +250,8 @@ class BaselineTrainer:
                 loader = DataLoader(self.train_ds, batch_size=self.batch, sampler=_ListSampler(idx),
                                     collate_fn=list, num_workers=cfg.workers,
                                     generator=torch.Generator().manual_seed(cfg.seed))
+                t0, c0 = time.perf_counter(), time.process_time()  # a step's clock: batch + update
                 for items in loader:
-                    t0, c0 = time.perf_counter(), time.process_time()
                     parts = self.step(items)
                     pos.train_s += time.perf_counter() - t0
                     pos.cpu_s += time.process_time() - c0
@@ -221,25 +259,52 @@ class BaselineTrainer:
                     if len(window) >= cfg.log_every:
                         self._log_train(window)
                         window = []
-                    if time.perf_counter() - last_ckpt >= 60 * cfg.checkpoint_minutes:
+                    if self._evaluate_due():
+                        last_ckpt = time.perf_counter()
+                    elif time.perf_counter() - last_ckpt >= 60 * cfg.checkpoint_minutes:
                         self.save("periodic")
                         last_ckpt = time.perf_counter()
                     stopped = self._why_stop(flag)
                     if stopped:
                         break
+                    t0, c0 = time.perf_counter(), time.process_time()
                 else:
                     pos.epoch, pos.batch_in_epoch = pos.epoch + 1, 0
         if window:
             self._log_train(window)
-        self.save("final")
-        summary = {"stopped": stopped, "signal": flag.signum, "step": pos.step,
+        if self.curve is not None and stopped in FINISHED and self.curve.last_step() != pos.step:
+            self.curve.evaluate(self.model, "end", self._position())
+        if pos.step != self.saved_step or not (self.run_dir / LAST).is_file():
+            self.save("final")
+        note = self.curve.note(stopped, pos.train_s / 60) if self.curve is not None else stopped
+        summary = {"stopped": stopped, "finished": stopped in FINISHED, "stop_note": note,
+                   "signal": flag.signum, "step": pos.step,
                    "samples_seen": pos.samples, "minutes": pos.train_s / 60,
-                   "cpu_minutes": pos.cpu_s / 60,
-                   "last_val": next((r for r in reversed(self.history) if r["kind"] == "val"), None)}
+                   "cpu_minutes": pos.cpu_s / 60, "wall_minutes": self._wall_s() / 60,
+                   "last_val": next((r for r in reversed(self.history) if r["kind"] == "val"), None),
+                   **(self.curve.summary() if self.curve is not None else {})}
         atomic_write_json(self.run_dir / SUMMARY, summary)
-        self.say(f"[{cfg.name}] stopped ({stopped}) at step {pos.step}, {pos.samples} samples, "
+        self.say(f"[{cfg.name}] stopped ({note}) at step {pos.step}, {pos.samples} samples, "
                  f"{pos.train_s / 60:.1f} min; {self.run_dir / LAST}")
         return summary
+
+    def _wall_s(self) -> float:
+        return self.wall_before + time.perf_counter() - self.t_invocation
+
+    def _position(self) -> dict[str, Any]:
+        pos = self.pos
+        return {"minutes": pos.train_s / 60, "steps": pos.step, "samples": pos.samples,
+                "cpu_s": round(pos.cpu_s, 2), "wall_s": round(self._wall_s(), 2)}
+
+    def _evaluate_due(self) -> bool:
+        """Evaluate at the marks reached (once for all of them), then write last.pt; True when
+        it did."""
+        due = self.curve.due(self.pos.train_s / 60) if self.curve is not None else []
+        if not due:
+            return False
+        self.curve.evaluate(self.model, "mark", self._position(), due)
+        self.save("mark")
+        return True
 
     def step(self, items: list[dict]) -> dict[str, float]:
         """One optimiser step; the loss's randomness (negatives) is a pure function of the step."""
@@ -262,6 +327,9 @@ class BaselineTrainer:
             return "max_steps"
         if self.pos.train_s >= 60 * self.cfg.max_minutes:
             return "max_minutes"
+        if self.curve is not None:
+            why = self.curve.stop(self.pos.train_s / 60)
+            return "max_minutes" if why == BUDGET else why
         return None
 
     def _log_train(self, window: list[dict]) -> None:
@@ -307,11 +375,13 @@ class BaselineTrainer:
             "state_dict": {k: v.detach().cpu().clone() for k, v in self.model.state_dict().items()},
             "optimizer": self.opt.state_dict(), "scheduler": self.sched.state_dict(),
             "rng": rng_state(),
-            "progress": {**dataclasses.asdict(self.pos), "steps_per_epoch": self.steps_per_epoch},
+            "progress": {**dataclasses.asdict(self.pos), "wall_s": self._wall_s(),
+                         "steps_per_epoch": self.steps_per_epoch},
             "history": self.history,
         }
         with atomic_open(self.run_dir / LAST) as fh:
             torch.save(payload, fh)
+        self.saved_step = self.pos.step
 
 
 def read_run(path: str | Path) -> dict:

@@ -9,7 +9,8 @@ from cprpn.errors import ConfigError
 
 # flag dest -> BaselineTrainConfig field (run-control flags may change on --resume)
 _FIELDS = ("data", "val_data", "max_minutes", "max_steps", "batch_size", "lr", "seed", "threads",
-           "workers", "checkpoint_minutes", "log_every", "max_val_samples")
+           "workers", "checkpoint_minutes", "log_every", "max_val_samples", "eval_at",
+           "eval_problems", "plateau_from", "plateau_gain")
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -40,6 +41,11 @@ def train_arguments(p: argparse.ArgumentParser) -> None:
                 "Budget: --max-minutes is the run's total (resumes add up); minutes, CPU minutes,\n"
                 "steps and samples seen are recorded in last.pt and in the exported weights.\n"
                 "Resume exactly: cprpn train-baseline NAME --out RUN --resume [--max-minutes M]\n"
+                "Learning curve (issue 21): --eval-at 7,15,30,45 evaluates at those training minutes\n"
+                "on the first --eval-problems validation problems (UNet/MPT: in-mask success of\n"
+                "the masked RRT*; MPNet: neural-only success) into RUN/curve.jsonl, once per mark;\n"
+                "--plateau-from 30 ends the run there on a plateau (< --plateau-gain points gained\n"
+                "between each of the last two pairs of evaluations, metric > 0).\n"
                 "Ship: cprpn export-baseline RUN src/cprpn/weights/baselines/NAME.pt\n"
                 "Exit status: 0 done, 1 bad input, 128+N stopped by signal N (last.pt saved).")
     p.add_argument("name", choices=list(FAMILIES), metavar="NAME",
@@ -64,8 +70,27 @@ def train_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--log-every", type=int, metavar="N", help="steps per log record (default 10)")
     p.add_argument("--max-val-samples", type=int, metavar="N",
                    help="validation samples per checkpoint (default 64)")
+    p.add_argument("--eval-at", type=_marks, metavar="M,M,...",
+                   help="evaluate at these training minutes into RUN/curve.jsonl (e.g. 7,15,30,45)")
+    p.add_argument("--eval-problems", type=int, metavar="N",
+                   help="validation problems per evaluation (default 50)")
+    p.add_argument("--plateau-from", type=float, metavar="M",
+                   help="stop on a plateau of the evaluated metric, not before M training minutes")
+    p.add_argument("--plateau-gain", type=float, metavar="P",
+                   help="a plateau: less than P points gained between each of the last two pairs "
+                        "of evaluations (default 1)")
     p.add_argument("--export", metavar="OUT.pt", help="also export the weights when done")
     p.set_defaults(func=run_train)
+
+
+def _marks(text: str) -> list[float]:
+    """``--eval-at`` value: minutes separated by commas."""
+    from cprpn.train.curve import parse_marks
+
+    try:
+        return parse_marks(text)
+    except ConfigError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
 
 
 def config_from_args(args: argparse.Namespace):

@@ -20,7 +20,9 @@ _FIELDS = {
     "checkpoint_every": "checkpoint_every_steps",
     "checkpoint_minutes": "checkpoint_every_minutes", "val_every": "val_every_steps",
     "log_every": "log_every_steps", "max_train_samples": "max_train_samples",
-    "max_val_samples": "max_val_samples",
+    "max_val_samples": "max_val_samples", "max_train_minutes": "max_train_minutes",
+    "eval_at": "eval_at", "eval_problems": "eval_problems", "plateau_from": "plateau_from",
+    "plateau_gain": "plateau_gain",
 }
 # store_true flags -> (field, value they set)
 _SWITCHES = {"no_conn": ("use_conn", False), "no_topo": ("use_topo", False),
@@ -41,7 +43,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                "Resume (exactly, at the next batch): cprpn train --out RUN_DIR --resume "
                "[--max-minutes M]\n"
                "On resume only run-control flags (--max-minutes, --max-steps, --workers, "
-               "--threads, --device, checkpoint/log intervals, data paths) may change.\n"
+               "--threads, --device, checkpoint/log intervals, data paths, the protocol's "
+               "flags) may change.\n"
+               "Learning curve (issue 21): --max-train-minutes 45 --eval-at 7,15,30,45 "
+               "--plateau-from 30 evaluates rung 0 and region size at those training minutes "
+               "on the first --eval-problems validation problems into RUN_DIR/curve.jsonl (once "
+               "per mark) and stops at 45 minutes or on a plateau from 30 on.\n"
                "Distributed: torchrun --standalone --nproc_per_node N $(which cprpn) train ... "
                "(--batch-size is per process; only rank 0 writes files).")
     g = p.add_argument_group("data and run folder")
@@ -82,6 +89,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     g.add_argument("--max-steps", type=int, metavar="N", help="stop after this many steps in total")
     g.add_argument("--max-minutes", type=float, metavar="M",
                    help="stop (saving last.pt) after this many minutes of this invocation")
+    g.add_argument("--max-train-minutes", type=float, metavar="M",
+                   help="stop once the run's training steps took M wall minutes in total "
+                        "(resumes add up; validation, checkpoints, evaluations excluded)")
     g.add_argument("--workers", type=int, metavar="N",
                    help="DataLoader worker processes (default 0)")
     g.add_argument("--threads", type=int, metavar="N",
@@ -107,7 +117,28 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     g.add_argument("--max-val-samples", type=int, metavar="N",
                    help="validate on the first N samples")
     g.add_argument("--no-progress", action="store_true", help="no progress bar")
+    g = p.add_argument_group("learning curve (the budgeted protocol)")
+    g.add_argument("--eval-at", type=_marks, metavar="M,M,...",
+                   help="evaluate rung 0 and region size at these training minutes into "
+                        "RUN_DIR/curve.jsonl (e.g. 7,15,30,45)")
+    g.add_argument("--eval-problems", type=int, metavar="N",
+                   help="validation problems per evaluation (default 50)")
+    g.add_argument("--plateau-from", type=float, metavar="M",
+                   help="stop on a plateau of rung 0, not before M training minutes")
+    g.add_argument("--plateau-gain", type=float, metavar="P",
+                   help="a plateau: less than P points gained between each of the last two "
+                        "pairs of evaluations (default 1)")
     p.set_defaults(func=run)
+
+
+def _marks(text: str) -> list[float]:
+    """``--eval-at`` value: minutes separated by commas."""
+    from cprpn.train.curve import parse_marks
+
+    try:
+        return parse_marks(text)
+    except ConfigError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
 
 
 def config_from_args(args: argparse.Namespace):

@@ -83,13 +83,24 @@ class TrainConfig:
     # often, and at the end (drawing costs ~1 s); None = never draw
     max_steps: int | None = None  # stop after this many steps in total (schedule unchanged)
     max_minutes: float | None = None  # stop after this many minutes of this invocation
+    max_train_minutes: float | None = None  # stop once the run's training steps took this many
+    #   wall minutes in total (resumes add up; validation, checkpoints, evaluations excluded)
     resume: bool = False  # continue from out/last.pt (starts fresh if there is none)
     progress: bool = True  # tqdm progress bar on rank 0
+    # --- the budgeted protocol (cprpn.train.curve): evaluations at these training minutes ...
+    eval_at: list[float] | None = None
+    eval_problems: int = 50  # ... on the first N validation problems (rung 0, region size)
+    eval_size_px: int = 480  # ... of this side
+    eval_time_limit_s: float = 2.0  # ... each planned under this limit
+    plateau_from: float | None = None  # stop on a plateau of rung 0 from this training minute on
+    plateau_gain: float = 1.0  # (points: less gain between each of the last two pairs)
 
     # Fields that may differ between a run and its resumption (they do not change the maths).
     OPERATIONAL = ("out", "resume", "num_workers", "threads", "device", "checkpoint_every_steps",
                    "checkpoint_every_minutes", "log_every_steps", "max_steps", "max_minutes",
-                   "progress", "data", "val_data", "plot_every_minutes")
+                   "progress", "data", "val_data", "plot_every_minutes", "max_train_minutes",
+                   "eval_at", "eval_problems", "eval_size_px", "eval_time_limit_s",
+                   "plateau_from", "plateau_gain")
 
     def __post_init__(self) -> None:
         if isinstance(self.data, (str, os.PathLike)):
@@ -144,10 +155,25 @@ class TrainConfig:
              f"plot_every_minutes must be >= 0 or None, got {self.plot_every_minutes}")
         need(self.max_minutes is None or self.max_minutes > 0,
              f"max_minutes must be > 0, got {self.max_minutes}")
+        need(self.max_train_minutes is None or self.max_train_minutes > 0,
+             f"max_train_minutes must be > 0, got {self.max_train_minutes}")
+        from cprpn.train.curve import parse_marks
+
+        self.eval_at = parse_marks(self.eval_at) or None
+        self.protocol()  # checks the protocol's fields (ConfigError)
         need(isinstance(self.model, (str, dict)), "model must be a config name or a dict")
         need(self.net_scale is None or (len(self.net_scale) == 2 and 1 <= self.net_scale[0] <= self.net_scale[1]
                                         and self.net_size is not None and self.net_size >= 32),
              f"net_scale needs [lo, hi] with 1 <= lo <= hi and net_size >= 32, got {self.net_scale}, {self.net_size}")
+
+    def protocol(self):
+        """The run's evaluation marks and stop rule (:class:`cprpn.train.curve.EvalProtocol`;
+        budget: ``max_train_minutes``)."""
+        from cprpn.train.curve import EvalProtocol
+
+        return EvalProtocol(tuple(self.eval_at or ()), self.eval_problems, self.eval_size_px,
+                            self.eval_time_limit_s, self.plateau_from, self.plateau_gain,
+                            self.max_train_minutes)
 
     def to_dict(self) -> dict[str, Any]:
         """A JSON-ready dict (what config.json and the checkpoint store)."""

@@ -93,6 +93,10 @@ class RunState:
     elapsed_before: float = 0.0  # seconds spent by earlier invocations of this run
     history: list[dict[str, Any]] = field(default_factory=list)  # train and val records
     best: dict[str, Any] | None = None  # the best validation record (with its step)
+    train_s: float = 0.0  # wall seconds of training steps, every invocation (batch + update;
+    #   validation, checkpoints and evaluations excluded): the protocol's clock
+    cpu_s: float = 0.0  # process CPU seconds over the same steps (rank 0's)
+    samples: int = 0  # training samples seen (all ranks)
 
 
 def open_run(cfg: TrainConfig, run_dir: Path, say: Say) -> dict[str, Any] | None:
@@ -148,6 +152,7 @@ class Checkpointer:
             "rng": rngs,
             "progress": {"step": state.step, "epoch": state.epoch,
                          "batch_in_epoch": state.batch_in_epoch, "elapsed_s": elapsed_s,
+                         "train_s": state.train_s, "cpu_s": state.cpu_s, "samples": state.samples,
                          "steps_per_epoch": self.steps_per_epoch,
                          "total_steps": self.total_steps, "world_size": self.d.world},
             "history": state.history,
@@ -166,8 +171,13 @@ class Checkpointer:
         self.opt.load_state_dict(ex["optimizer"])
         self.sched.load_state_dict(ex["scheduler"])
         pos = ex["progress"]
+        # checkpoints from before the training clock: their whole elapsed time, every sample
         state = RunState(pos["step"], pos["epoch"], pos["batch_in_epoch"],
-                         float(pos["elapsed_s"]), list(ex["history"]), ex["best"])
+                         float(pos["elapsed_s"]), list(ex["history"]), ex["best"],
+                         train_s=float(pos.get("train_s", pos["elapsed_s"])),
+                         cpu_s=float(pos.get("cpu_s", 0.0)),
+                         samples=int(pos.get("samples", pos["step"] * self.cfg.batch_size
+                                             * pos.get("world_size", 1))))
         rngs, d = ex["rng"], self.d
         if len(rngs) != d.world:
             say(f"checkpoint has RNG states of {len(rngs)} ranks, this run has {d.world}: "

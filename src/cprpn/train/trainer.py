@@ -8,6 +8,16 @@ Stopping. SIGINT/SIGTERM set a flag; the current step finishes, ``last.pt`` is w
 ``train`` returns (a second SIGINT aborts at once). ``max_minutes`` and ``max_steps`` stop the
 same way. In DDP all ranks agree on every stop/checkpoint decision through one all-reduce per
 step, so they never diverge; only rank 0 writes files, and validation is sharded over ranks.
+
+The budgeted protocol (issue 21, :mod:`cprpn.train.curve`). ``max_train_minutes`` is the run's
+total of training-step minutes (a step's clock runs from the end of the previous one: loading
+its batch counts, validation, checkpoints and evaluations do not; resumes add up; rank 0's
+clock decides). ``eval_at`` evaluates the model at those training minutes on the fixed
+validation problems (rung 0 and region size of the learned planner) into ``curve.jsonl`` (rank
+0; once per mark, surviving resumes; last.pt is written after each), and ``plateau_from`` ends
+the run early on a plateau of rung 0 (:func:`cprpn.train.curve.protocol_stop`). A finished run
+is evaluated once more at its end unless its last evaluation was at that step; resuming a run
+the protocol has already stopped trains nothing.
 """
 from __future__ import annotations
 
@@ -27,6 +37,7 @@ from cprpn.fsutil import atomic_write
 from cprpn.losses import CompositeLoss
 from cprpn.models.cprpn import build_model, resolve_config
 from cprpn.train.config import BEST, CONFIG_FILE, CURVES_PNG, LAST, SUMMARY, TrainConfig
+from cprpn.train.curve import BUDGET, RunCurve
 from cprpn.train.distributed import (Dist, all_max, broadcast_buffers, gather_objects,
                                      setup_device, setup_dist, teardown_dist, wants_cuda)
 from cprpn.train.metrics import LossWindow, better, evaluate, write_metrics
@@ -39,7 +50,10 @@ from cprpn.viz import plot_curves
 MAX_BAD_STEPS = 20  # non-finite updates in a row before the run gives up
 
 _STOP_VERBS = {"done": "finished", "max_steps": "reached max_steps",
-               "max_minutes": "reached max_minutes", "signal": "interrupted"}
+               "max_minutes": "reached max_minutes", "signal": "interrupted",
+               "max_train_minutes": "reached max_train_minutes", "plateau": "stopped on a plateau"}
+# stop reasons after which the run is over (max_minutes bounds one invocation only)
+FINISHED = ("done", "max_steps", "max_train_minutes", "plateau")
 
 
 def train(cfg: TrainConfig | dict[str, Any]) -> dict[str, Any]:
@@ -80,6 +94,8 @@ class Trainer:
         self.saved_step = -1  # step of the newest last.pt
         self.last_ckpt_time = -math.inf  # when last.pt was last written (set as training starts)
         self.last_plot = -math.inf  # when curves.png was last drawn
+        self.curve: RunCurve | None = None  # the protocol's evaluations (rank 0 only)
+        self.protocol = cfg.protocol()
 
     def say(self, msg: str) -> None:
         """Print a progress line (rank 0 only)."""
@@ -110,13 +126,55 @@ class Trainer:
         self.last_ckpt_time = time.monotonic()
         if resumed:  # drop the records the stopped run logged after its checkpoint
             self._flush_logs(plot=False)
+        if self.protocol.active and self.d.main:
+            from cprpn.planning.predictor import trained_resolution_m
+
+            self.curve = RunCurve(self.run_dir, "cprpn", self.protocol,
+                                  trained_resolution_m(self.cfg.net_scale), self.say)
         self.net.train()
         with StopFlag() as flag:
-            while self.state.epoch < self.cfg.epochs and self.state.step < self.target_steps:
-                if self._run_epoch(flag, bar):
-                    break
+            if self._agree(self._protocol_stop()):  # a resumed run the protocol had stopped
+                pass
+            else:
+                while self.state.epoch < self.cfg.epochs and self.state.step < self.target_steps:
+                    if self._run_epoch(flag, bar):
+                        break
         bar.close()
         return self._finish(flag.signum)
+
+    def _agree(self, reason: str | None) -> bool:
+        """Rank 0's protocol stop ``reason`` for every rank (sets ``self.stopped``)."""
+        code = {None: 0.0, "max_train_minutes": 1.0, "plateau": 2.0}[reason if self.d.main else None]
+        agreed = all_max([code], self.d, self.device)[0]
+        if agreed:
+            self.stopped = "max_train_minutes" if agreed == 1.0 else "plateau"
+        return bool(agreed)
+
+    def _protocol_stop(self) -> str | None:
+        """Rank 0: the budget (``max_train_minutes``) or the plateau rule, now."""
+        minutes = self.state.train_s / 60
+        if self.curve is not None:
+            why = self.curve.stop(minutes)
+        elif self.cfg.max_train_minutes is not None and minutes >= self.cfg.max_train_minutes:
+            why = BUDGET
+        else:
+            why = None
+        return "max_train_minutes" if why == BUDGET else why
+
+    def _position(self, now: float) -> dict[str, Any]:
+        st = self.state
+        return {"minutes": st.train_s / 60, "steps": st.step, "samples": st.samples,
+                "cpu_s": round(st.cpu_s, 2), "wall_s": round(self._elapsed(now), 2)}
+
+    def _evaluate(self, kind: str) -> None:
+        """Rank 0 evaluates at the marks due (``kind`` "mark") or at the end; the others wait at
+        the next collective."""
+        if self.curve is None:
+            return
+        marks = self.curve.due(self.state.train_s / 60) if kind == "mark" else []
+        if kind == "mark" and not marks:
+            return
+        self.curve.evaluate(self.model, kind, self._position(time.monotonic()), marks)
 
     def _build_data(self) -> None:
         """Datasets, config.json, and the run's length in steps."""
@@ -209,15 +267,23 @@ class Trainer:
         loader = make_loader(self.train_ds, idx, cfg.batch_size, cfg.num_workers,
                              cfg.seed * 100_003 + st.epoch, self.device.type == "cuda")
         stop_now = False
-        t_step = time.monotonic()
+        t_step, c_step = time.monotonic(), time.process_time()
         for batch in loader:
             parts, grad_norm = self._step(batch)
             now = time.monotonic()
+            st.train_s += now - t_step
+            st.cpu_s += time.process_time() - c_step
+            st.samples += cfg.batch_size * self.d.world
             self.window.add(parts, grad_norm, now - t_step)
             bar.update(1)
             if st.step % cfg.log_every_steps == 0 or st.step == self.target_steps:
                 self._log_window(now, bar)
-            stop_now, ckpt_due = self._poll(flag, now)
+            stop_now, ckpt_due, mark_due = self._poll(flag, now)
+            if mark_due:  # evaluate, then write last.pt with the weights just evaluated
+                self._evaluate("mark")
+                ckpt_due = True
+                if not stop_now and self._agree(self._protocol_stop()):
+                    stop_now = True
             epoch_done = st.batch_in_epoch >= self.steps_per_epoch
             if cfg.val_every_steps and st.step % cfg.val_every_steps == 0 and not epoch_done:
                 self._validate()
@@ -226,7 +292,7 @@ class Trainer:
                 self._save_last()
             if stop_now or epoch_done:
                 break
-            t_step = time.monotonic()
+            t_step, c_step = time.monotonic(), time.process_time()
         if st.batch_in_epoch >= self.steps_per_epoch:
             st.epoch += 1
             st.batch_in_epoch = 0
@@ -289,26 +355,33 @@ class Trainer:
         self._flush_logs(plot=False)
         self.window.reset()
 
-    def _poll(self, flag: StopFlag, now: float) -> tuple[bool, bool]:
-        """(stop now, checkpoint due by time), agreed by all ranks in one collective."""
+    def _poll(self, flag: StopFlag, now: float) -> tuple[bool, bool, bool]:
+        """(stop now, checkpoint due by time, an eval mark due), agreed by all ranks in one
+        collective (the training-minute budget and the marks by rank 0's clock)."""
         cfg, st = self.cfg, self.state
         minutes = (now - self.t_start) / 60
-        sig, over_time, ckpt_due = all_max(
+        train_min = st.train_s / 60
+        main = self.d.main
+        sig, over_time, over_budget, ckpt_due, mark_due = all_max(
             [1.0 if flag.signum is not None else 0.0,
              1.0 if cfg.max_minutes is not None and minutes >= cfg.max_minutes else 0.0,
+             1.0 if main and cfg.max_train_minutes is not None and train_min >= cfg.max_train_minutes else 0.0,
              1.0 if cfg.checkpoint_every_minutes and
-             now - self.last_ckpt_time >= 60 * cfg.checkpoint_every_minutes else 0.0],
+             now - self.last_ckpt_time >= 60 * cfg.checkpoint_every_minutes else 0.0,
+             1.0 if main and self.curve is not None and self.curve.due(train_min) else 0.0],
             self.d, self.device)
         stop = True
         if sig:
             self.stopped = "signal"
         elif over_time:
             self.stopped = "max_minutes"
+        elif over_budget:
+            self.stopped = "max_train_minutes"
         elif self.target_steps <= st.step < self.total_steps:
             self.stopped = "max_steps"
         else:
             stop = False
-        return stop, bool(ckpt_due)
+        return stop, bool(ckpt_due), bool(mark_due)
 
     # --- validation, checkpoints, files ----------------------------------------------------------
 
@@ -360,6 +433,8 @@ class Trainer:
         st = self.state
         if self.stopped == "done" and st.step < self.total_steps:
             self.stopped = "max_steps"  # the loop ended on max_steps at an epoch end
+        if self.curve is not None and self.stopped in FINISHED and self.curve.last_step() != st.step:
+            self._evaluate("end")
         if self.saved_step != st.step:
             self._save_last()
         self._flush_logs(plot=True, force=True)
@@ -377,6 +452,12 @@ class Trainer:
             "best_checkpoint": str(self.best_path) if self.best_path.exists() else None,
             "rank_params_sha1": shas,
             "signal": signum,
+            "finished": self.stopped in FINISHED,
+            "stop_note": (self.curve.note(self.stopped, st.train_s / 60) if self.curve is not None
+                          else self.stopped),
+            "train_minutes": st.train_s / 60, "cpu_minutes": st.cpu_s / 60,
+            "samples_seen": st.samples, "wall_minutes": self._elapsed(time.monotonic()) / 60,
+            **(self.curve.summary() if self.curve is not None else {}),
         }
         if self.d.main:
             atomic_write(self.run_dir / SUMMARY, json.dumps(summary, indent=2) + "\n")
