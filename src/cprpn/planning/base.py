@@ -61,7 +61,9 @@ class PlanResult:
     planners (0 = inside the given region; see planning.region), None for the others.
     ``timings`` maps stage name to seconds; ``timings["total"]`` is always present.
     ``proposal``: what a propose-then-plan planner proposed (the corridor shown to users), None
-    for planners that propose nothing or when the fast path answered.
+    for planners that propose nothing or when the fast path answered. ``poses``: for kinematic
+    planners, (N, 4) [x, y, θ, direction] pixel rows (θ the body heading, direction +1 forward,
+    −1 reverse); ``path`` is then their (x, y).
     """
 
     status: Status
@@ -72,6 +74,7 @@ class PlanResult:
     timings: dict[str, float] = field(default_factory=dict)
     info: dict = field(default_factory=dict)
     proposal: Proposal | None = field(default=None, repr=False, compare=False)
+    poses: np.ndarray | None = field(default=None, repr=False, compare=False)
 
     @property
     def success(self) -> bool:
@@ -89,6 +92,7 @@ class PlanResult:
             "rung": self.rung, "region_px": self.region_px,
             "timings_s": {k: float(v) for k, v in self.timings.items()},
             "path_px": np.asarray(self.path, dtype=float).tolist(),
+            **({"poses_px": np.asarray(self.poses, dtype=float).tolist()} if self.poses is not None else {}),
             "info": strict_json(self.info),
         }
         if grid is not None:
@@ -146,6 +150,7 @@ class PlannerBase:
 
     name: str = ""
     region_role: str | None = None  # "corridor", "restriction" or None (see Planner)
+    kinematic: bool = False  # plans in (x, y, θ) for the problem's robot (else: a point robot)
 
     def default_stop(self) -> StopCondition | None:
         """The stop condition used when ``solve`` is given none (None: run to completion)."""
@@ -155,6 +160,11 @@ class PlannerBase:
         """Plan ``problem`` until ``stop`` (default :meth:`default_stop`); the clock starts now."""
         t0 = time.perf_counter()
         stop = start_clock(stop if stop is not None else self.default_stop(), t0)
+        if problem.kinematic and not self.kinematic:
+            return self.failed(INVALID, f"planner {self.name!r} plans for a point robot; a "
+                                        f"{problem.robot.model} robot with a {problem.robot.footprint.kind} footprint needs a "
+                                        f"kinematic planner "
+                                        f"(hybrid-astar)", t0)
         for role in REGION_ROLES:
             if role != self.region_role and getattr(problem, role) is not None:
                 what = f"a {self.region_role}" if self.region_role else "no region"

@@ -33,12 +33,18 @@ class Problem:
     (at most one of the two). ``grid``: the OccupancyGrid the free
     mask came from, when known. ``resolution``: metres per pixel of a bare mask (a grid brings
     its own; giving both must agree).
+
+    ``robot``: a :class:`cprpn.kinematics.robot.Robot` (None: a point robot, the map inflated by
+    its radius). Start and goal may be poses (x, y, θ): θ in radians, map frame (counter-clockwise
+    from +x, y up), so in pixels heading θ moves (cos θ, −sin θ); ``start_heading`` /
+    ``goal_heading`` hold it (None when not given). Kinematic planners need both headings.
     """
 
-    __slots__ = ("free", "start", "goal", "corridor", "restriction", "grid", "_resolution")
+    __slots__ = ("free", "start", "goal", "corridor", "restriction", "grid", "_resolution", "robot",
+                 "start_heading", "goal_heading")
 
     def __init__(self, free_or_grid, start, goal, corridor=None, *, restriction=None,
-                 resolution: float | None = None) -> None:
+                 resolution: float | None = None, robot=None) -> None:
         grid = free_or_grid if isinstance(free_or_grid, OccupancyGrid) else None
         free = as_free_mask(grid.free if grid is not None else free_or_grid)
         if resolution is not None:
@@ -50,12 +56,30 @@ class Problem:
         self._resolution = grid.resolution if grid is not None else resolution
         self.free: np.ndarray = free
         self.grid: OccupancyGrid | None = grid
+        (start, self.start_heading), (goal, self.goal_heading) = _pose(start, "start"), _pose(goal, "goal")
         self.start: Point = check_point(free, start, "start")
         self.goal: Point = check_point(free, goal, "goal")
+        self.robot = robot
         self.corridor: np.ndarray | None = _check_region(corridor, free.shape)
         self.restriction: np.ndarray | None = _check_region(restriction, free.shape)
         if self.corridor is not None and self.restriction is not None:
             raise ConfigError("a problem has a corridor or a restriction, not both")
+
+    @property
+    def start_pose(self) -> tuple[float, float, float]:
+        """(x, y, θ) of the start; ConfigError when no heading was given."""
+        return _need_heading(self.start, self.start_heading, "start")
+
+    @property
+    def goal_pose(self) -> tuple[float, float, float]:
+        return _need_heading(self.goal, self.goal_heading, "goal")
+
+    @property
+    def kinematic(self) -> bool:
+        """True for a robot that a 2-D (holonomic point) planner cannot plan for: a car, a Dubins
+        vehicle, or a footprint other than a disk."""
+        r = self.robot
+        return r is not None and not (r.model == "holonomic" and r.footprint.kind == "disk")
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -94,6 +118,25 @@ class Problem:
             if getattr(self, role) is not None:
                 reg = f"{role} {int(getattr(self, role).sum())} px"
         return f"Problem({w}x{h}, start={self.start}, goal={self.goal}, region={reg})"
+
+
+def _pose(p, name: str) -> tuple[object, float | None]:
+    """Split (x, y) or (x, y, θ) into the point and the heading (None when absent)."""
+    try:
+        a = np.asarray(p, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        return p, None  # check_point names the problem
+    if a.size == 3:
+        if not np.isfinite(a[2]):
+            raise ConfigError(f"{name} heading must be a finite number of radians, got {a[2]!r}")
+        return (float(a[0]), float(a[1])), float(np.arctan2(np.sin(a[2]), np.cos(a[2])))
+    return p, None
+
+
+def _need_heading(p, heading: float | None, name: str) -> tuple[float, float, float]:
+    if heading is None:
+        raise ConfigError(f"{name} needs a heading (x, y, theta) for this robot")
+    return float(p[0]), float(p[1]), float(heading)
 
 
 def _check_region(region, shape: tuple[int, int]) -> np.ndarray | None:

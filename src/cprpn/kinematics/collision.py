@@ -1,0 +1,304 @@
+"""Footprint collision on the pixel grid: conservative per-heading-bin maps for search, and an
+exact per-pose check for validation.
+
+Rule (DESIGN §2, issue 20): pixel (r, c) is the closed square [c − 0.5, c + 0.5] ×
+[r − 0.5, r + 0.5]; a pose collides when its footprint overlaps (touching counts) any occupied
+pixel, and everything outside the map is occupied.
+
+Two independent implementations, on purpose (they share only :class:`Footprint` and
+:func:`step_px`):
+
+- :func:`footprint_kernels` / :func:`pose_valid_maps` answer "is every pose whose reference point
+  lies in pixel (r, c) and whose heading lies in bin b collision-free?" with one erosion of the
+  free map per bin. They are conservative (may reject a free pose, never accept a colliding one),
+  which is what a search over (cell, bin) states needs.
+- :func:`pose_collides` / :func:`first_collision` are the validator's exact check of one
+  continuous pose (disk: distance to each nearby pixel square; rectangle: separating axes of the
+  polygon against each nearby pixel square).
+"""
+from __future__ import annotations
+
+import math
+from functools import lru_cache
+
+import numba as nb
+import numpy as np
+
+from cprpn.errors import ConfigError
+from cprpn.kinematics.robot import Footprint, step_px
+
+TWO_PI = 2.0 * math.pi
+KERNEL_SLACK = 1e-6  # px added to every kernel test: float noise can only grow a kernel
+ROTATION_MARGIN = 0.01  # px: largest shift of a footprint point between two sampled bin headings
+EXACT_EPS = 1e-9  # px: the exact check counts near-touches as touches (as search/geometry)
+
+
+# --------------------------------------------------------------------------- heading bins
+@nb.njit(cache=True)
+def heading_bin(theta: float, n_bins: int) -> int:
+    """Bin of heading ``theta``: bin i covers [i·2π/n − π/n, i·2π/n + π/n) (bin 0 is centred
+    on θ = 0). Compiled so numba search kernels use the same rule."""
+    width = TWO_PI / n_bins
+    return int(math.floor((theta + 0.5 * width) / width)) % n_bins
+
+
+@nb.njit(cache=True)
+def bin_heading(i: int, n_bins: int) -> float:
+    """Centre heading of bin ``i``, in [0, 2π)."""
+    return (i % n_bins) * (TWO_PI / n_bins)
+
+
+@nb.njit(cache=True)
+def pixel_of(v: float) -> int:
+    """Index of the pixel whose closed square holds coordinate ``v`` (pixel centres at integers;
+    a point on a shared edge goes to the higher pixel, and either answer is valid)."""
+    return int(math.floor(v + 0.5))
+
+
+@nb.njit(cache=True)
+def lookup_valid(valid: np.ndarray, x: float, y: float, theta: float) -> bool:
+    """``valid[bin, row, col]`` for the continuous pose (x, y, θ); False off the map. ``valid``
+    is a full-map (n_bins, H, W) array from :func:`pose_valid_maps`."""
+    n, h, w = valid.shape
+    r, c = pixel_of(y), pixel_of(x)
+    if r < 0 or r >= h or c < 0 or c >= w:
+        return False
+    return valid[heading_bin(theta, n), r, c]
+
+
+# --------------------------------------------------------------------------- conservative maps
+def footprint_kernels(footprint: Footprint, resolution_m: float, n_bins: int, *,
+                      reach_px: float = 0.0, heading_reach: float = 0.0) -> list[np.ndarray]:
+    """Per heading bin, a bool (2h + 1, 2h + 1) kernel centred on the reference pixel:
+    ``kernel[h + dr, h + dc]`` is True when pixel (r + dr, c + dc) may be overlapped by the
+    footprint of some pose with reference point in pixel (r, c) and heading in the bin.
+
+    Why it never misses: a reference point anywhere in its closed pixel square moves the
+    footprint by at most ±0.5 px per axis, so the footprint (at the origin) is tested against a
+    closed 2 × 2 square around each candidate pixel instead of the pixel itself; the bin's heading
+    range is covered by sampled headings, each rectangle grown by the farthest any of its points
+    can rotate before the next sample (``ROTATION_MARGIN``). All kernels share one size.
+
+    ``reach_px`` / ``heading_reach`` (rad) widen what each cell covers: reference points up to
+    ``reach_px`` outside the pixel and headings up to ``heading_reach`` outside the bin. A search
+    that samples a motion every s px of travel and at most Δθ of turn, with ``reach_px = s/2``
+    and ``heading_reach = Δθ/2``, then certifies the whole continuous motion, not only its
+    samples (each point of it is that close to one of the two samples around it).
+    """
+    _check_resolution(resolution_m)
+    if not isinstance(footprint, Footprint):
+        raise ConfigError(f"footprint must be a Footprint, got {type(footprint).__name__}")
+    if int(n_bins) != n_bins or n_bins < 1:
+        raise ConfigError(f"n_bins must be a positive integer, got {n_bins!r}")
+    for name, v in (("reach_px", reach_px), ("heading_reach", heading_reach)):
+        if not (math.isfinite(v) and v >= 0):
+            raise ConfigError(f"{name} must be a number >= 0, got {v!r}")
+    return list(_kernels(footprint, float(resolution_m), int(n_bins), float(reach_px),
+                         float(heading_reach)))
+
+
+@lru_cache(maxsize=32)
+def _kernels(footprint: Footprint, resolution_m: float, n_bins: int, reach_px: float,
+             heading_reach: float) -> tuple[np.ndarray, ...]:
+    rho = footprint.circumscribed_radius_m / resolution_m
+    sq = 1.0 + reach_px  # half side of the square of pixel and reference positions, about a cell
+    h = int(math.ceil(rho + ROTATION_MARGIN + sq + KERNEL_SLACK))
+    d = np.arange(-h, h + 1, dtype=float)
+    dc, dr = np.meshgrid(d, d)  # (2h+1, 2h+1): column and row offsets of each kernel cell
+    if footprint.kind == "disk":
+        gap_c = np.maximum(np.abs(dc) - sq, 0.0)  # distance from the origin to the square
+        gap_r = np.maximum(np.abs(dr) - sq, 0.0)
+        k = gap_c ** 2 + gap_r ** 2 <= (rho + KERNEL_SLACK) ** 2
+        k.flags.writeable = False
+        return (k,) * n_bins
+    width = TWO_PI / n_bins
+    span = width + 2.0 * heading_reach + 2e-9  # headings one kernel covers
+    n_samples = max(2, math.ceil(rho * span / (2.0 * ROTATION_MARGIN)))
+    half_l = footprint.length_m / 2 / resolution_m + ROTATION_MARGIN
+    half_w = footprint.width_m / 2 / resolution_m + ROTATION_MARGIN
+    offset = footprint.offset_m / resolution_m
+    out = []
+    for b in range(n_bins):
+        lo = b * width - 0.5 * (span - 2e-9) - 1e-9
+        k = np.zeros(dc.shape, dtype=bool)
+        for theta in lo + span * np.arange(n_samples + 1) / n_samples:
+            ux, uy = step_px(theta)
+            nx, ny = step_px(theta + 0.5 * math.pi)
+            ox, oy = dc - offset * ux, dr - offset * uy  # from the rectangle's centre
+            apart = (
+                (np.abs(ox) > sq + half_l * abs(ux) + half_w * abs(nx) + KERNEL_SLACK)
+                | (np.abs(oy) > sq + half_l * abs(uy) + half_w * abs(ny) + KERNEL_SLACK)
+                | (np.abs(ox * ux + oy * uy) > half_l + sq * (abs(ux) + abs(uy)) + KERNEL_SLACK)
+                | (np.abs(ox * nx + oy * ny) > half_w + sq * (abs(nx) + abs(ny)) + KERNEL_SLACK)
+            )
+            k |= ~apart
+        k.flags.writeable = False
+        out.append(k)
+    return tuple(out)
+
+
+@lru_cache(maxsize=32)
+def _kernel_runs(footprint: Footprint, resolution_m: float, n_bins: int, reach_px: float,
+                 heading_reach: float) -> tuple[tuple, ...]:
+    """Each bin's kernel as horizontal runs (kernel row i, first column s, length l)."""
+    out = []
+    for k in _kernels(footprint, resolution_m, n_bins, reach_px, heading_reach):
+        runs = []
+        for i, row in enumerate(k):
+            edges = np.diff(np.concatenate([[0], row.astype(np.int8), [0]]))
+            runs += [(i, int(a), int(b - a)) for a, b in zip(np.flatnonzero(edges == 1),
+                                                             np.flatnonzero(edges == -1))]
+        out.append(tuple(runs))
+    return tuple(out)
+
+
+def pose_valid_maps(free: np.ndarray, footprint: Footprint, resolution_m: float, n_bins: int,
+                    window: tuple[int, int, int, int] | None = None, *, reach_px: float = 0.0,
+                    heading_reach: float = 0.0) -> np.ndarray:
+    """Bool (n_bins, H, W), C-contiguous: ``valid[b, r, c]`` is True when every pose with
+    reference point in pixel (r, c) and heading in bin b is collision-free (conservative; off the
+    map counts as occupied). With ``window = (r0, r1, c0, c1)`` (half-open, inside the map) only
+    that block is computed: shape (n_bins, r1 − r0, c1 − c0), still against the whole map.
+    ``reach_px`` / ``heading_reach``: as :func:`footprint_kernels`.
+
+    Each bin is the erosion of the free map by its kernel (border = occupied), computed as the
+    AND of shifted horizontal-run erosions, one per kernel row: the same result as
+    ``cv2.erode`` (tested) in about half its time, since every run-length erosion is shared by
+    all bins.
+    """
+    free = np.asarray(free)
+    if free.ndim != 2:
+        raise ConfigError(f"free must be a 2-D map, got shape {free.shape}")
+    kernels = footprint_kernels(footprint, resolution_m, n_bins, reach_px=reach_px,
+                                heading_reach=heading_reach)
+    n_bins = len(kernels)
+    runs = _kernel_runs(footprint, float(resolution_m), n_bins, float(reach_px),
+                        float(heading_reach))
+    h = kernels[0].shape[0] // 2
+    height, width = free.shape
+    r0, r1, c0, c1 = (0, height, 0, width) if window is None else (int(v) for v in window)
+    if not (0 <= r0 < r1 <= height and 0 <= c0 < c1 <= width):
+        raise ConfigError(f"window {window} is not a non-empty block of the {height}x{width} map")
+    bh, bw = r1 - r0, c1 - c0
+    # the block plus h pixels of context on each side, off-map context left occupied (0)
+    src = np.zeros((bh + 2 * h, bw + 2 * h), dtype=bool)
+    sr0, sr1, sc0, sc1 = max(r0 - h, 0), min(r1 + h, height), max(c0 - h, 0), min(c1 + h, width)
+    src[sr0 - (r0 - h):sr1 - (r0 - h), sc0 - (c0 - h):sc1 - (c0 - h)] = free[sr0:sr1, sc0:sc1] != 0
+    # run[l][r, c]: pixels c .. c + l - 1 of row r are all free (False where the run leaves src)
+    run = [src, src]
+    for length in range(2, 2 * h + 2):
+        e = np.zeros_like(src)
+        np.logical_and(run[-1][:, :1 - length], src[:, length - 1:], out=e[:, :1 - length])
+        run.append(e)
+    out = np.empty((n_bins, bh, bw), dtype=bool)
+    done: dict[tuple, int] = {}  # a kernel already computed for another bin (a disk has one)
+    for b, bin_runs in enumerate(runs):
+        if bin_runs in done:
+            out[b] = out[done[bin_runs]]
+            continue
+        done[bin_runs] = b
+        if not bin_runs:  # empty kernel: nothing can collide
+            out[b] = True
+        for j, (i, s, length) in enumerate(bin_runs):
+            part = run[length][i:i + bh, s:s + bw]
+            if j == 0:
+                out[b] = part
+            else:
+                np.logical_and(out[b], part, out=out[b])
+    return out
+
+
+# --------------------------------------------------------------------------- exact check
+def pose_collides(free: np.ndarray, footprint: Footprint, resolution_m: float,
+                  x: float, y: float, theta: float) -> bool:
+    """Exact check of one pose (pixel coordinates, issue-20 heading): True when the footprint
+    overlaps an occupied pixel square or leaves the map."""
+    return first_collision(free, footprint, resolution_m, [x], [y], [theta]) == 0
+
+
+def first_collision(free: np.ndarray, footprint: Footprint, resolution_m: float,
+                    xs, ys, thetas) -> int:
+    """Index of the first of the poses (xs[i], ys[i], thetas[i]) that collides (exact check,
+    as :func:`pose_collides`), -1 when none does: the validator checks every sample in one call."""
+    _check_resolution(resolution_m)
+    if not isinstance(footprint, Footprint):
+        raise ConfigError(f"footprint must be a Footprint, got {type(footprint).__name__}")
+    free = np.ascontiguousarray(free, dtype=bool)
+    xs, ys, thetas = (np.asarray(v, dtype=float).ravel() for v in (xs, ys, thetas))
+    if footprint.kind == "disk":
+        return int(_first_disk_hit(free, xs, ys, footprint.radius_m / resolution_m))
+    corners = footprint.polygon_px(xs, ys, thetas, resolution_m)  # (N, 4, 2)
+    return int(_first_polygon_hit(free, np.ascontiguousarray(corners)))
+
+
+@nb.njit(cache=True)
+def _occupied(free: np.ndarray, r: int, c: int) -> bool:
+    return r < 0 or c < 0 or r >= free.shape[0] or c >= free.shape[1] or not free[r, c]
+
+
+@nb.njit(cache=True)
+def _first_disk_hit(free: np.ndarray, xs: np.ndarray, ys: np.ndarray, radius: float) -> int:
+    """First disk (centre xs[i], ys[i]) whose closest point of some occupied pixel square lies
+    within ``radius``."""
+    lim = (radius + EXACT_EPS) ** 2
+    for i in range(xs.shape[0]):
+        x, y = xs[i], ys[i]
+        for r in range(int(math.ceil(y - radius - 0.5 - EXACT_EPS)),
+                       int(math.floor(y + radius + 0.5 + EXACT_EPS)) + 1):
+            gy = max(abs(y - r) - 0.5, 0.0)
+            for c in range(int(math.ceil(x - radius - 0.5 - EXACT_EPS)),
+                           int(math.floor(x + radius + 0.5 + EXACT_EPS)) + 1):
+                gx = max(abs(x - c) - 0.5, 0.0)
+                if gx * gx + gy * gy <= lim and _occupied(free, r, c):
+                    return i
+    return -1
+
+
+@nb.njit(cache=True)
+def _first_polygon_hit(free: np.ndarray, corners: np.ndarray) -> int:
+    """First convex 4-gon (corners[i], in order) overlapping an occupied closed pixel square.
+
+    Separating axes: the pixel rows/columns come from the polygon's bounding box (the x and y
+    axes), then each occupied candidate is tested on the normals of the polygon's two edge
+    directions; no separating axis means overlap.
+    """
+    for i in range(corners.shape[0]):
+        p = corners[i]
+        xmin, xmax = p[:, 0].min(), p[:, 0].max()
+        ymin, ymax = p[:, 1].min(), p[:, 1].max()
+        # the two edge normals of a rectangle, and the polygon's extent along each
+        ax = np.empty((2, 2))
+        lo = np.empty(2)
+        hi = np.empty(2)
+        for e in range(2):
+            ex, ey = p[e + 1, 0] - p[e, 0], p[e + 1, 1] - p[e, 1]
+            norm = math.hypot(ex, ey)
+            ax[e, 0], ax[e, 1] = -ey / norm, ex / norm
+            proj = p[:, 0] * ax[e, 0] + p[:, 1] * ax[e, 1]
+            lo[e], hi[e] = proj.min(), proj.max()
+        for r in range(int(math.ceil(ymin - 0.5 - EXACT_EPS)),
+                       int(math.floor(ymax + 0.5 + EXACT_EPS)) + 1):
+            for c in range(int(math.ceil(xmin - 0.5 - EXACT_EPS)),
+                           int(math.floor(xmax + 0.5 + EXACT_EPS)) + 1):
+                if not _occupied(free, r, c):
+                    continue
+                hit = True
+                for e in range(2):
+                    centre = c * ax[e, 0] + r * ax[e, 1]
+                    half = 0.5 * (abs(ax[e, 0]) + abs(ax[e, 1]))
+                    if centre - half > hi[e] + EXACT_EPS or centre + half < lo[e] - EXACT_EPS:
+                        hit = False
+                        break
+                if hit:
+                    return i
+    return -1
+
+
+def _check_resolution(resolution_m: float) -> None:
+    try:
+        ok = math.isfinite(float(resolution_m)) and float(resolution_m) > 0
+    except (TypeError, ValueError):
+        ok = False
+    if not ok:
+        raise ConfigError(f"resolution must be a positive number of metres per pixel, "
+                          f"got {resolution_m!r}")
