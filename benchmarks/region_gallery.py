@@ -56,7 +56,8 @@ def draw(out: Path, weights: str | None) -> Path:
     for r, bp in enumerate(probs):
         free = problem_free(bp)
         problem = Problem(free, bp.start, bp.goal, resolution=problem_resolution(bp))
-        result, proposal = planner.solve_with_proposal(problem)
+        result = planner.solve(problem)
+        proposal = result.proposal
         prob = proposal.prob_on_map() if proposal is not None else np.zeros(free.shape, np.float32)
         region = proposal.region if proposal is not None else None
         cells = (compose_rgb(free), compose_rgb(free, prob=prob), compose_rgb(free, region=region))

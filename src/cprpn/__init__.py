@@ -9,7 +9,7 @@ only when a name that needs them is first used)::
 """
 from __future__ import annotations
 
-import importlib
+from cprpn._lazy import lazy_exports
 import os
 
 __version__ = "0.1.0"
@@ -49,13 +49,4 @@ _EXPORTS = {
 __all__ = sorted(_EXPORTS) + ["__version__"]
 
 
-def __getattr__(name: str):
-    if name in _EXPORTS:
-        value = getattr(importlib.import_module(_EXPORTS[name]), name)
-        globals()[name] = value
-        return value
-    raise AttributeError(f"module 'cprpn' has no attribute {name!r}")
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(_EXPORTS))
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS, globals())

@@ -33,6 +33,7 @@ def train_arguments(p: argparse.ArgumentParser) -> None:
     """Options of ``cprpn train-baseline`` (added on first use: the family names live beside
     the checkpoints, which import torch)."""
     from cprpn.baselines.checkpoint import FAMILIES
+    from cprpn.cli.train_cmd import add_curve_options
 
     p.description = ("Train a baseline of Table I on datasets made by `cprpn build-dataset`, on "
                      "the same 240 px / ~0.1 m view CP-RPN trains on, with the family's own "
@@ -70,27 +71,9 @@ def train_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--log-every", type=int, metavar="N", help="steps per log record (default 10)")
     p.add_argument("--max-val-samples", type=int, metavar="N",
                    help="validation samples per checkpoint (default 64)")
-    p.add_argument("--eval-at", type=_marks, metavar="M,M,...",
-                   help="evaluate at these training minutes into RUN/curve.jsonl (e.g. 7,15,30,45)")
-    p.add_argument("--eval-problems", type=int, metavar="N",
-                   help="validation problems per evaluation (default 50)")
-    p.add_argument("--plateau-from", type=float, metavar="M",
-                   help="stop on a plateau of the evaluated metric, not before M training minutes")
-    p.add_argument("--plateau-gain", type=float, metavar="P",
-                   help="a plateau: less than P points gained between each of the last two pairs "
-                        "of evaluations (default 1)")
+    add_curve_options(p, "the method's metric (in-mask or neural-only success)")
     p.add_argument("--export", metavar="OUT.pt", help="also export the weights when done")
     p.set_defaults(func=run_train)
-
-
-def _marks(text: str) -> list[float]:
-    """``--eval-at`` value: minutes separated by commas."""
-    from cprpn.train.curve import parse_marks
-
-    try:
-        return parse_marks(text)
-    except ConfigError as e:
-        raise argparse.ArgumentTypeError(str(e)) from None
 
 
 def config_from_args(args: argparse.Namespace):

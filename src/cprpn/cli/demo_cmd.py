@@ -106,7 +106,6 @@ def run(args: argparse.Namespace) -> int:
     from cprpn.planning.metrics import reference_length
     from cprpn.planning.problem import Problem
     from cprpn.planning.registry import get_planner
-    from cprpn.planning.service import plan_with_proposal
     from cprpn.planning.validate import validate_path
     from cprpn.viz import render
 
@@ -134,7 +133,8 @@ def run(args: argparse.Namespace) -> int:
     load_s = time.perf_counter() - t0
     for _ in range(WARMUP_RUNS):
         planner.solve(problem)
-    result, shown = plan_with_proposal(planner, problem)
+    result = planner.solve(problem)
+    shown = result.proposal
     ref = reference_length(free, problem.start, problem.goal)
 
     src = args.map or f"forest seed {args.seed} ({args.density})"
@@ -155,7 +155,7 @@ def run(args: argparse.Namespace) -> int:
     if ref.found and ref.length_px > 0:
         print(f"{ref.label}: {ref.length_px:.3f} px -> ratio {result.length_px / ref.length_px:.3f}")
     region = shown.region if shown is not None else None
-    prob = shown.probability if shown is not None else None
+    prob = shown.prob_on_map() if shown is not None else None
     what = f"region {result.region_px} px" if region is not None else "start sees goal"
     render(args.out, free, prob=prob, region=region, path=result.path, start=problem.start,
            goal=problem.goal, resolution=grid.resolution, crop=args.map is not None,

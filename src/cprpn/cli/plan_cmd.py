@@ -202,7 +202,6 @@ def run(args: argparse.Namespace) -> int:
     from cprpn.planning.api import default_planner
     from cprpn.planning.problem import Problem
     from cprpn.planning.registry import get_planner
-    from cprpn.planning.service import plan_with_proposal
 
     out = output_file(args.out, "--out") if args.out else None
     png = output_file(args.png, "--png") if args.png else None
@@ -233,10 +232,8 @@ def run(args: argparse.Namespace) -> int:
     problem = planner.given(problem, region)  # in the field it reads; ConfigError if it takes none
     warm_up(planner, planner.region_role if region is not None else None)
     load_s = time.perf_counter() - started - map_s  # parsing, imports, planner, warm-up
-    if png is not None:  # the picture needs the corridor: keep it instead of predicting again
-        result, shown = plan_with_proposal(planner, problem, stop)
-    else:
-        result, shown = planner.solve(problem, stop), None
+    result = planner.solve(problem, stop)
+    shown = result.proposal if png is not None else None  # the corridor, for the picture
     if str(result.status) == "invalid_input":  # a query the planner refuses is bad input
         raise ConfigError(result.info.get("reason") or f"planner {name!r} refused this query")
     if args.smooth and result.success:
@@ -274,12 +271,12 @@ def _write_report(out: Path, grid, result, start, goal, reference, map_path, rad
 def _picture(png: Path, grid, problem, result, region, name: str, shown) -> None:
     """Map, region, path, start and goal, cropped to the map's free part and titled with
     planner, length and time; for the learned planner the region it planned in and the
-    network's probability (``shown``, from planning.service.plan_with_proposal)."""
+    network's probability (``shown``: the result's proposal)."""
     from cprpn.viz import render
 
     prob = None
-    if region is None and shown is not None and shown.region is not None:
-        prob, region = shown.probability, shown.region
+    if region is None and shown is not None:
+        prob, region = shown.prob_on_map(), shown.region
     t = result.timings.get("total", float("nan")) * 1e3
     if result.success:
         what = f"{result.length_px:.1f} px ({result.length_px * grid.resolution:.2f} m), {t:.1f} ms"

@@ -117,18 +117,24 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     g.add_argument("--max-val-samples", type=int, metavar="N",
                    help="validate on the first N samples")
     g.add_argument("--no-progress", action="store_true", help="no progress bar")
-    g = p.add_argument_group("learning curve (the budgeted protocol)")
+    add_curve_options(p.add_argument_group("learning curve (the budgeted protocol)"),
+                      "rung 0 and region size")
+    p.set_defaults(func=run)
+
+
+def add_curve_options(g, metric: str) -> None:
+    """The budgeted protocol's options, one definition for ``train`` and ``train-baseline``
+    (``metric``: what the evaluations measure, for the help)."""
     g.add_argument("--eval-at", type=_marks, metavar="M,M,...",
-                   help="evaluate rung 0 and region size at these training minutes into "
-                        "RUN_DIR/curve.jsonl (e.g. 7,15,30,45)")
+                   help=f"evaluate {metric} at these training minutes into RUN_DIR/curve.jsonl "
+                        "(e.g. 7,15,30,45)")
     g.add_argument("--eval-problems", type=int, metavar="N",
                    help="validation problems per evaluation (default 50)")
     g.add_argument("--plateau-from", type=float, metavar="M",
-                   help="stop on a plateau of rung 0, not before M training minutes")
+                   help=f"stop on a plateau of {metric.split(' and ')[0]}, not before M training minutes")
     g.add_argument("--plateau-gain", type=float, metavar="P",
                    help="a plateau: less than P points gained between each of the last two "
                         "pairs of evaluations (default 1)")
-    p.set_defaults(func=run)
 
 
 def _marks(text: str) -> list[float]:

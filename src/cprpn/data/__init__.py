@@ -5,7 +5,7 @@ torch; ``CorridorDataset`` and friends import it on first use.
 """
 from __future__ import annotations
 
-import importlib
+from cprpn._lazy import lazy_exports
 
 _EXPORTS = {
     "BuildReport": "build", "build_dataset": "build", "make_env_samples": "build",
@@ -18,13 +18,4 @@ _EXPORTS = {
 __all__ = sorted(_EXPORTS)
 
 
-def __getattr__(name: str):
-    if name in _EXPORTS:
-        value = getattr(importlib.import_module(f"cprpn.data.{_EXPORTS[name]}"), name)
-        globals()[name] = value
-        return value
-    raise AttributeError(f"module 'cprpn.data' has no attribute {name!r}")
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(_EXPORTS))
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS, globals())

@@ -5,7 +5,7 @@ the image and YAML libraries the formats need, nor OpenCV (``cprpn --help`` stay
 """
 from __future__ import annotations
 
-import importlib
+from cprpn._lazy import lazy_exports
 
 _EXPORTS = {
     "DENSITIES": "cprpn.maps.forest", "FOREST_VERSION": "cprpn.maps.forest",
@@ -17,13 +17,4 @@ _EXPORTS = {
 __all__ = sorted(_EXPORTS)
 
 
-def __getattr__(name: str):
-    if name in _EXPORTS:
-        value = getattr(importlib.import_module(_EXPORTS[name]), name)
-        globals()[name] = value
-        return value
-    raise AttributeError(f"module 'cprpn.maps' has no attribute {name!r}")
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(_EXPORTS))
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS, globals())

@@ -5,7 +5,7 @@ Names are re-exported lazily: ``import cprpn.models`` (and the torch-free
 """
 from __future__ import annotations
 
-import importlib
+from cprpn._lazy import lazy_exports
 
 _EXPORTS = {
     "default_weights_path": "checkpoint", "load_checkpoint": "checkpoint",
@@ -17,13 +17,4 @@ _EXPORTS = {
 __all__ = sorted(_EXPORTS)
 
 
-def __getattr__(name: str):
-    if name in _EXPORTS:
-        value = getattr(importlib.import_module(f"{__name__}.{_EXPORTS[name]}"), name)
-        globals()[name] = value
-        return value
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(_EXPORTS))
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS, globals())

@@ -24,7 +24,7 @@ import numpy as np
 from cprpn.planning.base import OK, PlannerBase, PlanResult
 from cprpn.planning.problem import Problem
 from cprpn.planning.proposal import Proposal
-from cprpn.planning.stop import StopCondition
+from cprpn.planning.stop import StopCondition, deadline_of
 from cprpn.search.geometry import line_of_sight
 
 
@@ -102,15 +102,14 @@ class ProposeThenPlan(PlannerBase):
         proposal = self.proposer.propose(problem, stop)
         if proposal is None:  # no proposal fits in the time left: plan without the network
             result = self.fallback.solve(problem, stop)
-            result.timings = {k: v for k, v in result.timings.items() if k != "total"}
-            result.timings["planner"] = result.timings.get("search", 0.0)
+            result.timings["planner"] = result.timings.pop("total")
             result.planner = self.name
             result.info = {**result.info, "proposal": "skipped: the network's view does not fit "
                            "in the time left", "fallback": self.fallback.name, "proposer": self.proposer.name}
             return result
         result = self._plan_in(problem, proposal, stop)
-        if result.status != OK or result.rung in (0, None) or (stop is not None and stop.deadline is not None
-                                                               and stop.deadline.expired()):
+        deadline = deadline_of(stop)
+        if result.status != OK or result.rung in (0, None) or (deadline is not None and deadline.expired()):
             return result
         second = self.proposer.second_look(problem, proposal, stop)
         if second is None:
@@ -119,10 +118,10 @@ class ProposeThenPlan(PlannerBase):
         look = {"finer_look": second.info.get("network_factor"), "first_look_rung": result.rung}
         if retry.status == OK and retry.rung == 0:
             retry.info.update(look, finer_look_used=True)
-            retry.timings["first_look"] = sum(v for k, v in result.timings.items())
+            retry.timings["first_look"] = _spent(result)
             return retry
         result.info.update(look, finer_look_used=False)
-        result.timings["second_look"] = sum(retry.timings.values())  # paid for either way
+        result.timings["second_look"] = _spent(retry)  # paid for either way
         return result
 
     def _plan_in(self, problem: Problem, proposal: Proposal, stop: StopCondition | None) -> PlanResult:
@@ -137,3 +136,8 @@ class ProposeThenPlan(PlannerBase):
             result.info["threshold"] = proposal.cutoff
         result.proposal = proposal
         return result
+
+
+def _spent(result: PlanResult) -> float:
+    """Seconds one look took: its proposal's stages and the planner's total."""
+    return sum(result.timings.get(k, 0.0) for k in ("inference", "threshold", "planner"))

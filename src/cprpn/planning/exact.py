@@ -91,7 +91,8 @@ class _ExactPlanner(PlannerBase):
             try:
                 start, goal = check_query(mask, start, goal)
             except InvalidPointError as e:
-                return self._outside(problem, stop, f"{e} (outside restriction ∩ free)", region_px, info)
+                return restricted_failure(self.name, problem, stop, f"{e} (outside restriction ∩ free)",
+                                          region_px, info)
         res = self._search(mask, start, goal, stop_callback(stop))
         info["expanded"] = int(res.expanded)
         timings = {"search": time.perf_counter() - t0}
@@ -100,17 +101,14 @@ class _ExactPlanner(PlannerBase):
             return PlanResult(TIMEOUT, planner=self.name, region_px=region_px, timings=timings, info=info)
         if not res.found:
             if mask is not free:
-                return self._outside(problem, stop, "start and goal are not connected inside restriction "
-                                     "∩ free", region_px, info, timings)
+                return restricted_failure(self.name, problem, stop, "start and goal are not connected "
+                                          "inside restriction ∩ free", region_px, info, timings)
             info[REASON_KEY] = "start and goal are not connected in free space"
             return PlanResult(NO_PATH, planner=self.name, region_px=region_px, timings=timings, info=info)
         path = pin_endpoints(mask, res.path, start, goal)
         info["search_length_px"] = float(res.length)
         return PlanResult(OK, path, planner=self.name, region_px=region_px, timings=timings, info=info)
 
-    def _outside(self, problem: Problem, stop, reason: str, region_px, info, timings=None) -> PlanResult:
-        """The restriction holds no path: NOT_FOUND, or NO_PATH when free space has none either."""
-        return restricted_failure(self.name, problem, stop, reason, region_px, info, timings)
 
 
 def restricted_failure(name: str, problem: Problem, stop: StopCondition | None, reason: str,

@@ -100,11 +100,6 @@ class Problem:
         setattr(p, role, _check_region(region, self.free.shape))
         return p
 
-    def without_region(self) -> Problem:
-        p = copy.copy(self)
-        p.corridor = p.restriction = None
-        return p
-
     @property
     def region(self) -> np.ndarray | None:
         """The region given, whichever its role (for reports and pictures; planners read the

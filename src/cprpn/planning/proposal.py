@@ -61,11 +61,6 @@ class Proposal:
         from cprpn.data.rescale import upsample_prob
         return upsample_prob(self.prob, self.view.map_shape)
 
-    @property
-    def probability(self) -> np.ndarray | None:
-        """Alias of :meth:`prob_on_map` for viewers."""
-        return self.prob_on_map()
-
 
 class ProposalCost:
     """Seconds a proposal costs: ``scale`` x (``fixed`` + ``per_view_px`` x padded view pixels +

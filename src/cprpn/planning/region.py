@@ -122,6 +122,7 @@ class RegionPlanner(PlannerBase):
         self.smooth = bool(smooth)
         self.allow_full_map = bool(allow_full_map)
         self.full_map_planner = full_map_planner
+        self._call = threading.local()  # this call's deadline: services share one planner across threads
 
     # ------------------------------------------------------------------ entry point
     def _solve(self, problem: Problem, stop: StopCondition | None) -> PlanResult:
@@ -280,14 +281,6 @@ class RegionPlanner(PlannerBase):
                 self._check("the any-angle route")
             path = pin_endpoints(comp, res.path, s_loc, g_loc) + off
         return self._postprocess(free, path, tm, info)
-
-    # this call's deadline: per thread, since services share one planner across threads
-    @property
-    def _call(self) -> threading.local:
-        local = self.__dict__.get("_local")
-        if local is None:
-            local = self.__dict__.setdefault("_local", threading.local())
-        return local
 
     @property
     def _flag(self) -> np.ndarray:

@@ -19,6 +19,7 @@ from cprpn.errors import ConfigError
 from cprpn.planning.exact import pin_endpoints
 from cprpn.search.astar import astar
 from cprpn.search.cancel import NO_FLAG, flag_set, raise_if_set
+from cprpn.search.lazyheap import heap_pop, heap_push
 from cprpn.search.geometry import los
 
 SQRT2 = float(np.sqrt(2.0))
@@ -175,21 +176,7 @@ def _skeleton_route(nodes: np.ndarray, w: int, h: int, a: int, b: int, cancel: n
         if (pops & 4095) == 0 and flag_set(cancel):
             return np.zeros(0, dtype=np.int64)
         k, u = hk[0], hv[0]
-        size -= 1  # pop: move the last item to the root and sift it down
-        lk, lv = hk[size], hv[size]
-        i = 0
-        while True:
-            c = 2 * i + 1
-            if c >= size:
-                break
-            if c + 1 < size and hk[c + 1] < hk[c]:
-                c += 1
-            if hk[c] >= lk:
-                break
-            hk[i], hv[i] = hk[c], hv[c]
-            i = c
-        if size > 0:
-            hk[i], hv[i] = lk, lv
+        size = heap_pop(hk, hv, size)
         if k > dist[u]:
             continue
         if u == b:
@@ -208,15 +195,7 @@ def _skeleton_route(nodes: np.ndarray, w: int, h: int, a: int, b: int, cancel: n
                 if nd < dist[v]:
                     dist[v] = nd
                     parent[v] = u
-                    j = size  # push: sift up
-                    size += 1
-                    while j > 0:
-                        p = (j - 1) >> 1
-                        if hk[p] <= nd:
-                            break
-                        hk[j], hv[j] = hk[p], hv[p]
-                        j = p
-                    hk[j], hv[j] = nd, v
+                    size = heap_push(hk, hv, size, nd, v)
     if not np.isfinite(dist[b]):
         return np.zeros(0, dtype=np.int64)
     n = 1

@@ -349,9 +349,6 @@ class Clocked(StopCondition):
     def deadline(self) -> Deadline:
         return self.clock
 
-    def remaining_s(self) -> float:
-        return self.clock.remaining_s()
-
 
 def start_clock(stop: StopCondition | None, now: float | None = None) -> Clocked | None:
     """``stop`` with its clock started now (or at ``now``); a condition already running is

@@ -54,7 +54,7 @@ from cprpn.planning.api import default_planner
 from cprpn.planning.problem import Problem
 from cprpn.planning.region_rule import check_threshold
 from cprpn.planning.registry import CPRPN_PLANNERS, planner_names
-from cprpn.planning.service import PlannerCache, plan_with_proposal
+from cprpn.planning.service import PlannerCache
 from cprpn.planning.smooth import DENSE_STEP_PX, densify
 from cprpn.planning.stop import time_limit
 from cprpn.ros.convert import corridor_msg, grid_from_msg, path_msg
@@ -222,9 +222,9 @@ class PlannerNode(Node):
         region = grid = None
         problem, grid, reason = self._problem(state, start, goal)
         if problem is not None:
-            result, proposal = plan_with_proposal(self._planner(), problem, self._stop())
+            result = self._planner().solve(problem, self._stop())
             # the corridor searched: the proposed region on free cells (what region_px counts)
-            region = None if proposal.region is None else proposal.region & grid.free
+            region = None if result.proposal is None else result.proposal.region & grid.free
             if result.success:
                 out = path_msg(densify(result.path, DENSE_STEP_PX), grid, frame, stamp,
                                goal.pose.orientation)

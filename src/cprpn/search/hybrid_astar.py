@@ -17,6 +17,8 @@ import math
 import numba as nb
 import numpy as np
 
+from cprpn.search.lazyheap import heap_pop, heap_push
+
 SAMPLE_PX = 0.5   # collision samples along a primitive, at most this far apart
 _NEW, _RUNNING, _DONE, _FULL = 0, 1, 2, 3   # state[1]: phase of a resumable search
 TWO_PI = 2.0 * math.pi
@@ -88,43 +90,6 @@ def poses_ok(valid, poses):
 
 
 @nb.njit(cache=True)
-def _heap_push(hk, hv, size, key, val):
-    j = size
-    while j > 0:
-        p = (j - 1) >> 1
-        if hk[p] <= key:
-            break
-        hk[j] = hk[p]
-        hv[j] = hv[p]
-        j = p
-    hk[j] = key
-    hv[j] = val
-    return size + 1
-
-
-@nb.njit(cache=True)
-def _heap_pop(hk, hv, size):
-    size -= 1
-    lk, lv = hk[size], hv[size]
-    i = 0
-    while True:
-        c = 2 * i + 1
-        if c >= size:
-            break
-        if c + 1 < size and hk[c + 1] < hk[c]:
-            c += 1
-        if hk[c] >= lk:
-            break
-        hk[i] = hk[c]
-        hv[i] = hv[c]
-        i = c
-    if size > 0:
-        hk[i] = lk
-        hv[i] = lv
-    return size
-
-
-@nb.njit(cache=True)
 def hybrid_core(valid, h2d, goal, params, slot_of, nx, ny, nth, ng, nparent, ndir, nclosed,
                 hk, hv, state, budget, cancel):
     """Run at most ``budget`` expansions; returns their number. ``state`` = [heap size, phase,
@@ -151,7 +116,7 @@ def hybrid_core(valid, h2d, goal, params, slot_of, nx, ny, nth, ng, nparent, ndi
         if (expanded & 255) == 0 and cancel[0]:
             break
         s = hv[0]
-        size = _heap_pop(hk, hv, size)
+        size = heap_pop(hk, hv, size)
         if nclosed[s]:
             continue
         nclosed[s] = 1
@@ -211,7 +176,7 @@ def hybrid_core(valid, h2d, goal, params, slot_of, nx, ny, nth, ng, nparent, ndi
                     state[2] = used
                     state[5] += expanded
                     return expanded
-                size = _heap_push(hk, hv, size, g2 + wgt * hh, idx)
+                size = heap_push(hk, hv, size, g2 + wgt * hh, idx)
     if size == 0 and state[1] != _DONE:
         state[1] = _DONE
     state[0] = size

@@ -41,7 +41,7 @@ from cprpn.planning.api import default_planner, plan_report
 from cprpn.planning.problem import Problem
 from cprpn.planning.region_rule import THRESHOLD_RANGE_TEXT, check_threshold, check_threshold_range
 from cprpn.planning.registry import CPRPN_PLANNERS, get_planner, planner_names
-from cprpn.planning.service import PlannerCache, plan_with_proposal
+from cprpn.planning.service import PlannerCache
 from cprpn.planning.smooth import DENSE_STEP_PX, densify
 from cprpn.planning.stop import time_limit
 from cprpn.serve.limits import MAX_ROBOT_RADIUS_M, LimitExceeded, Limits
@@ -236,14 +236,14 @@ class PlanningService:
         problem = Problem(grid, start, goal)  # InvalidPointError -> 422
         planner = self.planner_for(req)
         stop = time_limit(req.time_limit) if req.time_limit is not None else None
-        result, shown = plan_with_proposal(planner, problem, stop)
+        result = planner.solve(problem, stop)
         report = plan_report(grid, result, problem.start, problem.goal)
         report.update(map_id=req.map_id, robot_radius_m=req.robot_radius_m, units=req.units)
         if req.dense:
             dense = densify(result.path, DENSE_STEP_PX) if result.success else np.zeros((0, 2))
             report.update(path_dense_px=dense.tolist(),
                           path_dense_m=grid.pixel_to_world(dense).tolist() if len(dense) else [])
-        report.update(_layers(shown, grid.free) if req.layers else
+        report.update(_layers(result.proposal, grid.free) if req.layers else
                       {"region": None, "probability": None})
         return strict_json(report)
 
@@ -269,14 +269,15 @@ def _b64png(a: np.ndarray) -> str:
     return base64.b64encode(_png(a)).decode("ascii")
 
 
-def _layers(shown, free: np.ndarray) -> dict:
+def _layers(proposal, free: np.ndarray) -> dict:
     """Region (255 inside) and probability (0..255) as base64 PNGs the viewer draws. The region
     is the proposed one on free cells: what the planner searched and the report's ``region_px``
     counts (the proposal also covers obstacle cells, 43 of 1104 on the README's tb3 query)."""
-    region = None if shown.region is None else {
-        "png": _b64png(np.where(shown.region & free, 255, 0).astype(np.uint8))}
-    prob = None if shown.probability is None else {
-        "png": _b64png(np.clip(np.rint(shown.probability * 255), 0, 255).astype(np.uint8))}
+    if proposal is None:  # a full-map planner, or the fast path
+        return {"region": None, "probability": None}
+    region = {"png": _b64png(np.where(proposal.region & free, 255, 0).astype(np.uint8))}
+    p = proposal.prob_on_map()
+    prob = None if p is None else {"png": _b64png(np.clip(np.rint(p * 255), 0, 255).astype(np.uint8))}
     return {"region": region, "probability": prob}
 
 
