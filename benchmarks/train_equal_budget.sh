@@ -7,81 +7,101 @@
 # today's equal-budget rows). Each run evaluates itself at 7, 15, 30 and 45 training minutes (and
 # at its end) on the first 50 validation problems into RUNS/NAME/curve.jsonl, and ends at 45
 # training minutes or, from 30 minutes on, on a plateau of its metric (summary.json: stopped,
-# stop_note). Then the weights are exported and shipped, the learning curves drawn and Table I/II
-# regenerated with today's command.
+# stop_note). Then the learning curves are drawn and Table I/II regenerated with today's command.
 #
-# Resumable: re-running this script continues where it stopped (the dataset build skips complete
-# shards, every run resumes from its last.pt, a finished run trains nothing), never restarts.
-# Ctrl-C / SIGTERM: the running trainer saves last.pt and the script stops; run it again.
+# Resumable across sessions and machines: re-running continues where it stopped (the dataset
+# build skips complete shards, a run resumes from its last.pt). A run that has finished is kept in
+# the repository at once — curve.jsonl and summary.json under KEEP/NAME, its weights shipped under
+# src/cprpn/weights — so a fresh machine (runs/ lost) skips it and never trains it again: commit
+# those files after each run. Ctrl-C / SIGTERM: the running trainer saves last.pt and the script
+# stops; run it again.
 #
-#   bash benchmarks/train_equal_budget.sh        # inside the environment cprpn is installed in
-#   (RUNS=..., DATA=..., THREADS=... override the defaults below)
+#   bash benchmarks/train_equal_budget.sh                 # inside the environment cprpn is in
+#   ONLY="mpt unet" bash benchmarks/train_equal_budget.sh  # only these runs (when unfinished)
+#   (RUNS=..., DATA=..., KEEP=..., THREADS=... override the defaults below)
 set -u
 cd "$(dirname "$0")/.."
 DATA=${DATA:-data/dense-20k}        # 800 dense forest environments x 25 pairs = 20,000 samples
 RUNS=${RUNS:-runs/budget}
+KEEP=${KEEP:-docs/budget-runs}      # finished runs: curve.jsonl + summary.json (committed)
 THREADS=${THREADS:-2}
+ONLY=${ONLY:-}
 BUDGET=45                           # training minutes (evaluation, checkpoints excluded)
 PROTOCOL="--eval-at 7,15,30,45 --eval-problems 50 --plateau-from 30 --plateau-gain 1"
 MAX_MB=14                           # the largest shipped weights file
+ALL="mpt unet mpnet full no-losses no-dat no-deconv"  # MPT first: the row furthest from working
+declare -A SHIP=([unet]=baselines/unet [mpt]=baselines/mpt [mpnet]=baselines/mpnet [full]=ablations/full
+                 [no-losses]=ablations/no-aux [no-dat]=ablations/no-dat-no-aux [no-deconv]=ablations/no-deconv)
+declare -A VARIANT=([full]="cpu:" [no-losses]="cpu:--no-conn --no-topo"
+                    [no-dat]="cpu-global:--no-conn --no-topo" [no-deconv]="cpu-bilinear:")
+COMMON="--batch-size 8 --epochs 20 --lr 1e-3 --warmup 50 --schedule invsqrt --class-weight 1 3
+  --net-scale 2 2.75 --net-size 240 --max-train-minutes $BUDGET --checkpoint-every 100
+  --checkpoint-minutes 2 --seed 0 --no-progress"
 
 stamp() { echo "== $* $(date '+%F %T')"; }
 run() {  # run a command; stop the script when it fails or was interrupted (resume by re-running)
   "$@"; local rc=$?
   if [ $rc -ne 0 ]; then echo "stopped: exit $rc from: $*" >&2; exit $rc; fi
 }
+kept() { [ -f "$KEEP/$1/summary.json" ]; }
+wanted() { [ -z "$ONLY" ] || [[ " $ONLY " == *" $1 "* ]]; }
+summary() { python -c "import json, sys; s = json.load(open(sys.argv[1])); print(s.get('$2'))" "$1"; }
 
-mkdir -p "$RUNS"
+keep() {  # a finished run: ship its weights, keep its curve and summary in the repository
+  local name=$1 ship="src/cprpn/weights/${SHIP[$1]}.pt"
+  if [ "$(summary "$RUNS/$name/summary.json" finished)" != True ]; then
+    echo "$name has not finished ($(summary "$RUNS/$name/summary.json" stopped)); run this script again" >&2
+    exit 1
+  fi
+  case $name in
+    unet|mpt|mpnet) run cprpn export-baseline "$RUNS/$name" "$ship" ;;   # float32: 3-9 MB
+    *) run python benchmarks/ship_weights.py --ckpt "$RUNS/$name/last.pt" --out "$ship" \
+         --provisional --half --max-input-side 320 ;;                     # float16: ~6.5 MB
+  esac
+  local size; size=$(stat -c %s "$ship")
+  if [ "$size" -ge $((MAX_MB * 1000 * 1000)) ]; then echo "$ship is $size bytes (>= $MAX_MB MB)" >&2; exit 1; fi
+  run mkdir -p "$KEEP/$name.part"
+  run cp "$RUNS/$name/curve.jsonl" "$RUNS/$name/summary.json" "$KEEP/$name.part/"
+  run rm -rf -- "${KEEP:?}/$name"
+  run mv "$KEEP/$name.part" "$KEEP/$name"
+  stamp "kept $name: $KEEP/$name and $ship (commit them)"
+}
+
+run mkdir -p "$RUNS" "$KEEP"
 # today's 7-minute tables, read by the figure for its markers before results.md is rewritten
-[ -f "$RUNS/results-7min.md" ] || run cp docs/results.md "$RUNS/results-7min.md"
+[ -f "$KEEP/results-7min.md" ] || run cp docs/results.md "$KEEP/results-7min.md"
 
-stamp "dataset $DATA"
-run cprpn build-dataset --out "$DATA" --n-envs 800 --split train --workers 2 --no-progress
+have_data=0
+for name in $ALL; do
+  if kept "$name"; then echo "$name: finished earlier, kept in $KEEP/$name"; continue; fi
+  wanted "$name" || continue
+  if [ $have_data = 0 ]; then
+    stamp "dataset $DATA"
+    run cprpn build-dataset --out "$DATA" --n-envs 800 --split train --workers 2 --no-progress
+    have_data=1
+  fi
+  case $name in
+    unet|mpt|mpnet)
+      stamp "train-baseline $name"
+      run cprpn train-baseline "$name" --data "$DATA" --out "$RUNS/$name" --resume --max-minutes $BUDGET \
+        --threads "$THREADS" --seed 0 --checkpoint-minutes 2 $PROTOCOL ;;
+    *)
+      IFS=: read -r model flags <<< "${VARIANT[$name]}"
+      stamp "train $name ($model $flags)"
+      # shellcheck disable=SC2086  # flags and options are word lists
+      run cprpn train --data "$DATA" --out "$RUNS/$name" --resume --model "$model" $flags $COMMON \
+        --threads "$THREADS" $PROTOCOL ;;
+  esac
+  keep "$name"
+done
 
-for b in unet mpt mpnet; do
-  stamp "train-baseline $b"
-  run cprpn train-baseline $b --data "$DATA" --out "$RUNS/$b" --resume --max-minutes $BUDGET \
-    --threads "$THREADS" --seed 0 --checkpoint-minutes 2 $PROTOCOL
+for name in $ALL; do  # the figure and the tables need every run
+  kept "$name" || { echo "not every run has finished yet (next: $name); run this script again"; exit 0; }
 done
-common="--data $DATA --batch-size 8 --epochs 20 --lr 1e-3 --warmup 50 --schedule invsqrt --class-weight 1 3 \
-  --net-scale 2 2.75 --net-size 240 --threads $THREADS --max-train-minutes $BUDGET --checkpoint-every 100 \
-  --checkpoint-minutes 2 --seed 0 --no-progress $PROTOCOL"
-for v in "full:cpu:" "no-losses:cpu:--no-conn --no-topo" "no-dat:cpu-global:--no-conn --no-topo" \
-         "no-deconv:cpu-bilinear:"; do
-  IFS=: read name model flags <<< "$v"
-  stamp "train $name ($model $flags)"
-  run cprpn train --out "$RUNS/$name" --resume --model $model $flags $common
-done
-
-# every run finished (budget or plateau), none interrupted
-run python - "$RUNS" <<'EOF'
-import json, sys
-from pathlib import Path
-runs = Path(sys.argv[1])
-for name in ("unet", "mpt", "mpnet", "full", "no-losses", "no-dat", "no-deconv"):
-    s = json.loads((runs / name / "summary.json").read_text())
-    if not s.get("finished"):
-        sys.exit(f"{name} has not finished ({s.get('stopped')}); run this script again")
-    print(f"{name:10s} {s['stop_note']}")
-EOF
-
-stamp "ship weights"
-mkdir -p src/cprpn/weights/baselines src/cprpn/weights/ablations
-for b in unet mpt mpnet; do  # float32: 3-9 MB, under the limit
-  run cprpn export-baseline "$RUNS/$b" src/cprpn/weights/baselines/$b.pt
-done
-for v in full:full no-losses:no-aux no-dat:no-dat-no-aux no-deconv:no-deconv; do  # float16: ~6.5 MB
-  IFS=: read name key <<< "$v"
-  run python benchmarks/ship_weights.py --ckpt "$RUNS/$name/last.pt" --out src/cprpn/weights/ablations/$key.pt \
-    --provisional --half --max-input-side 320
-done
-for f in src/cprpn/weights/baselines/*.pt src/cprpn/weights/ablations/*.pt; do
-  size=$(stat -c %s "$f")
-  if [ "$size" -ge $((MAX_MB * 1000 * 1000)) ]; then echo "$f is $size bytes (>= $MAX_MB MB)" >&2; exit 1; fi
-done
+for name in $ALL; do echo "$name: $(summary "$KEEP/$name/summary.json" stop_note)"; done
 
 stamp "learning curves"
-run python benchmarks/learning_curves.py --runs "$RUNS" --results "$RUNS/results-7min.md" \
+run python benchmarks/learning_curves.py --runs "$KEEP" --results "$KEEP/results-7min.md" \
   --out docs/learning_curves.png
 
 stamp "Table I / II"

@@ -93,3 +93,19 @@ def atomic_write_json(path: str | os.PathLike, obj: Any, **dumps_kwargs: Any) ->
     """``json.dumps(obj)`` written atomically, with a trailing newline (indent 1 by default)."""
     dumps_kwargs.setdefault("indent", 1)
     return atomic_write(path, json.dumps(obj, **dumps_kwargs) + "\n")
+
+
+def cache_dir(kind: str) -> Path:
+    """Where cprpn caches what it can recompute (``kind``: "onnx", "curves", ...):
+    $CPRPN_CACHE/kind, else ~/.cache/cprpn/kind when writable, else a temporary folder."""
+    root = os.environ.get("CPRPN_CACHE")
+    if root:
+        return Path(root) / kind
+    home = Path.home() / ".cache" / "cprpn"
+    try:
+        home.mkdir(parents=True, exist_ok=True)
+        if os.access(home, os.W_OK):
+            return home / kind
+    except OSError:
+        pass
+    return Path(tempfile.gettempdir()) / "cprpn-cache" / kind

@@ -37,6 +37,8 @@ LEGEND_STRIP_IN = 0.36  # inches below the map for the legend
 PATH_COLOURS = ("#e8590c", "#7048e8", "#0ca678", "#d6336c", "#1c7ed6", "#f59f00", "#495057")
 START_RGB = "#2f9e44"
 GOAL_RGB = "#e03131"
+FOOTPRINT_RGB = "#495057"  # kinematic plans: the footprint along the path
+CUSP_RGB = "#f08c00"       # ... and its direction changes
 TARGET_LONG_SIDE_PX = 720  # default picture size: the map's longer side is drawn this many px
 MAX_DRAWN_SIDE_PX = 1600   # the raster drawn never has more pixels than this along its longer side
 CROP_PAD_FRACTION = 0.03   # crop=True keeps this much of the view's longer side around what is shown
@@ -179,8 +181,13 @@ def render(out_path: str | os.PathLike, free: np.ndarray, *, region: np.ndarray 
            prob: np.ndarray | None = None, path: np.ndarray | None = None,
            paths: dict[str, np.ndarray] | None = None, start=None, goal=None,
            title: str | None = None, scale: float | None = None, cmap: str | None = None,
-           resolution: float | None = None, crop: bool = False) -> Path:
+           resolution: float | None = None, crop: bool = False, poses: np.ndarray | None = None,
+           robot=None) -> Path:
     """Draw a map and its overlays to ``out_path`` (format from the suffix: .png, .svg, .pdf...).
+
+    A kinematic plan: ``poses`` (N, 4) [x, y, θ, direction] and its ``robot`` draw the footprint
+    along the path (about one per footprint length) and mark the cusps; start and goal may then be
+    poses (x, y, θ), drawn with their heading.
 
     ``scale`` is output pixels per map pixel; by default the longer side becomes
     ``TARGET_LONG_SIDE_PX`` px (so small maps are enlarged and 480 px maps drawn at 1.5x).
@@ -206,9 +213,9 @@ def render(out_path: str | os.PathLike, free: np.ndarray, *, region: np.ndarray 
     for pt, label in ((start, "start"), (goal, "goal")):
         if pt is not None:
             xy = np.asarray(pt, dtype=float).reshape(-1)
-            if xy.size != 2:
-                raise CprpnError(f"{label} must be an (x, y) point, got {pt!r}")
-            marks.append(xy.reshape(1, 2))
+            if xy.size not in (2, 3):
+                raise CprpnError(f"{label} must be an (x, y) point or (x, y, θ) pose, got {pt!r}")
+            marks.append(xy[:2].reshape(1, 2))
     window = crop_window(f, [p for _, p in named] + marks) if crop else (0, h, 0, w)
     r0, r1, c0, c1 = window
     vh, vw = r1 - r0, c1 - c0
@@ -256,11 +263,20 @@ def render(out_path: str | os.PathLike, free: np.ndarray, *, region: np.ndarray 
         (line,) = ax.plot(p[:, 0], p[:, 1], "-", color=colour, lw=lw, solid_capstyle="round",
                           solid_joinstyle="round", label=label or "path", zorder=3)
         handles.append(line)
+    if poses is not None and robot is not None and len(poses):
+        handles += _draw_footprints(ax, np.asarray(poses, dtype=float), robot, resolution or 0.05, lw, ms)
     for pt, colour in ((start, START_RGB), (goal, GOAL_RGB)):
         if pt is not None:
             xy = np.asarray(pt, dtype=float).reshape(-1)
             ax.plot([xy[0]], [xy[1]], "o", color=colour, ms=ms, mec="white", mew=max(1.0, lw * 0.5),
                     zorder=4, clip_on=False)
+            if xy.size == 3:  # the heading, one footprint-ish length long
+                from cprpn.kinematics.robot import step_px
+
+                ux, uy = step_px(xy[2])
+                d = max(3.0, 0.04 * max(vh, vw))
+                ax.annotate("", (xy[0] + d * ux, xy[1] + d * uy), (xy[0], xy[1]), zorder=5,
+                            arrowprops={"arrowstyle": "->", "color": colour, "lw": max(1.0, lw * 0.6)})
     extra = [Line2D([], [], ls="", marker="o", color=c, mec="white", label=n)
              for pt, c, n in ((start, START_RGB, "start"), (goal, GOAL_RGB, "goal")) if pt is not None]
     map_right = (0.08 + vw * scale / DPI) / fig_w
@@ -292,6 +308,35 @@ def render(out_path: str | os.PathLike, free: np.ndarray, *, region: np.ndarray 
     except ValueError as e:  # unknown format
         raise CprpnError(f"cannot write picture {out}: {e}") from None
     return out
+
+
+def _draw_footprints(ax, poses: np.ndarray, robot, resolution: float, lw: float, ms: float) -> list:
+    """Footprint outlines along ``poses`` (about one per footprint length, and the last) and
+    the cusps; returns the legend handles."""
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Circle, Polygon
+
+    fp = robot.footprint
+    extent = (fp.length_m if fp.kind == "rectangle" else 2 * fp.radius_m) / resolution
+    travel = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(poses[:, :2], axis=0).T))])
+    every = max(extent, 1.0)
+    picks = sorted(set(np.searchsorted(travel, np.arange(0.0, travel[-1], every)).tolist()) | {len(poses) - 1})
+    for i in picks:
+        x, y, th = poses[i, :3]
+        if fp.kind == "rectangle":
+            patch = Polygon(fp.polygon_px(x, y, th, resolution), closed=True)
+        else:
+            patch = Circle((x, y), fp.radius_m / resolution)
+        patch.set(fill=False, edgecolor=FOOTPRINT_RGB, lw=max(0.6, lw * 0.3), zorder=3.5)
+        ax.add_patch(patch)
+    handles = [Line2D([], [], color=FOOTPRINT_RGB, lw=max(0.6, lw * 0.3), label="footprint")]
+    cusps = np.flatnonzero(np.diff(poses[:, 3]) != 0)
+    if len(cusps):
+        ax.plot(poses[cusps, 0], poses[cusps, 1], "X", color=CUSP_RGB, ms=ms * 0.8, mec="white",
+                zorder=4.5)
+        handles.append(Line2D([], [], ls="", marker="X", color=CUSP_RGB, mec="white",
+                              label=f"cusp ({len(cusps)})"))
+    return handles
 
 
 def _nice_length(target: float) -> float:

@@ -9,6 +9,7 @@ the independent validator.
 from __future__ import annotations
 
 import json
+import math
 import time
 
 import numpy as np
@@ -22,7 +23,7 @@ from cprpn.models.cprpn import build_model
 from cprpn.planning.api import plan
 from cprpn.planning.base import REASON_KEY, PlanResult, Status
 from cprpn.planning.problem import Problem
-from cprpn.planning.registry import get_planner, planner_names
+from cprpn.planning.registry import get_planner, is_kinematic, planner_names
 from cprpn.planning.stop import first_solution, iterations, time_limit
 from cprpn.planning.validate import validate_path
 from cprpn.search.connectivity import free_components, reachable
@@ -31,7 +32,9 @@ QUICK = first_solution() | time_limit(3.0)  # for the sampling planners; exact o
 # incomplete by design (MPNet without its classical fallback, RRT* restricted to a tiny untrained
 # CP-RPN's region): they may give up on a connected problem, with NOT_FOUND (never NO_PATH, which
 # is a proof of disconnection); every other rule of the contract still holds for them
-INCOMPLETE = {"mpnet-neural", "cprpn-rrtstar"}
+INCOMPLETE = {"mpnet-neural", "cprpn-rrtstar", "cprpn-rs-rrtstar"}
+POINT = [n for n in planner_names() if not is_kinematic(n)]   # plan for a point robot
+KINEMATIC = [n for n in planner_names() if is_kinematic(n)]   # car / dubins robots, poses
 
 
 class _Planners(dict):
@@ -77,7 +80,8 @@ def _region_for(planner, free):
     return np.ones_like(free) if planner.region_role is not None else None
 
 
-def _check_shape(res: PlanResult, name: str, start, goal) -> None:
+def _check_shape(res: PlanResult, name: str, start, goal, goal_tol_px: float = 0.0) -> None:
+    """``goal_tol_px``: a kinematic planner reaches the goal pose within its tolerance (1 px)."""
     assert isinstance(res, PlanResult) and isinstance(res.status, Status)
     assert res.planner == name
     assert res.timings["total"] >= 0
@@ -85,7 +89,8 @@ def _check_shape(res: PlanResult, name: str, start, goal) -> None:
     assert path.ndim == 2 and path.shape[1] == 2 and path.dtype == float
     if res.status == Status.OK:
         assert res.success and len(path) >= 2
-        assert tuple(path[0]) == tuple(start) and tuple(path[-1]) == tuple(goal)
+        assert tuple(path[0]) == tuple(start)
+        assert math.dist(path[-1], goal) <= goal_tol_px if goal_tol_px else tuple(path[-1]) == tuple(goal)
         assert np.isfinite(res.length_px)
     else:
         assert not res.success and len(path) == 0 and res.length_px == float("inf")
@@ -93,7 +98,7 @@ def _check_shape(res: PlanResult, name: str, start, goal) -> None:
     json.dumps(res.to_dict())  # JSON-ready
 
 
-@pytest.mark.parametrize("name", planner_names())
+@pytest.mark.parametrize("name", POINT)
 def test_connected_problem_gives_a_valid_path(planners, name):
     free, start, goal = _forest_query()
     res = planners[name].plan(free, start, goal, region=_region_for(planners[name], free), stop=QUICK)
@@ -105,7 +110,7 @@ def test_connected_problem_gives_a_valid_path(planners, name):
     assert validate_path(free, res.path, start, goal).ok
 
 
-@pytest.mark.parametrize("name", planner_names())
+@pytest.mark.parametrize("name", POINT)
 def test_disconnected_problem_is_no_path(planners, name):
     free, start, goal = _wall_query()
     res = planners[name].plan(free, start, goal, region=_region_for(planners[name], free), stop=QUICK)
@@ -113,7 +118,7 @@ def test_disconnected_problem_is_no_path(planners, name):
     assert res.status == Status.NO_PATH
 
 
-@pytest.mark.parametrize("name", planner_names())
+@pytest.mark.parametrize("name", POINT)
 def test_start_equal_to_goal(planners, name):
     free, start, _ = _forest_query()
     res = planners[name].plan(free, start, start, region=_region_for(planners[name], free), stop=QUICK)
@@ -121,7 +126,7 @@ def test_start_equal_to_goal(planners, name):
     assert res.status == Status.OK and res.length_px == 0.0
 
 
-@pytest.mark.parametrize("name", planner_names())
+@pytest.mark.parametrize("name", POINT)
 def test_bad_inputs(planners, name):
     free, start, goal = _forest_query()
     blocked = tuple(float(v) for v in np.argwhere(~free)[0][::-1])
@@ -140,7 +145,7 @@ def test_bad_inputs(planners, name):
     assert res.status == Status.INVALID and other in res.info[REASON_KEY]
 
 
-@pytest.mark.parametrize("name", planner_names())
+@pytest.mark.parametrize("name", POINT)
 def test_stop_conditions_are_honoured(planners, name):
     """An iteration cap of one: a planner either finishes within it or reports TIMEOUT."""
     n = 321  # a 1-px serpentine of ~26,000 free px: more than one chunk of exact search
@@ -172,7 +177,7 @@ def _serpentine(n: int) -> tuple[np.ndarray, tuple, tuple]:
     return free, (1.0, 1.0), (float(n - 2), float(n - 4))
 
 
-@pytest.mark.parametrize("name", planner_names())
+@pytest.mark.parametrize("name", POINT)
 def test_the_deadline_is_kept(planners, name):
     """``time_limit`` is a deadline for the whole call: the clock starts in ``solve`` and every
     stage and inner planner shares it (here a 1 Mpx serpentine whose full search takes far longer
@@ -193,3 +198,72 @@ def test_status_is_a_string_with_one_definition():
     assert Status.OK == "ok" and str(Status.TIMEOUT) == "timeout"
     assert json.dumps({"s": Status.NO_PATH}) == '{"s": "no_path"}'
     assert {s.value for s in Status} == {"ok", "no_path", "not_found", "timeout", "invalid_input"}
+
+
+# --------------------------------------------------------------------------- kinematic planners
+def _car():
+    from cprpn.kinematics.robot import Footprint, Robot
+
+    return Robot("car", 0.3, Footprint.rectangle(0.3, 0.2))  # 6 px turning radius, 6 x 4 px body
+
+
+def _kinematic_query():
+    """A 100 px map with a block between start and goal (headings 0): every planner must turn."""
+    free = np.ones((100, 100), bool)
+    free[30:70, 45:55] = False
+    return Problem(free, (15.0, 50.0, 0.0), (85.0, 50.0, 0.0), resolution=0.05, robot=_car())
+
+
+def _kinematic_region(planner, problem):
+    return np.ones_like(problem.free) if planner.region_role is not None else None
+
+
+@pytest.mark.parametrize("name", KINEMATIC)
+def test_kinematic_connected_problem_gives_a_valid_path(planners, name):
+    from cprpn.kinematics.validate import validate_kinematic_path
+
+    pr = _kinematic_query()
+    pr = planners[name].given(pr, _kinematic_region(planners[name], pr))
+    res = planners[name].solve(pr, first_solution() | time_limit(5.0))
+    _check_shape(res, name, pr.start, pr.goal, goal_tol_px=1.0)
+    if name in INCOMPLETE and res.status != Status.OK:
+        assert res.status in (Status.NOT_FOUND, Status.TIMEOUT), res.info
+        return
+    assert res.status == Status.OK, res.info
+    assert res.poses is not None and np.array_equal(res.path, res.poses[:, :2])
+    rep = validate_kinematic_path(pr.free, 0.05, pr.robot, res.poses, pr.start_pose, pr.goal_pose)
+    assert rep.ok, rep.reason
+    json.dumps(res.to_dict())
+
+
+@pytest.mark.parametrize("name", KINEMATIC)
+def test_kinematic_bad_inputs(planners, name):
+    pr = _kinematic_query()
+    p = planners[name]
+    region = _kinematic_region(p, pr)
+    for problem, which in (
+            (Problem(pr.free, (44.0, 50.0, 0.0), pr.goal_pose, resolution=0.05, robot=_car()), "start"),
+            (Problem(pr.free, pr.start, pr.goal, resolution=0.05, robot=_car()), "heading"),
+            (Problem(pr.free, pr.start, pr.goal), "car or dubins")):  # a point robot: not theirs
+        res = p.solve(p.given(problem, region), QUICK)
+        assert res.status == Status.INVALID and which in res.info[REASON_KEY], res.info
+        _check_shape(res, name, problem.start, problem.goal)
+    other = "corridor" if p.region_role != "corridor" else "restriction"
+    res = p.solve(pr.with_region(np.ones_like(pr.free), other), QUICK)
+    assert res.status == Status.INVALID and other in res.info[REASON_KEY]
+
+
+@pytest.mark.parametrize("name", KINEMATIC)
+def test_kinematic_deadline_is_kept(planners, name):
+    """A 400 px map whose goal pose faces a wall: no quick answer, the limit holds."""
+    free = np.ones((400, 400), bool)
+    free[50:350, 200:204] = False
+    pr = Problem(free, (20.0, 200.0, math.pi), (380.0, 200.0, 0.0), resolution=0.05, robot=_car())
+    pr = planners[name].given(pr, _kinematic_region(planners[name], pr))
+    for limit in (0.005, 0.05):
+        t0 = time.perf_counter()
+        res = planners[name].solve(pr, time_limit(limit))
+        wall = time.perf_counter() - t0
+        _check_shape(res, name, pr.start, pr.goal)
+        assert res.status in (Status.OK, Status.TIMEOUT, Status.NOT_FOUND), res.info
+        assert wall < limit + 0.25, f"{name}: {wall:.3f} s for a {limit} s limit ({res.status})"

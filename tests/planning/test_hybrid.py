@@ -70,3 +70,70 @@ def test_point_robot_planners_refuse_a_car_and_hybrid_needs_headings():
     res = HybridAStarPlanner().solve(flat)
     assert res.status == Status.INVALID and "heading" in res.info["reason"]
     assert HybridAStarPlanner().solve(Problem(pr.free, pr.start_pose, pr.goal_pose)).status == Status.INVALID
+
+
+def test_a_tight_start_the_conservative_maps_reject_is_still_planned_from():
+    """A start pose 0.4 px from a wall (exactly free, not certifiable per heading bin): the
+    exact check near the ends lets the search leave it, and the validator accepts the path."""
+    from cprpn.kinematics.collision import lookup_valid, pose_valid_maps
+
+    free = np.ones((80, 160), bool)
+    free[:, 60:62] = False
+    free[20:60, 60:62] = True  # a wide door in the wall
+    robot = Robot("car", 0.3, Footprint.rectangle(0.3, 0.2))  # 6 x 4 px body, 6 px radius
+    # rectangle centred on the pose, 3 px ahead: the wall's face (col 59.5) 0.4 px before its front
+    start = (56.1, 10.0, 0.0)
+    assert not pose_collides(free, robot.footprint, RES, *start)
+    assert not lookup_valid(pose_valid_maps(free, robot.footprint, RES, 72), *start)
+    pr = Problem(free, start, (120.0, 40.0, 0.0), resolution=RES, robot=robot)
+    res = HybridAStarPlanner().solve(pr, time_limit(10.0))
+    assert res.status == Status.OK, res.info
+    rep = validate_kinematic_path(free, RES, robot, res.poses, start, pr.goal_pose)
+    assert rep.ok, rep.reason
+
+
+def _corridor_problem():
+    grid = random_forest(3, "sparse", size_px=200, keep_scale=True)
+    robot = Robot("car", 0.3, Footprint.rectangle(0.3, 0.2))
+    pr = None
+    for s, g in (((20.0, 20.0, 0.0), (180.0, 180.0, 0.0)), ((20.0, 180.0, 0.0), (180.0, 20.0, 0.0))):
+        if not any(pose_collides(grid.free, robot.footprint, RES, *p) for p in (s, g)):
+            pr = Problem(grid, s, g, robot=robot)
+            break
+    assert pr is not None
+    return pr
+
+
+def test_a_corridor_restricts_the_search_and_the_ladder_keeps_it_complete():
+    pr = _corridor_problem()
+    full = HybridAStarPlanner().solve(pr, time_limit(20.0))
+    assert full.status == Status.OK, full.info
+    # a corridor along the full-map path: rung 0, inside the grown corridor, fewer expansions
+    corridor = np.zeros(pr.free.shape, bool)
+    for x, y in full.path:
+        corridor[int(round(y)), int(round(x))] = True
+    res = HybridAStarPlanner().solve(pr.with_region(corridor, "corridor"), time_limit(20.0))
+    assert res.status == Status.OK and res.rung == 0, res.info
+    assert res.region_px < pr.free.size / 2 and res.info["expanded"] <= full.info["expanded"]
+    assert validate_kinematic_path(pr.free, RES, pr.robot, res.poses, pr.start_pose, pr.goal_pose).ok
+    # a corridor that misses the way (a blob around the start only): the ladder still finds it
+    blob = np.zeros(pr.free.shape, bool)
+    blob[15:26, 15:26] = True
+    res = HybridAStarPlanner().solve(pr.with_region(blob, "corridor"), time_limit(20.0))
+    assert res.status == Status.OK and res.rung >= 1, res.info
+    assert validate_kinematic_path(pr.free, RES, pr.robot, res.poses, pr.start_pose, pr.goal_pose).ok
+
+
+def test_cprpn_hybrid_plans_inside_the_network_corridor(tiny_ckpt):
+    from cprpn.planning.registry import get_planner
+
+    pr = _corridor_problem()
+    planner = get_planner("cprpn-hybrid", weights=tiny_ckpt, backend="inference_mode")
+    res = planner.solve(pr, time_limit(20.0))
+    assert res.status == Status.OK, res.info
+    assert res.planner == "cprpn-hybrid" and res.proposal is not None and res.rung is not None
+    assert "inference" in res.timings and "fast_path" not in res.info
+    assert validate_kinematic_path(pr.free, RES, pr.robot, res.poses, pr.start_pose, pr.goal_pose).ok
+    # a point-robot query is refused before the network looks at it
+    res = planner.solve(Problem(pr.free, pr.start, pr.goal))
+    assert res.status == Status.INVALID and "car or dubins" in res.info["reason"]

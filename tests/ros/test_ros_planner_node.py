@@ -69,12 +69,12 @@ class Peer:
         msg.info.origin.orientation = quaternion_from_yaw(yaw)
         self.map_pub.publish(msg)
 
-    def call(self, start_m, goal_m, frame: str = "map", timeout: float = 60.0) -> PathMsg:
+    def call(self, start_m, goal_m, frame: str = "map", timeout: float = 60.0, yaws=(0.0, 0.0)) -> PathMsg:
         req = GetPlan.Request()
-        for pose, (x, y) in ((req.start, start_m), (req.goal, goal_m)):
+        for pose, (x, y), yaw in ((req.start, start_m, yaws[0]), (req.goal, goal_m, yaws[1])):
             pose.header.frame_id = frame
             pose.pose.position.x, pose.pose.position.y = float(x), float(y)
-            pose.pose.orientation.w = 1.0
+            pose.pose.orientation = quaternion_from_yaw(yaw)
         deadline = time.monotonic() + timeout
         while True:  # make_plan is idempotent: re-send if a reply is lost while DDS matches
             fut = self.client.call_async(req)
@@ -311,3 +311,42 @@ def test_bad_parameter_is_one_line(tmp_path):
     lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
     assert lines == ["cprpn ros: error: robot_radius must be a number of metres in [0, 10], "
                      "got 'abc'"], r.stderr
+
+
+def test_a_car_plan_with_headings_passes_the_kinematic_checker(tmp_path, tb3):
+    """``cprpn ros --robot car``: GetPlan's orientations are the start and goal headings, the
+    answer's poses carry the body heading (facing away from the motion on reverse segments) and
+    the path passes the independent kinematic checker on the real map."""
+    from cprpn.kinematics.robot import Footprint, Robot
+    from cprpn.kinematics.validate import validate_kinematic_path
+
+    raw, _ = tb3
+    log = tmp_path / "ros.log"
+    ns = "/car"
+    proc = start_node(log, "--robot", "car", "--turning-radius", "0.3", "--footprint", "0.3,0.2",
+                      "--planner", "hybrid-astar", "--time-limit", "20", "--ros-args", *own_namespace(ns))
+    p = Peer(proc, log, ns)
+    try:
+        assert p.client.wait_for_service(timeout_sec=90), p.status()
+        p.publish_map(raw)
+        p.wait_until(lambda: "/map: 384x384" in log.read_text(), what="the map")
+        yaws = (0.0, np.pi / 2)
+        path = p.call(START_M, GOAL_M, yaws=yaws)
+    finally:
+        rc, _ = stop_node(proc, log, signal.SIGINT)
+        p.close()
+    assert len(path.poses) > 2, log.read_text()[-2000:]
+    xy = np.array([[q.pose.position.x, q.pose.position.y] for q in path.poses])
+    th = np.array([yaw_of(q.pose.orientation) for q in path.poses])
+    px = raw.world_to_pixel(xy)
+    steps = np.diff(px, axis=0)
+    # direction of each step from the motion against the body heading (pixels: (cos, -sin))
+    along = steps[:, 0] * np.cos(th[1:]) - steps[:, 1] * np.sin(th[1:])
+    direction = np.concatenate([[1.0], np.where(along >= 0, 1.0, -1.0)])
+    direction[0] = direction[1]
+    poses = np.column_stack([px, th, direction])
+    robot = Robot("car", 0.3, Footprint.rectangle(0.3, 0.2))
+    s, g = raw.world_to_pixel(np.array([START_M, GOAL_M]))
+    rep = validate_kinematic_path(raw.free, raw.resolution, robot, poses, (*s, yaws[0]), (*g, yaws[1]))
+    assert rep.ok, rep.reason
+    assert rc == 130 and "Traceback" not in log.read_text()

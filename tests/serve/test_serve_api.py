@@ -205,8 +205,8 @@ def test_size_limits_are_413():
     ({**TB3, "threshold": 1.5}, 422, "threshold must be a number in [0, 1]"),
     ({**TB3, "threshold": "0.5"}, 422, "threshold must be a number in [0, 1]"),
     ({**TB3, "threshold": True}, 422, "threshold must be a number in [0, 1]"),
-    ({**TB3, "threshold": 0.5, "planner": "astar"}, 422, "cprpn-rrtstar only"),
-    ({**TB3, "threshold_range": [0.2, 0.6], "planner": "region"}, 422, "cprpn-rrtstar only"),
+    ({**TB3, "threshold": 0.5, "planner": "astar"}, 422, "cprpn-rs-rrtstar only"),
+    ({**TB3, "threshold_range": [0.2, 0.6], "planner": "region"}, 422, "cprpn-rs-rrtstar only"),
     ({**TB3, "threshold_range": [0.6, 0.2]}, 422, "lo <= hi"),
     ({**TB3, "threshold_range": [0.0, 0.5]}, 422, "threshold_range low"),
     ({**TB3, "threshold_range": 0.5}, 422, "two numbers"),
@@ -349,3 +349,42 @@ def test_time_limit_is_the_planners_stop_condition(client):
     d = r.json()
     assert d["status"] == "ok" and d["validation"]["ok"]
     assert 0.25 < d["timings_s"]["total"] < 1.5 and time.perf_counter() - t0 < 10
+
+
+CAR = {"robot": "car", "turning_radius_m": 0.3, "footprint_m": [0.3, 0.2]}
+
+
+@needs_shared
+def test_a_car_plan_returns_poses_the_kinematic_checker_accepts(client):
+    """POST /v1/plan with a car robot and headings: poses_px / poses_m with the body heading and
+    direction, the kinematic validator's verdict, the robot echoed (issue 20, target 4)."""
+    from cprpn.kinematics.robot import Footprint, Robot
+    from cprpn.kinematics.validate import validate_kinematic_path
+
+    body = {**TB3, "start": [-1.5, -0.5, 0.0], "goal": [1.5, 0.5, 1.5707963], "planner": "hybrid-astar",
+            "time_limit": 20.0, **CAR}
+    r = client.post("/v1/plan", json=body)
+    assert r.status_code == 200, r.text
+    d = r.json()
+    assert d["status"] == "ok" and d["validation"]["ok"] and d["robot"]["model"] == "car"
+    poses = np.array(d["poses_px"])
+    raw = load_map(SHARED / "ros" / "tb3_sandbox.yaml")
+    robot = Robot("car", 0.3, Footprint.rectangle(0.3, 0.2))
+    assert validate_kinematic_path(raw.free, raw.resolution, robot, poses, d["start_px"], d["goal_px"]).ok
+    assert np.array(d["poses_m"])[0, :3] == pytest.approx([-1.5, -0.5, 0.0], abs=1e-6)
+
+
+@needs_shared
+@pytest.mark.parametrize("body, words", [
+    ({**TB3, "start": [-1.5, -0.5, 0.0]}, "a start heading needs robot car or dubins"),
+    ({**TB3, "footprint_m": [0.3, 0.2]}, "footprint_m applies to a car or dubins robot"),
+    ({**TB3, **CAR, "planner": "hybrid-astar"}, "needs start as (x, y, theta)"),
+    ({**TB3, **CAR, "start": [-1.5, -0.5, 0.0], "goal": [1.5, 0.5, 0.0], "planner": "astar"},
+     "needs hybrid-astar or cprpn-hybrid"),
+    ({**TB3, "planner": "hybrid-astar"}, "plans for a car or dubins robot"),
+    ({**TB3, **CAR, "footprint_m": [0.3, -0.2], "start": [-1.5, -0.5, 0.0], "goal": [1.5, 0.5, 0.0],
+      "planner": "hybrid-astar"}, "footprint width"),
+    ({**TB3, "start": [1.0, 2.0, 3.0, 4.0]}, "start"),
+])
+def test_bad_car_requests_are_422_naming_the_field(client, body, words):
+    assert words in error_of(client.post("/v1/plan", json=body), 422)

@@ -98,6 +98,16 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "methods do at least 3 and more while still speeding up)")
     p.add_argument("--no-report", action="store_true", help="skip rendering the report")
     p.add_argument("-q", "--quiet", action="store_true", help="print only the report path")
+    k = p.add_argument_group(
+        "kinematic robots", "With --robot car or dubins the bench poses seeded (x, y, θ) queries "
+        "(cprpn.bench.kinematic: dense/sparse forests, large-N; default methods hybrid-astar and "
+        "cprpn-hybrid, 50 queries, 5 s) and writes OUT/results.jsonl and OUT/summary.md; it takes "
+        "--suite, --n, --size, --methods, --time-limit, --weights, --resume, --out and -q.")
+    k.add_argument("--robot", choices=["car", "dubins"], default=None, help="bench a car or dubins robot")
+    k.add_argument("--turning-radius", type=float, default=None, metavar="R",
+                   help="minimum turning radius in metres (default 0.5)")
+    k.add_argument("--footprint", default="0.5,0.3", metavar="L,W[,OFFSET]",
+                   help="rectangle footprint in metres (default 0.5,0.3)")
     p.set_defaults(func=run)
 
     sub = p.add_subparsers(dest="bench_command", metavar="{merge,report}")
@@ -139,10 +149,37 @@ def check_checkpoints(args) -> None:
             raise WeightsError(f"{option}: {e}") from None
 
 
+def run_kinematic(args) -> int:
+    """``cprpn bench --robot car|dubins``: the kinematic bench (cprpn.bench.kinematic)."""
+    from cprpn.bench import kinematic as K
+    from cprpn.cli.plan_cmd import parse_footprint
+    from cprpn.kinematics.robot import robot_from_options
+
+    robot = robot_from_options(args.robot, args.turning_radius, parse_footprint(args.footprint))
+    methods = args.methods or list(K.DEFAULT_METHODS)
+    from cprpn.planning.registry import CPRPN_PLANNERS, is_kinematic
+
+    bad = [m for m in methods if not is_kinematic(m)]
+    if bad:
+        raise ConfigError(f"--robot {args.robot}: {', '.join(bad)} plan for a point robot; use kinematic "
+                          f"planners (hybrid-astar, cprpn-hybrid, rs-rrtstar, cprpn-rs-rrtstar, ...)")
+    kw = {m: {"weights": args.weights} for m in methods if m in CPRPN_PLANNERS and args.weights}
+    suites = []
+    for name in args.suite or ["dense"]:  # large: one suite per --sizes (default 1920)
+        suites += [f"large-{side}" for side in (args.sizes or [1920])] if name == "large" else [name]
+    text = K.run(args.out or "runs/bench-kinematic", suites, args.n or 50, robot, methods,
+                 args.time_limit or K.DEFAULT_TIME_LIMIT_S, size_px=args.size, resume=args.resume,
+                 planner_kwargs=kw, verbose=not args.quiet)
+    print(text)
+    return 0
+
+
 def run(args) -> int:
     from cprpn.bench.report import write_report
     from cprpn.bench.runner import BenchConfig, parse_shard, run_bench
 
+    if args.robot is not None:
+        return run_kinematic(args)
     names = [n for n, _ in args.ablation]
     if len(set(names)) != len(names):
         raise ConfigError("an --ablation name is given twice")

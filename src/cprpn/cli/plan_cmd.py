@@ -14,7 +14,7 @@ from pathlib import Path
 
 from cprpn.errors import ConfigError, InvalidPointError
 
-SAMPLING_MODULE = "cprpn.planning.sampling"  # registry module of the OMPL planners
+SAMPLING_MODULES = ("cprpn.planning.sampling", "cprpn.planning.sampling_kinematic")  # the OMPL planners
 WARMUP_LIMIT_S = 2.0  # the warm-up solve's cap: far more than a 24 px problem needs once loaded
 
 
@@ -25,6 +25,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """The options of ``cprpn plan`` (added when the command is used: they quote defaults from
     the planning modules, which load the numba kernels)."""
+    from cprpn.kinematics.robot import DEFAULT_TURNING_RADIUS_M, MODELS
     from cprpn.maps.grid import MAX_ROBOT_RADIUS_M, ROBOT_RADIUS_M
     from cprpn.planning.region_rule import THRESHOLD_RANGE_TEXT
     from cprpn.planning.registry import planner_names
@@ -39,15 +40,32 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "stop condition fired).")
     p.add_argument("--map", required=True, help="map file")
     p.add_argument("--start", required=True,
-                   help="X,Y (pixels, or metres with --units m); negative values work as written")
-    p.add_argument("--goal", required=True, help="X,Y (pixels, or metres with --units m)")
+                   help="X,Y (pixels, or metres with --units m); negative values work as written; "
+                        "X,Y,THETA for a car or dubins robot (THETA in radians, map frame: "
+                        "counter-clockwise from +x with y up, also in pixels)")
+    p.add_argument("--goal", required=True, help="X,Y or X,Y,THETA (as --start)")
     p.add_argument("--planner", choices=planner_names(), default=None,
                    help="planner name (default: cprpn when trained weights ship, else anyangle)")
     p.add_argument("--region", help="region mask for region and masked planners, same size as the "
                                     "map: .npy (bool; integers: nonzero; floats: >= 0.5) or an image "
                                     "(grey >= 128, white = region)")
     p.add_argument("--robot-radius-m", type=float, default=None,
-                   help=f"inflation radius in metres, 0..{MAX_ROBOT_RADIUS_M:g} (default {ROBOT_RADIUS_M:g})")
+                   help=f"inflation radius in metres, 0..{MAX_ROBOT_RADIUS_M:g} (default {ROBOT_RADIUS_M:g}; "
+                        "with --robot car/dubins the map is inflated by this much beyond the footprint, "
+                        "default 0)")
+    k = p.add_argument_group(
+        "robot model", "A car (Reeds–Shepp: forward and reverse) or dubins (forward only) robot plans "
+        "poses (x, y, θ) with a kinematic planner (hybrid-astar, cprpn-hybrid); the JSON then "
+        "holds poses_px / poses_m rows [x, y, θ, direction] (θ the body heading, direction +1 "
+        "forward, -1 reverse).")
+    k.add_argument("--robot", choices=MODELS, default="holonomic",
+                   help="motion model (default holonomic: today's point robot on the inflated map)")
+    k.add_argument("--turning-radius", type=float, metavar="R",
+                   help=f"minimum turning radius in metres (car, dubins; default {DEFAULT_TURNING_RADIUS_M:g})")
+    k.add_argument("--footprint", metavar="L,W[,OFFSET]",
+                   help="oriented rectangle in metres: length along the heading, width, and how far its "
+                        "centre lies ahead of the pose (default 0; e.g. a rear-axle pose has OFFSET > 0); "
+                        f"without it a car/dubins robot is a disk of the robot radius (default {ROBOT_RADIUS_M:g})")
     p.add_argument("--units", choices=["px", "m"], default="px",
                    help="units of --start/--goal: pixels (x = column, y = row) or map metres")
     p.add_argument("--weights", help="CP-RPN checkpoint for --planner cprpn (default: the shipped weights)")
@@ -83,21 +101,54 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.set_defaults(func=run)
 
 
-def parse_xy(text: str, name: str) -> tuple[float, float]:
-    """'X,Y' -> (x, y); ConfigError naming the option otherwise."""
+def parse_xy(text: str, name: str, heading: bool = False) -> tuple[float, ...]:
+    """'X,Y' -> (x, y); with ``heading`` 'X,Y,THETA' -> (x, y, θ); ConfigError naming the
+    option otherwise."""
+    want = "X,Y,THETA (three numbers)" if heading else "X,Y (two numbers)"
     try:
-        x, y = (float(v) for v in text.split(","))
+        values = tuple(float(v) for v in text.split(","))
     except ValueError:
-        raise ConfigError(f"--{name} must be X,Y (two numbers), got {text!r}") from None
-    if not (math.isfinite(x) and math.isfinite(y)):
-        raise ConfigError(f"--{name} must be two finite numbers, got {text!r}")
-    return x, y
+        raise ConfigError(f"--{name} must be {want}, got {text!r}") from None
+    if len(values) != (3 if heading else 2):
+        extra = " (a heading needs --robot car or dubins)" if len(values) == 3 else ""
+        raise ConfigError(f"--{name} must be {want}{extra}, got {text!r}")
+    if not all(math.isfinite(v) for v in values):
+        raise ConfigError(f"--{name} must be finite numbers, got {text!r}")
+    return values
+
+
+def parse_footprint(text: str, option: str = "--footprint") -> tuple[float, ...]:
+    """(L, W) or (L, W, OFFSET) in metres from "L,W[,OFFSET]"; ConfigError naming ``option``."""
+    try:
+        values = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        values = ()
+    if len(values) not in (2, 3):
+        raise ConfigError(f"{option} must be L,W or L,W,OFFSET in metres, got {text!r}")
+    return values
+
+
+def robot_from_args(args: argparse.Namespace):
+    """(robot or None, inflation radius in metres) from --robot/--turning-radius/--footprint/
+    --robot-radius-m: a car or dubins robot carries its own footprint, so the map is inflated
+    only by an explicit --robot-radius-m (0 accepted)."""
+    from cprpn.kinematics.robot import robot_from_options
+    from cprpn.maps.grid import ROBOT_RADIUS_M, check_robot_radius
+
+    radius = None if args.robot_radius_m is None else check_robot_radius(args.robot_radius_m, "--robot-radius-m")
+    footprint = None if args.footprint is None else parse_footprint(args.footprint)
+    if args.robot == "holonomic":
+        if args.turning_radius is not None or footprint is not None:
+            raise ConfigError("--turning-radius and --footprint need --robot car or dubins")
+        return None, ROBOT_RADIUS_M if radius is None else radius
+    robot = robot_from_options(args.robot, args.turning_radius, footprint, ROBOT_RADIUS_M)
+    return robot, 0.0 if radius is None else radius
 
 
 def is_sampling(name: str) -> bool:
     """True for the OMPL planners (their stop conditions are protocols), without importing OMPL."""
     from cprpn.planning.registry import PLANNERS
-    return PLANNERS[name][0] == SAMPLING_MODULE
+    return PLANNERS[name][0] in SAMPLING_MODULES
 
 
 def _seconds(value: float | None, option: str, positive: bool = True) -> float | None:
@@ -160,11 +211,11 @@ def network_options(args: argparse.Namespace, name: str) -> dict:
     return kwargs
 
 
-def metre_points(grid, start, goal) -> tuple[tuple[float, float], tuple[float, float]]:
-    """--units m: the metre points as pixel points of ``grid``."""
+def metre_points(grid, start, goal) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    """--units m: the metre points (or poses: θ is the same in both frames) as pixel ones."""
     import numpy as np
 
-    return tuple(tuple(float(v) for v in grid.world_to_pixel(np.array(p))[0])  # type: ignore[return-value]
+    return tuple((*(float(v) for v in grid.world_to_pixel(np.array(p[:2]))[0]), *p[2:])  # type: ignore[return-value]
                  for p in (start, goal))
 
 
@@ -178,17 +229,27 @@ def in_metres(e: InvalidPointError, given: tuple[float, float], grid) -> ConfigE
                        f"y {y0:g}..{y1:g} m")
 
 
-def warm_up(planner, role: str | None) -> None:
+def warm_up(planner, role: str | None, robot=None, resolution: float | None = None) -> None:
     """Solve a tiny problem (a wall between start and goal, so every stage runs) once, so the
-    timed solve excludes one-time costs; a region planner gets the whole tiny map as region."""
+    timed solve excludes one-time costs; a region planner gets the whole tiny map as region. For
+    a kinematic ``robot`` the map is sized by its turning radius and the query has headings (the
+    search, the analytic curve and the curve-length table all warm up)."""
     import numpy as np
 
     from cprpn.planning import stop as st
     from cprpn.planning.problem import Problem
 
-    free = np.ones((24, 24), dtype=bool)
-    free[4:20, 11:13] = False
-    problem = Problem(free, (3.0, 12.0), (20.0, 12.0))
+    if robot is not None:
+        res = resolution or 0.05
+        r = max(robot.turning_radius_px(res), robot.footprint.circumscribed_radius_m / res)
+        n = int(min(max(8 * r, 24), 400))
+        free = np.ones((n, n), dtype=bool)
+        free[n // 6:n - n // 6, n // 2 - 1:n // 2 + 1] = False
+        problem = Problem(free, (n / 6, n / 2, 0.0), (5 * n / 6, n / 2, 0.0), resolution=res, robot=robot)
+    else:
+        free = np.ones((24, 24), dtype=bool)
+        free[4:20, 11:13] = False
+        problem = Problem(free, (3.0, 12.0), (20.0, 12.0))
     if role is not None:
         problem = problem.with_region(np.ones_like(free), role)
     planner.solve(problem, st.first_solution() | st.time_limit(WARMUP_LIMIT_S))
@@ -197,7 +258,6 @@ def warm_up(planner, role: str | None) -> None:
 def run(args: argparse.Namespace) -> int:
     started = getattr(args, "started", None) or time.perf_counter()  # set by cli.main
     from cprpn.cli import EXIT_NO_PATH, EXIT_OK, output_file
-    from cprpn.maps.grid import ROBOT_RADIUS_M, check_robot_radius
     from cprpn.maps.io import load_map, load_region_mask
     from cprpn.planning.api import default_planner
     from cprpn.planning.problem import Problem
@@ -205,16 +265,16 @@ def run(args: argparse.Namespace) -> int:
 
     out = output_file(args.out, "--out") if args.out else None
     png = output_file(args.png, "--png") if args.png else None
-    radius = ROBOT_RADIUS_M if args.robot_radius_m is None else \
-        check_robot_radius(args.robot_radius_m, "--robot-radius-m")
-    start_in, goal_in = parse_xy(args.start, "start"), parse_xy(args.goal, "goal")
-    name = args.planner or default_planner()
+    robot, radius = robot_from_args(args)
+    start_in = parse_xy(args.start, "start", robot is not None)
+    goal_in = parse_xy(args.goal, "goal", robot is not None)
+    name = args.planner or default_planner(kinematic=robot is not None)
     kwargs = network_options(args, name)
     t_map = time.perf_counter()
     grid = load_map(args.map).inflate(radius)
     start, goal = metre_points(grid, start_in, goal_in) if args.units == "m" else (start_in, goal_in)
     try:
-        problem = Problem(grid, start, goal)  # validates start and goal before any work
+        problem = Problem(grid, start, goal, robot=robot)  # validates start and goal before any work
     except InvalidPointError as e:
         if args.units != "m":
             raise
@@ -230,7 +290,7 @@ def run(args: argparse.Namespace) -> int:
 
     planner = get_planner(name, **kwargs)
     problem = planner.given(problem, region)  # in the field it reads; ConfigError if it takes none
-    warm_up(planner, planner.region_role if region is not None else None)
+    warm_up(planner, planner.region_role if region is not None else None, robot, grid.resolution)
     load_s = time.perf_counter() - started - map_s  # parsing, imports, planner, warm-up
     result = planner.solve(problem, stop)
     shown = result.proposal if png is not None else None  # the corridor, for the picture
@@ -243,7 +303,7 @@ def run(args: argparse.Namespace) -> int:
         result.path = smooth(grid.free, result.path)
         result.info["unsmoothed_length_px"] = raw
     if out is not None:
-        _write_report(out, grid, result, start, goal, reference, args.map, radius, load_s)
+        _write_report(out, grid, result, start, goal, reference, args.map, radius, load_s, robot)
     if png is not None:
         _picture(png, grid, problem, result, region, name, shown)
     print(summary(result, grid.resolution, reference, load_s))
@@ -251,7 +311,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _write_report(out: Path, grid, result, start, goal, reference, map_path, radius: float,
-                  load_s: float) -> None:
+                  load_s: float, robot=None) -> None:
     """The JSON of ``--out``: planning.api.plan_report plus the reference, the map, the radius
     and the one-time loading (``load_s``; ``timings_s`` is the solve's own)."""
     from cprpn.fsutil import atomic_write_json
@@ -259,11 +319,13 @@ def _write_report(out: Path, grid, result, start, goal, reference, map_path, rad
     from cprpn.planning.base import strict_json
 
     report = plan_report(grid, result, start, goal, reference_length=(
-        reference.length_px if reference is not None and reference.found else None))
+        reference.length_px if reference is not None and reference.found else None), robot=robot)
     if report["metrics"] is not None and reference is not None:
         report["metrics"]["reference"] = strict_json(reference.to_dict())
     report["map"] = str(map_path)
     report["robot_radius_m"] = radius
+    if robot is not None:
+        report["robot"] = robot.to_dict()
     report["load_s"] = load_s
     atomic_write_json(out, report)
 
@@ -282,9 +344,14 @@ def _picture(png: Path, grid, problem, result, region, name: str, shown) -> None
         what = f"{result.length_px:.1f} px ({result.length_px * grid.resolution:.2f} m), {t:.1f} ms"
     else:
         what = f"{result.status} after {t:.1f} ms"
+    kin = problem.robot is not None
+    if result.success and result.poses is not None:
+        what += f", {result.info.get('cusps', 0)} cusps"
     render(png, grid.free, region=region, prob=prob,
-           path=result.path if result.success else None, start=problem.start, goal=problem.goal,
-           resolution=grid.resolution, title=f"{name}: {what}", crop=True)
+           path=result.path if result.success else None,
+           start=problem.start_pose if kin else problem.start, goal=problem.goal_pose if kin else problem.goal,
+           resolution=grid.resolution, title=f"{name}: {what}", crop=True,
+           poses=result.poses if result.success else None, robot=problem.robot)
 
 
 def summary(result, resolution: float, reference=None, load_s: float | None = None) -> str:

@@ -21,7 +21,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         description="Start node cprpn_planner: subscribes /map (transient local), serves "
                     "/cprpn_planner/make_plan (nav_msgs/srv/GetPlan), publishes "
                     "/cprpn_planner/plan and /cprpn_planner/corridor. Options set the node's "
-                    "parameters (robot_radius, planner, threshold, time_limit); anything after "
+                    "parameters (robot_radius, planner, threshold, time_limit, robot_model, turning_radius, footprint); anything after "
                     "--ros-args goes to ROS. ROS_AUTOMATIC_DISCOVERY_RANGE defaults to "
                     f"{DEFAULT_DISCOVERY_RANGE} when unset. SIGINT (Ctrl-C) and SIGTERM (docker "
                     "stop, systemd, ros2 launch) stop the node within about a second, a running "
@@ -34,6 +34,12 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help=f"parameter threshold: fixed cut-off in {THRESHOLD_RANGE_TEXT} for cprpn "
                         f"(default: the weights' rule)")
     p.add_argument("--time-limit", type=float, help="parameter time_limit in seconds")
+    p.add_argument("--robot", choices=["holonomic", "car", "dubins"],
+                   help="parameter robot_model: car (Reeds-Shepp) or dubins plans poses with the request's "
+                        "orientations (default planner then cprpn-hybrid)")
+    p.add_argument("--turning-radius", type=float, help="parameter turning_radius in metres (car, dubins)")
+    p.add_argument("--footprint", metavar="L,W[,OFFSET]",
+                   help="parameter footprint: an oriented rectangle in metres (car, dubins)")
     p.add_argument("--ros-args", dest="ros_args", nargs=argparse.REMAINDER, default=None,
                    help="arguments for ROS (e.g. --ros-args -r __ns:=/robot1)")
     p.set_defaults(func=run)
@@ -54,6 +60,18 @@ def run(args: argparse.Namespace) -> int:
         if not (math.isfinite(args.time_limit) and args.time_limit >= 0):
             raise ConfigError(f"--time-limit must be a number of seconds >= 0, got {args.time_limit}")
         overrides["time_limit"] = float(args.time_limit)
+    if args.robot is not None:
+        overrides["robot_model"] = args.robot
+    for option, name in (("turning_radius", "turning_radius"), ("footprint", "footprint")):
+        value = getattr(args, option)
+        if value is None:
+            continue
+        if option == "footprint":
+            try:
+                value = [float(v) for v in value.split(",")]
+            except ValueError:
+                raise ConfigError(f"--footprint must be L,W or L,W,OFFSET in metres, got {value!r}") from None
+        overrides[name] = value  # checked by the node's own rule below
     if args.planner is not None:
         if args.planner not in planner_names():
             raise ConfigError(f"unknown planner {args.planner!r}; choose one of: "
@@ -62,10 +80,13 @@ def run(args: argparse.Namespace) -> int:
     try:
         from rclpy.parameter import Parameter
 
-        from cprpn.ros.node import spin
+        from cprpn.ros.node import check_parameter, spin
     except ImportError as e:
         raise ConfigError(f"cprpn ros needs the [ros] extra ({e.name} is missing): "
                           f"pip install 'cprpn[ros]'") from None
+    for name in ("robot_model", "turning_radius", "footprint"):
+        if name in overrides:
+            overrides[name] = check_parameter(name, overrides[name])
     ros_args = ["--ros-args", *args.ros_args] if args.ros_args is not None else None
     params = [Parameter(k, value=v) for k, v in overrides.items()]
     return spin(ros_args, parameter_overrides=params)

@@ -208,6 +208,156 @@ def pose_valid_maps(free: np.ndarray, footprint: Footprint, resolution_m: float,
     return out
 
 
+# --------------------------------------------------------------------------- lazy lookups
+def kernel_run_table(footprint: Footprint, resolution_m: float, n_bins: int, *, reach_px: float = 0.0,
+                     heading_reach: float = 0.0) -> tuple[np.ndarray, np.ndarray, int]:
+    """The kernels of :func:`footprint_kernels` as arrays for compiled lookups: ``offsets``
+    (n_bins + 1,) into ``runs`` (N, 3) rows (kernel row, first kernel column, length), and the
+    kernel half-size h. Bin b's runs are ``runs[offsets[b]:offsets[b + 1]]``."""
+    kernels = footprint_kernels(footprint, resolution_m, n_bins, reach_px=reach_px,
+                                heading_reach=heading_reach)
+    per_bin = _kernel_runs(footprint, float(resolution_m), int(n_bins), float(reach_px), float(heading_reach))
+    offsets = np.zeros(len(per_bin) + 1, np.int64)
+    offsets[1:] = np.cumsum([len(r) for r in per_bin])
+    runs = np.array([run for r in per_bin for run in r], np.int64).reshape(-1, 3)
+    return offsets, runs, kernels[0].shape[0] // 2
+
+
+@nb.njit(cache=True)
+def free_run_lengths(free: np.ndarray) -> np.ndarray:
+    """int32 (H, W): how many free pixels start at (r, c) going right, 0 on an occupied pixel.
+    A kernel run of length l fits at (r, c) exactly when this is >= l: one lookup per kernel row
+    answers what :func:`pose_valid_maps` computes with one erosion per row, for one cell only."""
+    h, w = free.shape
+    out = np.zeros((h, w), np.int32)
+    for r in range(h):
+        n = 0
+        for c in range(w - 1, -1, -1):
+            n = n + 1 if free[r, c] else 0
+            out[r, c] = n
+    return out
+
+
+@nb.njit(cache=True)
+def lazy_valid(memo: np.ndarray, runlen: np.ndarray, offsets: np.ndarray, runs: np.ndarray, kh: int,
+               r: int, c: int, b: int) -> bool:
+    """``pose_valid_maps(...)[b, r, c]`` computed on first use and remembered in ``memo``
+    ((H, W, n_bins) int8: 0 unknown, 1 valid, 2 not; pixel-major, so a search touches memory
+    only near the cells it visits). Why lazy: a search visits a small share of all (cell, bin)
+    states, and at 1920² the full maps are 265 MB computed in seconds."""
+    m = memo[r, c, b]
+    if m != 0:
+        return m == 1
+    ok = _kernel_fits(runlen, offsets, runs, kh, r, c, b)
+    memo[r, c, b] = 1 if ok else 2
+    return ok
+
+
+@nb.njit(cache=True, inline="always")
+def _kernel_fits(runlen, offsets, runs, kh, r, c, b):
+    """Whether bin b's kernel, centred on pixel (r, c), covers free pixels only: one run-length
+    lookup per kernel run (off the map counts as occupied)."""
+    height, width = runlen.shape
+    for j in range(offsets[b], offsets[b + 1]):
+        rr = r + runs[j, 0] - kh
+        cc = c + runs[j, 1] - kh
+        if rr < 0 or rr >= height or cc < 0 or cc >= width or runlen[rr, cc] < runs[j, 2]:
+            return False
+    return True
+
+
+@nb.njit(cache=True)
+def any_heading_valid(runlen: np.ndarray, offsets: np.ndarray, runs: np.ndarray, kh: int) -> np.ndarray:
+    """Bool (H, W): ``pose_valid_maps(...).any(0)`` — pixels where the reference point fits at
+    some heading bin — without the (n_bins, H, W) maps (a pixel stops at its first valid bin,
+    a bin at its first blocked run). Why: the C-space's projection on the plane is the 2-D
+    heuristic's map for a kinematic search (a much tighter bound than the inscribed disk, and
+    still a lower bound, since the search moves only through such pixels)."""
+    height, width = runlen.shape
+    n_bins = offsets.shape[0] - 1
+    out = np.zeros((height, width), np.bool_)
+    for r in range(height):
+        for c in range(width):
+            if runlen[r, c] == 0:
+                continue
+            for b in range(n_bins):
+                if _kernel_fits(runlen, offsets, runs, kh, r, c, b):
+                    out[r, c] = True
+                    break
+    return out
+
+
+def cspace_projection(free: np.ndarray, footprint: Footprint, resolution_m: float, n_bins: int,
+                      keep=(), keep_radius_px: float = 0.0, runlen: np.ndarray | None = None) -> np.ndarray:
+    """Bool (H, W): the pixels where the footprint's reference point fits at some heading bin
+    (:func:`any_heading_valid` over ``n_bins`` bins), plus the free pixels within
+    ``keep_radius_px`` of each (x, y) in ``keep`` (a start or goal that only an exact check
+    admits). A kinematic planner's 2-D picture of where it can go: its heuristic's map, and the
+    map a point-robot network proposes a corridor on for it."""
+    free = np.ascontiguousarray(free, dtype=bool)
+    runlen = free_run_lengths(free) if runlen is None else runlen
+    offsets, runs, kh = kernel_run_table(footprint, resolution_m, n_bins)
+    out = any_heading_valid(runlen, offsets, runs, int(kh))
+    add_disks(out, free, keep, keep_radius_px)
+    return out
+
+
+def add_disks(mask: np.ndarray, free: np.ndarray, centres, radius_px: float) -> None:
+    """Set, in place, the free pixels of ``mask`` within ``radius_px`` of each (x, y) centre."""
+    h, w = mask.shape
+    g = int(math.ceil(radius_px))
+    for x, y in centres:
+        r0, r1 = max(int(y) - g - 1, 0), min(int(y) + g + 2, h)
+        c0, c1 = max(int(x) - g - 1, 0), min(int(x) + g + 2, w)
+        yy, xx = np.ogrid[r0:r1, c0:c1]
+        mask[r0:r1, c0:c1] |= ((xx - x) ** 2 + (yy - y) ** 2 <= radius_px ** 2) & free[r0:r1, c0:c1]
+
+
+@nb.njit(cache=True)
+def grown_footprint_hits(free: np.ndarray, shape: np.ndarray, x: float, y: float, theta: float,
+                         margin: float) -> bool:
+    """Whether the footprint at pose (x, y, θ), grown by ``margin`` px on every side, overlaps an
+    occupied pixel square (or leaves the map). ``shape`` = [kind (0 disk, 1 rectangle), radius or
+    half length, half width, offset, ...] in pixels (:func:`footprint_shape_px`). The grown rectangle holds every point within
+    ``margin`` of the footprint, so a check of one pose with the margin a motion's travel can
+    reach certifies the whole motion: the search's exact check where the conservative maps are
+    too coarse (next to a tight start or goal)."""
+    if shape[0] < 0.5:
+        rad = shape[1] + margin
+        for r in range(int(math.ceil(y - rad - 0.5 - EXACT_EPS)), int(math.floor(y + rad + 0.5 + EXACT_EPS)) + 1):
+            gy = max(abs(y - r) - 0.5, 0.0)
+            for c in range(int(math.ceil(x - rad - 0.5 - EXACT_EPS)), int(math.floor(x + rad + 0.5 + EXACT_EPS)) + 1):
+                gx = max(abs(x - c) - 0.5, 0.0)
+                if gx * gx + gy * gy <= (rad + EXACT_EPS) ** 2 and _occupied(free, r, c):
+                    return True
+        return False
+    hl, hw = shape[1] + margin, shape[2] + margin
+    ux, uy = math.cos(theta), -math.sin(theta)   # along the heading (pixels)
+    nx, ny = -uy, ux                             # across it
+    cx, cy = x + shape[3] * ux, y + shape[3] * uy
+    ex = hl * abs(ux) + hw * abs(nx)             # half extents of the bounding box
+    ey = hl * abs(uy) + hw * abs(ny)
+    half = 0.5 * (abs(ux) + abs(uy))             # a pixel square's half extent along u (and n)
+    for r in range(int(math.ceil(cy - ey - 0.5 - EXACT_EPS)), int(math.floor(cy + ey + 0.5 + EXACT_EPS)) + 1):
+        for c in range(int(math.ceil(cx - ex - 0.5 - EXACT_EPS)), int(math.floor(cx + ex + 0.5 + EXACT_EPS)) + 1):
+            if not _occupied(free, r, c):
+                continue
+            du, dn = (c - cx) * ux + (r - cy) * uy, (c - cx) * nx + (r - cy) * ny
+            if abs(du) <= hl + half + EXACT_EPS and abs(dn) <= hw + half + EXACT_EPS:
+                return True
+    return False
+
+
+def footprint_shape_px(footprint: Footprint, resolution_m: float) -> np.ndarray:
+    """The ``shape`` array of :func:`grown_footprint_hits`, with the circumscribed radius (how far
+    a footprint point lies from the reference point at most) appended: [kind, a, b, offset, rho]."""
+    rho = footprint.circumscribed_radius_m / resolution_m
+    if footprint.kind == "disk":
+        return np.array([0.0, footprint.radius_m / resolution_m, 0.0, 0.0, rho])
+    return np.array([1.0, footprint.length_m / 2 / resolution_m, footprint.width_m / 2 / resolution_m,
+                     footprint.offset_m / resolution_m, rho])
+
+
 # --------------------------------------------------------------------------- exact check
 def pose_collides(free: np.ndarray, footprint: Footprint, resolution_m: float,
                   x: float, y: float, theta: float) -> bool:

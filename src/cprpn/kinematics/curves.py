@@ -54,6 +54,62 @@ def curve_length(model: str, turning_radius_px: float, a, b) -> float:
     return float(space.distance(_state(space, a), _state(space, b)))
 
 
+TABLE_VERSION = 1  # bump when the table's layout or meaning changes (names the cache file)
+
+
+def curve_length_table(model: str, turning_radius_px: float, n_bins: int, extent_px: int) -> np.ndarray:
+    """float32 (2E + 1, 2E + 1, n_bins), E = ``extent_px``: ``T[E + u, E + v, k]`` is the length
+    of the shortest obstacle-free curve from pose (0, 0, 0) to (u, v, k·2π/n) in the robot's own
+    frame (u ahead, v to the left, y up; pixels): the obstacle-free half of the Hybrid-A*
+    heuristic, looked up in the search (OMPL is not callable from compiled code).
+
+    Built once with OMPL and the model's symmetries — the mirror (u, −v, −φ) for both, and for
+    a car the reversed drive (−u, v, −φ) — then kept on disk (:func:`cprpn.fsutil.cache_dir`,
+    written atomically) and in memory.
+    """
+    _check(model, turning_radius_px)
+    if model == "holonomic" or int(n_bins) != n_bins or n_bins < 1 or int(extent_px) != extent_px or extent_px < 1:
+        raise ConfigError(f"a curve-length table needs a car or dubins model, n_bins >= 1 and extent >= 1 px, "
+                          f"got {model!r}, {n_bins!r}, {extent_px!r}")
+    return _table(model, round(float(turning_radius_px), 6), int(n_bins), int(extent_px))
+
+
+@lru_cache(maxsize=8)
+def _table(model: str, r: float, n_bins: int, e: int) -> np.ndarray:
+    from cprpn.fsutil import atomic_path, cache_dir
+
+    path = cache_dir("curves") / f"{model}-r{r:g}-b{n_bins}-e{e}-v{TABLE_VERSION}.npy"
+    try:
+        t = np.load(path)
+        if t.shape == (2 * e + 1, 2 * e + 1, n_bins) and t.dtype == np.float32:
+            t.flags.writeable = False
+            return t
+    except (OSError, ValueError):
+        pass
+    space = _space(model, r)
+    a, b = space.allocState(), space.allocState()
+    a.setXY(0.0, 0.0)
+    a.setYaw(0.0)
+    t = np.empty((2 * e + 1, 2 * e + 1, n_bins), np.float32)
+    car = model == "car"
+    for u in range(0 if car else -e, e + 1):
+        for v in range(0, e + 1):
+            for k in range(n_bins):
+                b.setXY(float(u), float(v))
+                b.setYaw(k * 2 * math.pi / n_bins)
+                d = space.distance(a, b)
+                t[e + u, e + v, k] = t[e + u, e - v, -k % n_bins] = d
+                if car:
+                    t[e - u, e + v, -k % n_bins] = t[e - u, e - v, k] = d
+    try:
+        with atomic_path(path) as tmp:
+            np.save(tmp, t)
+    except OSError:
+        pass  # a read-only cache only costs the next process the build
+    t.flags.writeable = False
+    return t
+
+
 def sample_curve(model: str, turning_radius_px: float, a, b, step_px: float = 0.5) -> np.ndarray:
     """(N, 4) poses [x, y, θ, direction] along the shortest curve from ``a`` to ``b``, pixel
     coordinates, at most ``step_px`` of travel apart, starting exactly at ``a`` and ending

@@ -17,6 +17,7 @@ from cprpn.errors import ConfigError
 
 MODELS = ("holonomic", "car", "dubins")  # car: Reeds–Shepp (forward and reverse); dubins: forward
 FOOTPRINTS = ("disk", "rectangle")
+DEFAULT_TURNING_RADIUS_M = 0.5  # car / dubins without a turning radius (a small AMR's, as Smac's 0.4)
 
 
 @nb.njit(cache=True)
@@ -142,3 +143,38 @@ class Robot:
 
     def turning_radius_px(self, resolution_m: float) -> float:
         return self.turning_radius_m / resolution_m
+
+    def to_dict(self) -> dict:
+        """JSON-ready description (the reports and the services echo the robot they planned for)."""
+        f = self.footprint
+        shape = {"kind": "disk", "radius_m": f.radius_m} if f.kind == "disk" else \
+            {"kind": "rectangle", "length_m": f.length_m, "width_m": f.width_m, "offset_m": f.offset_m}
+        return {"model": self.model, "turning_radius_m": self.turning_radius_m, "footprint": shape}
+
+
+def robot_from_options(model: str = "holonomic", turning_radius_m: float | None = None,
+                       footprint=None, radius_m: float = 0.0) -> Robot | None:
+    """The robot a user's options describe (the CLI's ``--robot/--turning-radius/--footprint``,
+    the services' fields), or None for today's point robot (holonomic, no footprint: the map is
+    inflated by its radius instead).
+
+    ``footprint``: None, or (L, W) / (L, W, OFFSET) in metres, a rectangle; without one a car or
+    dubins robot is a disk of ``radius_m`` (> 0). ``turning_radius_m`` defaults to
+    DEFAULT_TURNING_RADIUS_M for car and dubins and is refused for holonomic.
+    """
+    if model not in MODELS:
+        raise ConfigError(f"robot must be one of {', '.join(MODELS)}, got {model!r}")
+    if model == "holonomic":
+        if turning_radius_m is not None:
+            raise ConfigError("a turning radius applies to a car or dubins robot, not a holonomic one")
+        if footprint is not None:
+            raise ConfigError("a rectangle footprint needs a car or dubins robot (a holonomic robot is "
+                              "a disk: give its radius)")
+        return None
+    r = _positive("turning radius", DEFAULT_TURNING_RADIUS_M if turning_radius_m is None else turning_radius_m)
+    if footprint is None:
+        return Robot(model, r, Footprint.disk(_positive("robot radius (the disk footprint)", radius_m)))
+    values = list(footprint)
+    if len(values) not in (2, 3):
+        raise ConfigError(f"footprint must be L,W or L,W,OFFSET in metres, got {footprint!r}")
+    return Robot(model, r, Footprint.rectangle(*values))

@@ -49,6 +49,7 @@ import torch
 from torch import nn
 
 from cprpn.errors import ConfigError
+from cprpn.fsutil import cache_dir as _cache_dir
 
 from .backends import BACKEND_MODULES
 from .cprpn import CPRPN, PAD_MULTIPLE
@@ -66,18 +67,8 @@ AUTO_BACKEND = "channels_last"
 
 
 def onnx_cache_dir() -> Path:
-    """Where exported ONNX graphs are cached ($CPRPN_CACHE or ~/.cache/cprpn, else a temp dir)."""
-    root = os.environ.get("CPRPN_CACHE")
-    if root:
-        return Path(root) / "onnx"
-    home = Path.home() / ".cache" / "cprpn"
-    try:
-        home.mkdir(parents=True, exist_ok=True)
-        if os.access(home, os.W_OK):
-            return home / "onnx"
-    except OSError:
-        pass
-    return Path(tempfile.gettempdir()) / "cprpn-cache" / "onnx"
+    """Where exported ONNX graphs are cached (:func:`cprpn.fsutil.cache_dir`)."""
+    return _cache_dir("onnx")
 
 
 def weights_hash(model: CPRPN) -> str:

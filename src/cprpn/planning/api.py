@@ -20,23 +20,26 @@ from cprpn.planning.stop import StopCondition
 from cprpn.search.geometry import as_free_mask
 
 FALLBACK_PLANNER = "anyangle"  # used while no trained CP-RPN weights ship with the package
+KINEMATIC_FALLBACK = "hybrid-astar"  # ... and its kinematic (car, dubins) counterpart
 
 
-def default_planner() -> str:
-    """"cprpn" when the learned planner and its shipped weights are installed, else "anyangle".
+def default_planner(kinematic: bool = False) -> str:
+    """"cprpn" when the learned planner and its shipped weights are installed, else "anyangle";
+    for a kinematic robot (car, dubins) "cprpn-hybrid", else "hybrid-astar".
 
     Looks at the package's weights folder first, so that without weights torch is not imported.
     """
+    learned, fallback = ("cprpn-hybrid", KINEMATIC_FALLBACK) if kinematic else ("cprpn", FALLBACK_PLANNER)
     if importlib.util.find_spec("cprpn.planning.learned") is None:
-        return FALLBACK_PLANNER
+        return fallback
     weights_dir = Path(__file__).resolve().parents[1] / "weights"
     if not any(weights_dir.glob("*.pt")):
-        return FALLBACK_PLANNER
+        return fallback
     try:
         from cprpn.models.checkpoint import default_weights_path
-        return "cprpn" if Path(default_weights_path()).is_file() else FALLBACK_PLANNER
+        return learned if Path(default_weights_path()).is_file() else fallback
     except (ImportError, CprpnError, OSError):
-        return FALLBACK_PLANNER
+        return fallback
 
 
 def free_mask(free_or_grid) -> np.ndarray:
@@ -76,25 +79,36 @@ def plan(free_or_grid, start, goal, planner: str | Planner | None = None,
 
 
 def plan_report(free_or_grid, result: PlanResult, start, goal, *,
-                reference_length: float | None = None) -> dict:
+                reference_length: float | None = None, robot=None, resolution: float | None = None) -> dict:
     """Strict-JSON record of a plan: ``result.to_dict`` (metres too when given a grid) plus
     ``metrics`` (planning.metrics; ``ratio`` only with a ``reference_length``) and
-    ``validation`` (the independent validator). The same record for the CLI and the services."""
+    ``validation`` (the independent validator: for a kinematic ``robot`` the kinematic checker of
+    the result's poses, with ``start`` / ``goal`` poses (x, y, θ), else the 2-D one). The same
+    record for the CLI and the services."""
     from cprpn.planning.metrics import path_metrics  # here: scipy's spatial index, reports only
     from cprpn.planning.validate import validate_path
 
     grid = free_or_grid if isinstance(free_or_grid, OccupancyGrid) else None
     free = free_mask(free_or_grid)
     d = result.to_dict(grid)
-    d["start_px"] = [float(start[0]), float(start[1])]
-    d["goal_px"] = [float(goal[0]), float(goal[1])]
+    d["start_px"] = [float(v) for v in start]  # (x, y) or a pose (x, y, θ)
+    d["goal_px"] = [float(v) for v in goal]
     if result.success:
         d["metrics"] = path_metrics(free, result.path, reference_length=reference_length,
                                     resolution=grid.resolution if grid is not None else None)
         if reference_length is None:
             d["metrics"].pop("ratio", None)  # no reference asked for: no meaningless null
-        rep = validate_path(free, result.path, start, goal)
-        d["validation"] = {"ok": rep.ok, "reason": rep.reason, "first_bad_segment": rep.first_bad_segment}
+        if robot is not None and result.poses is not None:
+            from cprpn.kinematics.validate import validate_kinematic_path
+
+            res = grid.resolution if grid is not None else resolution
+            k = validate_kinematic_path(free, res, robot, result.poses, start, goal)
+            d["validation"] = {"ok": k.ok, "reason": k.reason, "first_bad_index": k.first_bad_index,
+                               "cusps": k.cusps, "length_px": k.length_px,
+                               "max_curvature_per_px": k.max_curvature_per_px}
+        else:
+            rep = validate_path(free, result.path, start, goal)
+            d["validation"] = {"ok": rep.ok, "reason": rep.reason, "first_bad_segment": rep.first_bad_segment}
     else:
         d["metrics"] = None
         d["validation"] = None

@@ -100,6 +100,9 @@ class PlanResult:
             d["origin_m"] = list(grid.origin)
             d["length_m"] = self.length_px * grid.resolution if self.success else None
             d["path_m"] = grid.pixel_to_world(self.path).tolist() if self.success else []
+            if self.poses is not None:  # θ is already in the map frame; x, y to metres
+                poses = np.asarray(self.poses, dtype=float)
+                d["poses_m"] = np.column_stack([grid.pixel_to_world(poses[:, :2]), poses[:, 2:4]]).tolist()
         return d
 
 
@@ -179,6 +182,11 @@ class PlannerBase:
 
     def _solve(self, problem: Problem, stop: StopCondition | None) -> PlanResult:
         raise NotImplementedError
+
+    def proposal_view(self, problem: Problem) -> Problem:
+        """The problem a point-robot proposer should see before this planner plans ``problem``
+        (``ProposeThenPlan``): itself, unless a kinematic planner draws its robot's picture."""
+        return problem
 
     def given(self, problem: Problem, region: np.ndarray | None) -> Problem:
         """``problem`` with ``region`` in the field this planner reads (its ``region_role``);

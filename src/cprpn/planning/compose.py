@@ -6,7 +6,8 @@ region to any planner in the role the planner reads (a corridor for the region p
 restriction for masked OMPL) and owns what every such pairing needs once:
 
 - the fast path: start == goal, or start sees goal (one straight collision-free segment, which
-  is optimal), answers at once without the network (``info["fast_path"]``);
+  is optimal), answers at once without the network (``info["fast_path"]``; not for kinematic
+  robots, whose headings a segment ignores);
 - the deadline: one clock for the proposer and the planner (``PlannerBase.solve`` starts it);
   a proposer that cannot propose in the time left returns None and the problem is planned
   without the network by ``fallback`` with the time that is left (``info["proposal"]``);
@@ -17,11 +18,12 @@ restriction for masked OMPL) and owns what every such pairing needs once:
 """
 from __future__ import annotations
 
+import time
 from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from cprpn.planning.base import OK, PlannerBase, PlanResult
+from cprpn.planning.base import INVALID, OK, PlannerBase, PlanResult
 from cprpn.planning.problem import Problem
 from cprpn.planning.proposal import Proposal
 from cprpn.planning.stop import StopCondition, deadline_of
@@ -94,24 +96,39 @@ class ProposeThenPlan(PlannerBase):
         """The proposer's region for ``problem`` (no planning), e.g. for figures."""
         return self.proposer.propose(problem, stop)
 
+    @property
+    def kinematic(self) -> bool:  # type: ignore[override]
+        """Plans for the problem's robot in (x, y, θ) when its planner does (``cprpn-hybrid``)."""
+        return self.planner.kinematic
+
     def _solve(self, problem: Problem, stop: StopCondition | None) -> PlanResult:
-        fast = fast_path(problem)
+        # a kinematic query has no straight-line shortcut (headings), and its fallback is the
+        # planner itself on the full map: a point-robot fallback cannot plan for it
+        if self.planner.kinematic and not problem.kinematic:  # before any network work
+            return self.failed(INVALID, f"{self.name} plans for a car or dubins robot: give the problem a "
+                                        f"robot and start/goal headings", time.perf_counter())
+        fast = None if problem.kinematic else fast_path(problem)
+        fallback = self.planner if problem.kinematic else self.fallback
         if fast is not None:
             return PlanResult(OK, fast, planner=self.name, rung=0,
                               info={"fast_path": "start sees goal", "proposer": self.proposer.name})
-        proposal = self.proposer.propose(problem, stop)
+        # a kinematic planner may show the proposer its robot's picture of the map
+        view = self.planner.proposal_view(problem) if problem.kinematic else problem
+        proposal = self.proposer.propose(view, stop)
         if proposal is None:  # no proposal fits in the time left: plan without the network
-            result = self.fallback.solve(problem, stop)
+            if fallback is self.planner and self.planner.region_role == "restriction":
+                problem = problem.with_region(np.ones(problem.free.shape, bool), "restriction")  # all of it
+            result = fallback.solve(problem, stop)
             result.timings["planner"] = result.timings.pop("total")
             result.planner = self.name
             result.info = {**result.info, "proposal": "skipped: the network's view does not fit "
-                           "in the time left", "fallback": self.fallback.name, "proposer": self.proposer.name}
+                           "in the time left", "fallback": fallback.name, "proposer": self.proposer.name}
             return result
         result = self._plan_in(problem, proposal, stop)
         deadline = deadline_of(stop)
         if result.status != OK or result.rung in (0, None) or (deadline is not None and deadline.expired()):
             return result
-        second = self.proposer.second_look(problem, proposal, stop)
+        second = self.proposer.second_look(view, proposal, stop)
         if second is None:
             return result
         retry = self._plan_in(problem, second, stop)

@@ -1,12 +1,24 @@
-"""``hybrid-astar``: full-map Hybrid-A* for car-like (Reeds–Shepp) and forward-only (Dubins) robots.
+"""``hybrid-astar``: Hybrid-A* for car-like (Reeds–Shepp) and forward-only (Dubins) robots, on
+the full map or inside a corridor (``cprpn-hybrid``: CP-RPN's proposal through the
+propose-then-plan composition).
 
-The search itself is :mod:`cprpn.search.hybrid_astar` (numba); this module poses it: the robot's
-conservative pose-validity maps per heading bin (:func:`cprpn.kinematics.collision.pose_valid_maps`;
-a half-pixel step is certified by the 2 x 2 pixel block it spans, for both ends' bins), the 2-D
-obstacle heuristic (an exact distance field from the goal on the map inflated by the footprint's
-inscribed radius: admissible), analytic expansion towards the exact goal pose with a Reeds–Shepp /
-Dubins curve (:mod:`cprpn.kinematics.curves`, OMPL's state spaces) between chunks of expansions,
-and the deadline (checked between chunks; the kernel also polls the deadline's flag).
+The search itself is :mod:`cprpn.search.hybrid_astar` (numba); this module poses it:
+
+- collision: the conservative per-(cell, heading bin) pose validity of
+  :mod:`cprpn.kinematics.collision`, computed lazily for the cells the search touches (a
+  half-pixel step is certified by the 2 x 2 pixel block it spans, for both ends' bins), exact
+  next to the start and the goal (so a tight start or goal stays reachable);
+- heuristic: max(Euclidean, the obstacle-free Reeds–Shepp / Dubins length from a lookup table,
+  an exact 2-D distance field from the goal through the pixels where the footprint fits at some
+  heading — inside the corridor only when there is one);
+- analytic expansion towards the exact goal pose with a Reeds–Shepp / Dubins curve
+  (:mod:`cprpn.kinematics.curves`, OMPL's state spaces) between chunks of expansions;
+- the deadline (checked between chunks; the kernel also polls the deadline's flag).
+
+With a corridor the search runs on the corridor grown by what the robot needs beyond a point
+(its turning radius and footprint), on the crop of the map that holds it, and climbs a ladder
+when that fails: rung 1 grows it three times as far and adds the 2-D shortest path (a bridge),
+rung 2 is the full map — complete as far as the full-map search is.
 
 The result's ``poses`` are [x, y, θ, direction] pixel rows at most half a pixel apart (θ the body
 heading, direction +1 forward / −1 reverse); ``path`` is their (x, y).
@@ -23,43 +35,60 @@ from cprpn.maps.grid import DEFAULT_RESOLUTION_M, inflate_mask
 from cprpn.planning.base import INVALID, NOT_FOUND, OK, REASON_KEY, TIMEOUT, PlannerBase, PlanResult
 from cprpn.planning.problem import Problem
 from cprpn.planning.stop import Progress, StopCondition, kernel_flag
-from cprpn.search.astar import distance_field
-from cprpn.search.hybrid_astar import SAMPLE_PX, hybrid_core, poses_ok, trace
+from cprpn.search.astar import astar, distance_field
+from cprpn.search.hybrid_astar import SAMPLE_PX, each_pose_ok, hybrid_core, poses_ok, trace
 
 DEFAULT_HEADINGS = 72
 CHUNK = 512            # expansions between deadline checks and analytic-expansion tries
 MAX_NODES = 4_000_000  # continuous poses kept (the node index itself is map-sized and lazy)
+TABLE_RADII = 4        # the curve-length table spans +-4 turning radii (beyond: Euclidean)
+MAX_TABLE_PX = 96      # ... and at most this many pixels (a 193 x 193 x bins float32 table)
+NEAR_ENDS = 2.0        # exact checks within this many circumscribed radii (+1 px) of start/goal
+COARSE_PX = 2.0        # the analytic curve's cheap first pass: poses this far apart, alone
+NO_TABLE = np.zeros((1, 1, 1), np.float32)
+VIEW_CSPACE_SIDE = 480  # px: a larger map's C-space view for the proposer is projected on blocks
+HEURISTIC_BINS = 16    # coarse bins for the heuristic's C-space projection (see _Setup._heuristic)
 
 
 class HybridAStarPlanner(PlannerBase):
-    """Hybrid-A* on the full map for the problem's robot (``car`` or ``dubins``).
+    """Hybrid-A* for the problem's robot (``car`` or ``dubins``), on the full map or in the
+    problem's corridor (its role: ``corridor``; the ladder leaves it to stay complete).
 
     ``headings``: heading bins (72: 5°). ``reverse_penalty`` multiplies reverse arc length,
     ``change_penalty`` (px) is added at each change of direction, ``steer_penalty`` is the share
     added to a turning arc's length (Smac's non-straight penalty), ``heuristic_weight`` > 1 trades
-    optimality for speed (length <= weight x optimum for these costs).
+    optimality for speed (length <= weight x optimum for these costs). ``corridor_grow``: how far
+    a corridor is grown, in units of (turning radius + circumscribed radius).
     """
 
     name = "hybrid-astar"
     kinematic = True
+    region_role = "corridor"
 
     def __init__(self, headings: int = DEFAULT_HEADINGS, reverse_penalty: float = 2.0,
                  change_penalty: float = 2.0, steer_penalty: float = 0.05,
                  heuristic_weight: float = 1.0, goal_tolerance_px: float = 1.0,
-                 goal_tolerance_rad: float = 0.05) -> None:
+                 goal_tolerance_rad: float = 0.05, corridor_grow: float = 1.0) -> None:
         if isinstance(headings, bool) or not isinstance(headings, int) or headings < 8:
             raise ConfigError(f"headings must be an integer >= 8, got {headings!r}")
         for name, v, lo in (("reverse_penalty", reverse_penalty, 1.0), ("heuristic_weight", heuristic_weight, 1.0),
-                            ("change_penalty", change_penalty, 0.0), ("steer_penalty", steer_penalty, 0.0)):
+                            ("change_penalty", change_penalty, 0.0), ("steer_penalty", steer_penalty, 0.0),
+                            ("corridor_grow", corridor_grow, 0.0)):
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= lo):
                 raise ConfigError(f"{name} must be a number >= {lo:g}, got {v!r}")
         self.headings = headings
         self.reverse_penalty, self.change_penalty = float(reverse_penalty), float(change_penalty)
         self.steer_penalty, self.heuristic_weight = float(steer_penalty), float(heuristic_weight)
         self.goal_tolerance_px, self.goal_tolerance_rad = float(goal_tolerance_px), float(goal_tolerance_rad)
+        self.corridor_grow = float(corridor_grow)
+
+    def proposal_view(self, problem: Problem) -> Problem:
+        """The problem a point-robot proposer sees for this robot: the map where its reference
+        point fits at some heading (a corridor through gaps only a point fits is no use)."""
+        return cspace_view(problem)
 
     def _solve(self, problem: Problem, stop: StopCondition | None) -> PlanResult:
-        from cprpn.kinematics.collision import lookup_valid, pose_collides, pose_valid_maps
+        from cprpn.kinematics.collision import pose_collides
 
         t0 = time.perf_counter()
         robot = problem.robot
@@ -75,58 +104,194 @@ class HybridAStarPlanner(PlannerBase):
                 return self.failed(INVALID, f"{name} pose: the footprint overlaps an obstacle", t0)
         tm: dict[str, float] = {}
         t = time.perf_counter()
-        valid = pose_valid_maps(problem.free, robot.footprint, res, self.headings)
-        for name, (x, y, th) in (("start", start), ("goal", goal)):
-            if not lookup_valid(valid, x, y, th):  # exactly free, but not certifiable at this grid
-                return self.failed(NOT_FOUND, f"{name} pose is too close to an obstacle for the "
-                                              f"conservative per-heading-bin check", t0)
-        tm["collision_maps"] = time.perf_counter() - t
+        setup = _Setup(problem, robot, res, self.headings)
+        tm["setup"] = time.perf_counter() - t
+        if problem.corridor is None:
+            return self._search(setup, None, stop, tm, rung=None)
+        grow = self.corridor_grow * (setup.r_px + setup.rho_px)
+        ends = (setup.start[:2], setup.goal[:2])
+        rungs = [lambda: grow_region(problem.corridor, grow, ends),
+                 lambda: grow_region(problem.corridor, 3 * grow, ends) | _bridge(setup, grow),
+                 lambda: None]
+        result = None
+        for rung, region in enumerate(rungs):
+            result = self._search(setup, region, stop, tm, rung)
+            if result.status != NOT_FOUND:
+                return result
+        return result
+
+    def _search(self, setup: _Setup, region, stop: StopCondition | None, tm: dict, rung: int | None) -> PlanResult:
+        """One search on the full map (``region`` None) or inside ``region()`` (a bool mask of
+        the reference point's cells), on the crop of the map that holds it."""
+        label = "" if rung is None else f"_rung{rung}"
         t = time.perf_counter()
-        h2d = self._heuristic(problem, robot, res)
-        tm["heuristic"] = time.perf_counter() - t
-        search = HybridSearch(valid, h2d, start, goal, robot, res, self, stop)
+        allowed = region() if callable(region) else region
+        col, h2d, box = setup.context(allowed)
+        tm["heuristic" + label] = time.perf_counter() - t
+        search = HybridSearch(col, h2d, setup, self, stop, box)
         t = time.perf_counter()
         poses, how = search.run()
-        tm["search"] = time.perf_counter() - t
+        tm["search" + label] = time.perf_counter() - t
         info = {"expanded": search.expanded, "headings": self.headings, "goal_reached_by": how,
-                "turning_radius_px": search.r_px}
+                "turning_radius_px": setup.r_px}
+        region_px = None if allowed is None else int(np.count_nonzero(allowed))
         if poses is None:
             # an exhausted search is no proof: its motions and its collision check are
             # discretised and conservative, so a path it cannot see may exist (NOT_FOUND)
             status = {"stopped": TIMEOUT, "full": TIMEOUT, "exhausted": NOT_FOUND}[how]
+            where = "in the region" if allowed is not None else ""
             info[REASON_KEY] = {"stopped": "stop condition fired before a path was found",
-                                "exhausted": "the search's motion primitives reach no pose from which "
-                                             "the goal is reached",
+                                "exhausted": f"the search's motion primitives reach no pose {where} from "
+                                             f"which the goal is reached".replace("  ", " "),
                                 "full": f"the search ran out of its {MAX_NODES} node slots"}[how]
-            return PlanResult(status, planner=self.name, timings=tm, info=info)
+            return PlanResult(status, planner=self.name, rung=rung, region_px=region_px, timings=tm, info=info)
         info["cusps"] = int(np.count_nonzero(np.diff(poses[:, 3]) != 0))
-        return PlanResult(OK, poses[:, :2].copy(), planner=self.name, timings=tm, info=info, poses=poses)
+        return PlanResult(OK, poses[:, :2].copy(), planner=self.name, rung=rung, region_px=region_px,
+                          timings=tm, info=info, poses=poses)
 
-    def _heuristic(self, problem: Problem, robot, res: float) -> np.ndarray:
-        """Flat (H*W) exact 8-connected distance to the goal on the map inflated by the
-        footprint's inscribed radius (admissible: the reference point keeps that clearance)."""
-        r_px = robot.footprint.inscribed_radius_m / res
-        free = problem.free
-        inflated = ~inflate_mask(~free, max(r_px - 1.0, 0.0)) if r_px > 1.0 else free
-        gr, gc = int(math.floor(problem.goal[1] + 0.5)), int(math.floor(problem.goal[0] + 0.5))
-        if not inflated[gr, gc]:
-            inflated = free
-        return np.ascontiguousarray(distance_field(inflated, problem.goal).reshape(-1))
+
+class _Setup:
+    """What every search of one problem shares: the robot in pixels, the map's row runs, the
+    footprint's kernel runs and its shape in pixels, the curve-length table."""
+
+    def __init__(self, problem: Problem, robot, res: float, n_bins: int) -> None:
+        from cprpn.kinematics.collision import footprint_shape_px, kernel_run_table
+        from cprpn.kinematics.curves import curve_length_table
+
+        self.problem, self.robot, self.n_bins, self.res = problem, robot, n_bins, res
+        self.start = np.asarray(problem.start_pose, float)
+        self.goal = np.asarray(problem.goal_pose, float)
+        self.r_px = robot.turning_radius_m / res
+        self.rho_px = robot.footprint.circumscribed_radius_m / res
+        self.offsets, self.runs, self.kh = kernel_run_table(robot.footprint, res, n_bins)
+        self.shape = footprint_shape_px(robot.footprint, res)
+        self.free = problem.free
+        extent = int(min(MAX_TABLE_PX, math.ceil(TABLE_RADII * self.r_px)))
+        self.table = curve_length_table(robot.model, self.r_px, n_bins, extent) if extent >= 2 else NO_TABLE
+        self.near_px = near_ends_px(robot, res)
+
+    def crop_of(self, allowed: np.ndarray | None) -> tuple[int, int, int, int]:
+        """(r0, r1, c0, c1): the block holding ``allowed`` and every footprint over it."""
+        h, w = self.free.shape
+        if allowed is None:
+            return 0, h, 0, w
+        rows, cols = np.flatnonzero(allowed.any(1)), np.flatnonzero(allowed.any(0))
+        m = self.kh + 1
+        return max(rows[0] - m, 0), min(rows[-1] + 1 + m, h), max(cols[0] - m, 0), min(cols[-1] + 1 + m, w)
+
+    def context(self, allowed: np.ndarray | None):
+        """(collision context, 2-D heuristic field, crop (r0, c0)) for a search in ``allowed``."""
+        r0, r1, c0, c1 = self.crop_of(allowed)
+        free = self.free[r0:r1, c0:c1]
+        inside = np.ones(free.shape, bool) if allowed is None else np.ascontiguousarray(allowed[r0:r1, c0:c1])
+        ends = np.array([self.start[0] - c0, self.start[1] - r0, self.goal[0] - c0, self.goal[1] - r0,
+                         self.near_px, self.r_px])
+        from cprpn.kinematics.collision import free_run_lengths
+
+        free = np.ascontiguousarray(free)
+        runlen = free_run_lengths(free)
+        memo = np.zeros((*free.shape, self.n_bins), np.int8)  # lazily mapped: touched pages only
+        # off the crop counts as occupied (conservative; the crop's margin keeps every footprint
+        # over an allowed cell inside it)
+        col = (memo, runlen, self.offsets, self.runs, int(self.kh), inside, free, self.shape, ends)
+        return col, self._heuristic(runlen, inside, (r0, c0)), (r0, c0)
+
+    def _heuristic(self, runlen: np.ndarray, inside: np.ndarray, origin: tuple[int, int]) -> np.ndarray:
+        """Flat exact 8-connected distance to the goal through the pixels where the footprint
+        fits at some heading bin (the search's own collision model, projected on the plane),
+        inside ``inside``, plus disks about the start and the goal where the search checks
+        exactly: a lower bound on the search's path (up to the octile metric's <= 8 % on
+        oblique runs), far tighter than the map inflated by the inscribed radius, which lets a
+        long car through gaps it only fits sideways."""
+        from cprpn.kinematics.collision import cspace_projection
+
+        ends = [(x - origin[1], y - origin[0]) for x, y in (self.start[:2], self.goal[:2])]
+        passable = cspace_projection(runlen > 0, self.robot.footprint, self.res, HEURISTIC_BINS, ends,
+                                     self.near_px, runlen) & inside
+        goal = (self.goal[0] - origin[1], self.goal[1] - origin[0])
+        return np.ascontiguousarray(distance_field(passable, goal).reshape(-1))
+
+
+def near_ends_px(robot, res: float) -> float:
+    """How close to the start or the goal a pose is checked exactly (px): NEAR_ENDS
+    circumscribed radii and a pixel."""
+    return NEAR_ENDS * robot.footprint.circumscribed_radius_m / res + 1.0
+
+
+def cspace_view(problem: Problem) -> Problem:
+    """``problem`` for a point robot on its robot's C-space projection (HEURISTIC_BINS bins;
+    start and goal kept, with the disks about them the search checks exactly): what a kinematic
+    planner gives a point-robot proposer (``ProposeThenPlan``). A map larger than
+    VIEW_CSPACE_SIDE is projected on blocks of k x k pixels (a block free when all its pixels
+    are), k the side over VIEW_CSPACE_SIDE: the network sees such maps at 4-8 px per view pixel,
+    so the full-resolution projection would cost ~k² more for detail the view drops."""
+    from cprpn.kinematics.collision import add_disks, cspace_projection
+
+    robot, res = problem.robot, problem.resolution or DEFAULT_RESOLUTION_M
+    free = problem.free
+    h, w = free.shape
+    k = max(1, max(h, w) // VIEW_CSPACE_SIDE)
+    near = near_ends_px(robot, res)
+    if k == 1:
+        proj = cspace_projection(free, robot.footprint, res, HEURISTIC_BINS)
+    else:
+        hk, wk = -(-h // k), -(-w // k)
+        padded = np.zeros((hk * k, wk * k), bool)
+        padded[:h, :w] = free
+        blocks = padded.reshape(hk, k, wk, k).all(axis=(1, 3))
+        proj = cspace_projection(blocks, robot.footprint, res * k, HEURISTIC_BINS)
+        proj = np.repeat(np.repeat(proj, k, 0), k, 1)[:h, :w] & free
+    add_disks(proj, free, (problem.start, problem.goal), near)
+    return Problem(proj, problem.start, problem.goal, resolution=problem.resolution)
+
+
+def grow_region(corridor: np.ndarray, grow_px: float, points=()) -> np.ndarray:
+    """The corridor grown by ``grow_px`` (computed on the corridor's crop), with disks of that
+    radius about ``points`` (the start and the goal): where a kinematic robot's reference point
+    may go when a point robot's corridor is given. Why grow: the point corridor hugs obstacles
+    a footprint cannot, and a turn of radius R swings out by up to R."""
+    h, w = corridor.shape
+    g = int(math.ceil(grow_px)) + 1
+    mask = np.array(corridor, dtype=bool)
+    for x, y in points:
+        mask[min(max(int(round(y)), 0), h - 1), min(max(int(round(x)), 0), w - 1)] = True
+    rows, cols = np.flatnonzero(mask.any(1)), np.flatnonzero(mask.any(0))
+    r0, r1, c0, c1 = max(rows[0] - g, 0), min(rows[-1] + 1 + g, h), max(cols[0] - g, 0), min(cols[-1] + 1 + g, w)
+    out = np.zeros_like(mask)
+    out[r0:r1, c0:c1] = inflate_mask(mask[r0:r1, c0:c1], grow_px)
+    return out
+
+
+def _bridge(setup: _Setup, grow_px: float) -> np.ndarray:
+    """The 2-D shortest path on the full map (8-connected A*) grown by ``grow_px``: connects a
+    corridor that misses the way (empty when no 2-D path exists)."""
+    free = setup.free
+    found = astar(free, tuple(setup.start[:2]), tuple(setup.goal[:2]))
+    mask = np.zeros(free.shape, bool)
+    if found.found:
+        p = found.path.astype(int)
+        mask[p[:, 1], p[:, 0]] = True
+        mask = grow_region(mask, grow_px)
+    return mask
 
 
 class HybridSearch:
-    """One resumable Hybrid-A* search: chunks of kernel expansions, analytic expansion between."""
+    """One resumable Hybrid-A* search: chunks of kernel expansions, analytic expansion between.
+    Coordinates inside are the crop's (``box`` = its (r0, c0) on the map)."""
 
-    def __init__(self, valid, h2d, start, goal, robot, res: float, planner: HybridAStarPlanner,
-                 stop: StopCondition | None) -> None:
-        n_bins, h, w = valid.shape
-        self.valid, self.h2d, self.robot = valid, h2d, robot
-        self.start, self.goal = np.asarray(start, float), np.asarray(goal, float)
-        self.r_px = robot.turning_radius_m / res
+    def __init__(self, col, h2d, setup: _Setup, planner: HybridAStarPlanner, stop: StopCondition | None,
+                 box: tuple[int, int]) -> None:
+        h, w = col[5].shape
+        n_bins = setup.n_bins
+        self.col, self.h2d, self.setup, self.box = col, h2d, setup, box
+        self.model, self.r_px = setup.robot.model, setup.r_px
+        shift = np.array([box[1], box[0], 0.0])
+        self.shift = shift
+        self.start, self.goal = setup.start - shift, setup.goal - shift
         # an arc turns by a whole number of heading bins and is at least 1.5 px long
         k = max(1, math.ceil(1.5 / (self.r_px * 2 * math.pi / n_bins)))
         arc = self.r_px * k * 2 * math.pi / n_bins
-        self.params = np.array([self.r_px, arc, n_bins, 1.0 if robot.model == "car" else 0.0,
+        self.params = np.array([self.r_px, arc, n_bins, 1.0 if self.model == "car" else 0.0,
                                 planner.reverse_penalty, planner.change_penalty, planner.steer_penalty,
                                 planner.heuristic_weight, planner.goal_tolerance_px,
                                 planner.goal_tolerance_rad], np.float64)
@@ -142,11 +307,10 @@ class HybridSearch:
         self.progress = Progress()
         self.expanded = 0
         self.chunk = CHUNK
-        self._seed()
+        self._seed(w, n_bins)
 
-    def _seed(self) -> None:
+    def _seed(self, w: int, n_bins: int) -> None:
         x, y, th = self.start
-        n_bins, h, w = self.valid.shape
         self.nx[0], self.ny[0], self.nth[0], self.ng[0] = x, y, th, 0.0
         self.nparent[0], self.ndir[0], self.nclosed[0] = 0, 1, 0
         node = (int(math.floor(y + 0.5)) * w + int(math.floor(x + 0.5))) * n_bins + \
@@ -156,14 +320,22 @@ class HybridSearch:
         self.state[:] = [1, 1, 1, -1, -1, 0]
 
     def run(self) -> tuple[np.ndarray | None, str]:
-        """(poses, how the goal was reached) or (None, "stopped" | "exhausted" | "full")."""
+        """(poses on the map, how the goal was reached) or (None, "stopped" | "exhausted" |
+        "full")."""
+        poses, how = self._run()
+        if poses is not None:
+            poses[:, :3] += self.shift
+        return poses, how
+
+    def _run(self) -> tuple[np.ndarray | None, str]:
         curve = self._analytic(self.start)  # the start may see the goal by one curve
         if curve is not None:
             return curve, "analytic"
         while True:
-            self.expanded += int(hybrid_core(self.valid, self.h2d, self.goal, self.params, self.slot_of,
-                                             self.nx, self.ny, self.nth, self.ng, self.nparent, self.ndir,
-                                             self.nclosed, self.hk, self.hv, self.state, self.chunk, self.flag))
+            self.expanded += int(hybrid_core(self.col, self.h2d, self.setup.table, self.goal, self.params,
+                                             self.slot_of, self.nx, self.ny, self.nth, self.ng, self.nparent,
+                                             self.ndir, self.nclosed, self.hk, self.hv, self.state, self.chunk,
+                                             self.flag))
             if self.state[3] >= 0:
                 return self._trace(int(self.state[3])), "search"
             last = int(self.state[4])
@@ -192,13 +364,12 @@ class HybridSearch:
 
     def _analytic(self, pose: np.ndarray) -> np.ndarray | None:
         """The Reeds–Shepp / Dubins curve from ``pose`` to the goal when it is collision-free."""
-        from cprpn.kinematics.collision import lookup_valid
         from cprpn.kinematics.curves import sample_curve
 
-        coarse = sample_curve(self.robot.model, self.r_px, tuple(pose), tuple(self.goal), 4 * SAMPLE_PX)
-        if not all(lookup_valid(self.valid, x, y, th) for x, y, th in coarse[:, :3]):
-            return None  # most curves hit something: a quarter of the samples rejects them
-        curve = sample_curve(self.robot.model, self.r_px, tuple(pose), tuple(self.goal), SAMPLE_PX)
-        if len(curve) == 0 or not poses_ok(self.valid, np.ascontiguousarray(curve[:, :3])):
+        coarse = sample_curve(self.model, self.r_px, tuple(pose), tuple(self.goal), COARSE_PX)
+        if not each_pose_ok(self.col, np.ascontiguousarray(coarse[:, :3])):
+            return None  # most curves hit something: poses 2 px apart reject them cheaply
+        curve = sample_curve(self.model, self.r_px, tuple(pose), tuple(self.goal), SAMPLE_PX)
+        if len(curve) == 0 or not poses_ok(self.col, np.ascontiguousarray(curve[:, :3])):
             return None
         return curve

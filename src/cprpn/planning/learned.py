@@ -158,14 +158,35 @@ class LearnedPlanner(ProposeThenPlan):
         return self.proposer.rule
 
 
-def cprpn_masked(algorithm: str = "rrtstar", name: str = "cprpn-rrtstar", **kwargs) -> LearnedPlanner:
-    """CP-RPN's region as OMPL's restriction (the ``cprpn-rrtstar`` planner): the network options
-    of :class:`LearnedPlanner`, the rest to :class:`~cprpn.planning.sampling.OMPLPlanner`."""
-    from cprpn.planning.sampling import OMPLPlanner
-
-    net = {k: kwargs.pop(k) for k in ("weights", "threshold", "threshold_range", "backend", "threads",
-                                      "max_bytes", "max_input_side", "predictor", "rule") if k in kwargs}
-    return LearnedPlanner(**net, planner=OMPLPlanner(algorithm, masked=True, **kwargs), name=name)
+# LearnedPlanner's network options: what cprpn_masked / cprpn_hybrid keep from their kwargs
+_NETWORK_OPTIONS = ("weights", "threshold", "threshold_range", "backend", "threads", "max_bytes",
+                    "max_input_side", "predictor", "rule")
 
 
-__all__ = ["CPRPNProposer", "LearnedPlanner", "ProposalCost", "cprpn_masked"]
+def cprpn_masked(algorithm: str = "rrtstar", name: str = "cprpn-rrtstar", kinematic: bool = False,
+                 **kwargs) -> LearnedPlanner:
+    """CP-RPN's region as OMPL's restriction (the ``cprpn-rrtstar`` planner; ``kinematic``: in
+    Reeds–Shepp / Dubins space, ``cprpn-rs-rrtstar``): the network options of
+    :class:`LearnedPlanner`, the rest to :class:`~cprpn.planning.sampling.OMPLPlanner` (or
+    :class:`~cprpn.planning.sampling_kinematic.KinematicOMPLPlanner`)."""
+    if kinematic:
+        from cprpn.planning.sampling_kinematic import KinematicOMPLPlanner as planner_class
+    else:
+        from cprpn.planning.sampling import OMPLPlanner as planner_class
+
+    net = {k: kwargs.pop(k) for k in _NETWORK_OPTIONS if k in kwargs}
+    return LearnedPlanner(**net, planner=planner_class(algorithm, masked=True, **kwargs), name=name)
+
+
+def cprpn_hybrid(name: str = "cprpn-hybrid", **kwargs) -> LearnedPlanner:
+    """CP-RPN's region as Hybrid-A*'s corridor (the ``cprpn-hybrid`` planner, car and dubins
+    robots): the network options of :class:`LearnedPlanner`, the rest to
+    :class:`~cprpn.planning.hybrid.HybridAStarPlanner` (which grows the corridor by what the
+    robot needs and climbs its ladder to the full map when the corridor holds no path)."""
+    from cprpn.planning.hybrid import HybridAStarPlanner
+
+    net = {k: kwargs.pop(k) for k in _NETWORK_OPTIONS if k in kwargs}
+    return LearnedPlanner(**net, planner=HybridAStarPlanner(**kwargs), name=name)
+
+
+__all__ = ["CPRPNProposer", "LearnedPlanner", "ProposalCost", "cprpn_hybrid", "cprpn_masked"]

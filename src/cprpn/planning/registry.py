@@ -16,6 +16,7 @@ PLANNERS: dict[str, tuple[str, str, dict]] = {
     "cprpn": ("cprpn.planning.learned", "LearnedPlanner", {}),
     "cprpn-rrtstar": ("cprpn.planning.learned", "cprpn_masked", {"algorithm": "rrtstar", "name": "cprpn-rrtstar"}),
     "region": ("cprpn.planning.region", "RegionPlanner", {}),
+    "cprpn-hybrid": ("cprpn.planning.learned", "cprpn_hybrid", {}),
     "astar": ("cprpn.planning.exact", "AStarPlanner", {}),
     "anyangle": ("cprpn.planning.exact", "AnyAnglePlanner", {}),
     "rrtstar": ("cprpn.planning.sampling", "OMPLPlanner", {"algorithm": "rrtstar", "masked": False}),
@@ -34,12 +35,30 @@ PLANNERS: dict[str, tuple[str, str, dict]] = {
                         "name": "mpt-rrtstar-ee"}),
     "mpnet": ("cprpn.baselines.mpnet_planner", "MPNetPlanner", {"fallback": True}),
     "mpnet-neural": ("cprpn.baselines.mpnet_planner", "MPNetPlanner", {"fallback": False}),
+    # kinematic planners (car / dubins robots, poses (x, y, θ)): Hybrid-A*, full map
+    "hybrid-astar": ("cprpn.planning.hybrid", "HybridAStarPlanner", {}),
+    "rs-rrtstar": ("cprpn.planning.sampling_kinematic", "KinematicOMPLPlanner", {"algorithm": "rrtstar"}),
+    "rs-bitstar": ("cprpn.planning.sampling_kinematic", "KinematicOMPLPlanner", {"algorithm": "bitstar"}),
+    "rs-rrtstar-masked": ("cprpn.planning.sampling_kinematic", "KinematicOMPLPlanner",
+                          {"algorithm": "rrtstar", "masked": True}),
+    "cprpn-rs-rrtstar": ("cprpn.planning.learned", "cprpn_masked",
+                         {"algorithm": "rrtstar", "name": "cprpn-rs-rrtstar", "kinematic": True}),
 }
 
 
 # planners built on CP-RPN's weights and region rule: --weights / --threshold / --threshold-range
 # (and the services' threshold fields) apply to these; the one place that knows
-CPRPN_PLANNERS = ("cprpn", "cprpn-rrtstar")
+CPRPN_PLANNERS = ("cprpn", "cprpn-rrtstar", "cprpn-hybrid", "cprpn-rs-rrtstar")
+
+
+# planners for car / dubins robots in (x, y, θ) (PlannerBase.kinematic); the others plan for a point
+KINEMATIC_PLANNERS = ("hybrid-astar", "cprpn-hybrid", "rs-rrtstar", "rs-bitstar", "rs-rrtstar-masked",
+                      "cprpn-rs-rrtstar")
+
+
+def is_kinematic(name: str) -> bool:
+    """Whether planner ``name`` plans for a car or dubins robot (poses), without building it."""
+    return name in KINEMATIC_PLANNERS
 
 
 def takes_region_rule(name: str) -> bool:

@@ -140,6 +140,29 @@ def path_msg(path_px: np.ndarray, grid: OccupancyGrid, frame_id: str, stamp=None
     return msg
 
 
+def pose_path_msg(poses_px: np.ndarray, grid: OccupancyGrid, frame_id: str, stamp=None) -> PathMsg:
+    """nav_msgs/Path of a kinematic plan: (N, 4) [x, y, θ, direction] pixel poses (at most half
+    a cell apart) in map metres, each oriented with the robot's *body* heading θ — on a reverse
+    segment the robot faces away from its motion, as Nav2's Smac planner encodes it, so a
+    controller reads the cusps from the orientations."""
+    msg = PathMsg()
+    msg.header.frame_id = frame_id
+    if stamp is not None:
+        msg.header.stamp = stamp
+    p = np.asarray(poses_px, dtype=float).reshape(-1, 4)
+    xy = grid.pixel_to_world(p[:, :2]) if len(p) else np.zeros((0, 2))
+    out = []
+    for (x, y), yaw in zip(xy, p[:, 2]):
+        ps = PoseStamped()
+        ps.header = msg.header
+        ps.pose = Pose()
+        ps.pose.position.x, ps.pose.position.y = float(x), float(y)
+        ps.pose.orientation = quaternion_from_yaw(float(yaw))
+        out.append(ps)
+    msg.poses = out
+    return msg
+
+
 def path_px_from_msg(msg: PathMsg, grid: OccupancyGrid) -> np.ndarray:
     """(N, 2) pixel points of a Path's poses (the inverse of :func:`path_msg`)."""
     xy = np.array([[p.pose.position.x, p.pose.position.y] for p in msg.poses], dtype=float)

@@ -18,7 +18,13 @@
 Parameters (read at every request, checked when set): ``robot_radius`` (m), ``planner`` (a
 registry name), ``threshold`` (fixed corridor cut-off in [0, 1] for the learned planner; < 0:
 the rule stored with the weights), ``time_limit`` (s per plan, as ``cprpn plan --time-limit``;
-0: the planner's own stop condition). The numeric ones are dynamically typed so that an integer
+0: the planner's own stop condition), and the robot model (issue 20): ``robot_model``
+(holonomic, car or dubins), ``turning_radius`` (m), ``footprint`` ([length, width] or [length,
+width, offset] in m; empty: a disk of ``robot_radius``). For a car or dubins robot the request's
+start and goal orientations are the poses' headings, the map is not inflated (the footprint is
+the robot), the planner must be a kinematic one (default ``cprpn-hybrid`` when ``robot_model``
+is given at start, as ``-p robot_model:=car``) and the path's poses carry the robot's body
+heading (:func:`cprpn.ros.convert.pose_path_msg`) instead of "each pose faces the next". The numeric ones are dynamically typed so that an integer
 (``-p robot_radius:=1``, a ROS habit) is as good as a double; the checks are the CLI's own
 (``check_robot_radius``, ``check_threshold``).
 The planner is built once per (planner, threshold) and kept: the network loads once.
@@ -53,18 +59,20 @@ from cprpn.maps.grid import ROBOT_RADIUS_M, OccupancyGrid, check_robot_radius
 from cprpn.planning.api import default_planner
 from cprpn.planning.problem import Problem
 from cprpn.planning.region_rule import check_threshold
-from cprpn.planning.registry import CPRPN_PLANNERS, planner_names
+from cprpn.kinematics.robot import DEFAULT_TURNING_RADIUS_M, MODELS, robot_from_options
+from cprpn.planning.registry import CPRPN_PLANNERS, is_kinematic, planner_names
 from cprpn.planning.service import PlannerCache
 from cprpn.planning.smooth import DENSE_STEP_PX, densify
 from cprpn.planning.stop import time_limit
-from cprpn.ros.convert import corridor_msg, grid_from_msg, path_msg
+from cprpn.ros.convert import corridor_msg, grid_from_msg, path_msg, pose_path_msg, yaw_of
 from cprpn.serve.signals import Interrupted, StopSignals, leave_if_busy
 
 NODE_NAME = "cprpn_planner"
 DEFAULT_FRAME = "map"
 NO_THRESHOLD = -1.0  # the ``threshold`` parameter's "not given": use the weights' rule
 NO_TIME_LIMIT = 0.0  # the ``time_limit`` parameter's "not given": the planner's own stop
-PARAMETERS = ("robot_radius", "planner", "threshold", "time_limit")
+PARAMETERS = ("robot_radius", "planner", "threshold", "time_limit", "robot_model", "turning_radius",
+              "footprint")
 THRESHOLD_PLANNERS = CPRPN_PLANNERS  # the ``threshold`` applies to these (the registry says which)
 SPIN_PERIOD_S = 0.1  # how often the spin loop looks for a stop signal
 
@@ -88,7 +96,16 @@ class PlannerNode(Node):
         numeric = {"dynamic_typing": True}  # an integer is as good as a double (robot_radius:=1)
         self.declare_parameter("robot_radius", ROBOT_RADIUS_M, ParameterDescriptor(
             description="robot radius in metres: obstacles are inflated by it", **numeric))
-        self.declare_parameter("planner", default_planner(), ParameterDescriptor(
+        self.declare_parameter("robot_model", "holonomic", ParameterDescriptor(
+            description="holonomic (a point on the map inflated by robot_radius), car (Reeds-Shepp) or "
+                        "dubins (forward only)"))
+        self.declare_parameter("turning_radius", DEFAULT_TURNING_RADIUS_M, ParameterDescriptor(
+            description="minimum turning radius in metres (car, dubins)", **numeric))
+        self.declare_parameter("footprint", [0.0], ParameterDescriptor(
+            description="[length, width] or [length, width, offset] in metres (car, dubins); [0.0]: a "
+                        "disk of robot_radius", **numeric))
+        kinematic = self.get_parameter("robot_model").value in ("car", "dubins")
+        self.declare_parameter("planner", default_planner(kinematic=kinematic), ParameterDescriptor(
             description=f"planner name: {', '.join(planner_names())}"))
         self.declare_parameter("threshold", NO_THRESHOLD, ParameterDescriptor(
             description="fixed corridor probability cut-off in [0, 1] for the cprpn planner; "
@@ -225,7 +242,10 @@ class PlannerNode(Node):
             result = self._planner().solve(problem, self._stop())
             # the corridor searched: the proposed region on free cells (what region_px counts)
             region = None if result.proposal is None else result.proposal.region & grid.free
-            if result.success:
+            if result.success and result.poses is not None:  # a kinematic plan: body headings
+                out = pose_path_msg(result.poses, grid, frame, stamp)
+                self._log_plan(result, grid, region)
+            elif result.success:
                 out = path_msg(densify(result.path, DENSE_STEP_PX), grid, frame, stamp,
                                goal.pose.orientation)
                 self._log_plan(result, grid, region)
@@ -253,12 +273,23 @@ class PlannerNode(Node):
                                     f"{state.frame!r}")
         with self._lock:
             self._last_query = (start, goal)
-        grid = self._inflated(state, self._params()["robot_radius"])
+        params = self._params()
+        try:
+            robot = robot_of(params)
+        except ConfigError as e:
+            return None, None, f"bad robot parameters: {e}"
+        if robot is not None and not is_kinematic(params["planner"]):
+            return None, None, (f"planner {params['planner']} plans for a point robot; a {robot.model} robot "
+                                f"needs a kinematic planner (set planner to cprpn-hybrid or hybrid-astar)")
+        grid = self._inflated(state, 0.0 if robot is not None else params["robot_radius"])
         xy = np.array([[start.pose.position.x, start.pose.position.y],
                        [goal.pose.position.x, goal.pose.position.y]], dtype=float)
         (sx, sy), (gx, gy) = grid.world_to_pixel(xy)
+        ends = ((sx, sy), (gx, gy))
+        if robot is not None:  # the orientations are the poses' headings
+            ends = ((sx, sy, yaw_of(start.pose.orientation)), (gx, gy, yaw_of(goal.pose.orientation)))
         try:
-            return Problem(grid, (sx, sy), (gx, gy)), grid, None
+            return Problem(grid, *ends, robot=robot), grid, None
         except CprpnError as e:
             (ax, ay), (bx, by) = xy
             return None, grid, (f"bad request: {e} (pixels; start ({ax:.3f}, {ay:.3f}) m, goal "
@@ -291,7 +322,30 @@ def check_parameter(name: str, value):
         return t
     if name == "planner" and value not in planner_names():
         raise ConfigError(f"planner must be one of {', '.join(planner_names())}, got {value!r}")
+    if name == "robot_model" and value not in MODELS:
+        raise ConfigError(f"robot_model must be one of {', '.join(MODELS)}, got {value!r}")
+    if name == "turning_radius":
+        t = _number(name, value, "a positive number of metres")
+        if not (math.isfinite(t) and t > 0):
+            raise ConfigError(f"turning_radius must be a positive number of metres, got {value!r}")
+        return t
+    if name == "footprint":
+        v = [float(x) for x in value] if isinstance(value, (list, tuple)) else None
+        if v is None or not (v == [0.0] or (len(v) in (2, 3) and all(math.isfinite(x) for x in v)
+                                            and v[0] > 0 and v[1] > 0)):
+            raise ConfigError(f"footprint must be [length, width] or [length, width, offset] in metres "
+                              f"(or [0.0]: a disk), got {value!r}")
+        return v
     return value
+
+
+def robot_of(params: dict):
+    """The robot the parameters describe (None: a point robot on the inflated map)."""
+    if params["robot_model"] == "holonomic":
+        return None
+    footprint = None if params["footprint"] == [0.0] else tuple(params["footprint"])
+    return robot_from_options(params["robot_model"], params["turning_radius"], footprint,
+                              params["robot_radius"])
 
 
 def _number(name: str, value, what: str) -> float:

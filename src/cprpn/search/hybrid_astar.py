@@ -17,6 +17,7 @@ import math
 import numba as nb
 import numpy as np
 
+from cprpn.kinematics.collision import grown_footprint_hits, lazy_valid
 from cprpn.search.lazyheap import heap_pop, heap_push
 
 SAMPLE_PX = 0.5   # collision samples along a primitive, at most this far apart
@@ -48,49 +49,158 @@ def _arc_step(x, y, th, d, steer, ds, R):
     return x + d * chord * math.cos(mid), y - d * chord * math.sin(mid), th + dth
 
 
+# The collision context ``col`` every check below reads, one tuple so the kernels stay readable:
+# (memo, runlen, offsets, runs, kh, allowed, free, shape, ends)
+#   memo, runlen, offsets, runs, kh: the lazy per-(cell, bin) validity of
+#       cprpn.kinematics.collision (lazy_valid), the same answers as pose_valid_maps;
+#   allowed: bool (H, W), where the reference point may go (the grown corridor, or all True);
+#   free, shape: the map and the footprint (footprint_shape_px) for the exact check;
+#   ends: [start x, y, goal x, y, near_px, R_px]: within near_px of the start or the goal a step
+#       the conservative maps reject is checked exactly (a tight start or goal stays reachable).
+EXACT_PIECE = 0.2  # px: a step checked exactly is cut into pieces of at most this much travel
+
+
 @nb.njit(cache=True, inline="always")
-def _pose_ok(valid, x, y, th):
-    n_bins, h, w = valid.shape
-    c = int(math.floor(x + 0.5))
-    r = int(math.floor(y + 0.5))
-    if r < 0 or r >= h or c < 0 or c >= w:
+def _cell_ok(memo, runlen, offsets, runs, kh, allowed, r, c, b):
+    """Whether the reference point may sit in pixel (r, c) with heading bin b: inside
+    ``allowed`` and valid for the footprint (the memo, else :func:`lazy_valid`). The hot checks
+    take the context's arrays one by one: reading them out of the ``col`` tuple in a loop costs
+    an atomic reference count per read, more than the lookup itself."""
+    if r < 0 or r >= allowed.shape[0] or c < 0 or c >= allowed.shape[1] or not allowed[r, c]:
         return False
-    return valid[_bin(th, n_bins), r, c]
+    m = memo[r, c, b]
+    if m != 0:
+        return m == 1
+    return lazy_valid(memo, runlen, offsets, runs, kh, r, c, b)
 
 
 @nb.njit(cache=True, inline="always")
-def _step_ok(valid, x0, y0, t0, x1, y1, t1):
-    """A sub-step of at most half a pixel from (x0, y0, t0) to (x1, y1, t1) is certified when
-    every pixel of the 2 x 2 block spanned by its ends is valid for both ends' heading bins: the
-    reference point's segment touches no other pixel, and the heading stays between the two."""
-    n_bins, h, w = valid.shape
+def _cells_ok(memo, runlen, offsets, runs, kh, allowed, x0, y0, t0, x1, y1, t1):
+    """The conservative certificate of a sub-step of at most half a pixel from (x0, y0, t0) to
+    (x1, y1, t1): every pixel of the 2 x 2 block spanned by its ends is valid for both ends'
+    heading bins (the reference point's segment touches no other pixel, and the heading stays
+    between the two)."""
+    n_bins = offsets.shape[0] - 1
     ca, cb = int(math.floor(x0 + 0.5)), int(math.floor(x1 + 0.5))
     ra, rb = int(math.floor(y0 + 0.5)), int(math.floor(y1 + 0.5))
-    if min(ra, rb) < 0 or max(ra, rb) >= h or min(ca, cb) < 0 or max(ca, cb) >= w:
-        return False
     ba, bb = _bin(t0, n_bins), _bin(t1, n_bins)
     for r in (ra, rb):
         for c in (ca, cb):
-            if not (valid[ba, r, c] and valid[bb, r, c]):
+            if not _cell_ok(memo, runlen, offsets, runs, kh, allowed, r, c, ba):
+                return False
+            if bb != ba and not _cell_ok(memo, runlen, offsets, runs, kh, allowed, r, c, bb):
                 return False
     return True
 
 
+@nb.njit(cache=True, inline="always")
+def _near_ends(ends, x, y):
+    return (x - ends[0]) ** 2 + (y - ends[1]) ** 2 <= ends[4] ** 2 or \
+        (x - ends[2]) ** 2 + (y - ends[3]) ** 2 <= ends[4] ** 2
+
+
 @nb.njit(cache=True)
-def poses_ok(valid, poses):
-    """Whether every step between consecutive pose (x, y, θ) rows of ``poses`` (at most half a
-    pixel apart) is certified by :func:`_step_ok`."""
-    if poses.shape[0] == 1:
-        return _pose_ok(valid, poses[0, 0], poses[0, 1], poses[0, 2])
-    for i in range(1, poses.shape[0]):
-        if not _step_ok(valid, poses[i - 1, 0], poses[i - 1, 1], poses[i - 1, 2],
-                        poses[i, 0], poses[i, 1], poses[i, 2]):
+def _exact_step_ok(col, x0, y0, t0, x1, y1, t1):
+    """Exact check of the motion from (x0, y0, t0) to (x1, y1, t1) (at most half a pixel, one
+    direction, curvature <= 1/R): pieces of at most EXACT_PIECE of footprint travel, each
+    certified by the footprint at its middle grown by half its travel (a point of the body moves
+    at most |reference travel| + rho x |turn|; the turn is bounded by the arc over R, which also
+    covers a junction of two arcs inside the step)."""
+    allowed, free, shape, ends = col[5], col[6], col[7], col[8]
+    for x, y in ((x0, y0), (x1, y1)):
+        r, c = int(math.floor(y + 0.5)), int(math.floor(x + 0.5))
+        if r < 0 or r >= allowed.shape[0] or c < 0 or c >= allowed.shape[1] or not allowed[r, c]:
+            return False
+    travel = 1.01 * math.hypot(x1 - x0, y1 - y0) + 1e-6   # arc >= chord, by < 1 % at <= R / 2
+    turn = max(abs(t1 - t0), travel / ends[5])
+    reach = travel + shape[4] * turn
+    n = max(1, int(math.ceil(reach / EXACT_PIECE)))
+    for k in range(n):
+        f = (k + 0.5) / n
+        if grown_footprint_hits(free, shape, x0 + f * (x1 - x0), y0 + f * (y1 - y0), t0 + f * (t1 - t0),
+                                0.5 * reach / n + 0.01):
             return False
     return True
 
 
 @nb.njit(cache=True)
-def hybrid_core(valid, h2d, goal, params, slot_of, nx, ny, nth, ng, nparent, ndir, nclosed,
+def _pose_ok(col, x, y, th):
+    memo, runlen, offsets, runs, kh, allowed = col[0], col[1], col[2], col[3], col[4], col[5]
+    if _cell_ok(memo, runlen, offsets, runs, kh, allowed, int(math.floor(y + 0.5)), int(math.floor(x + 0.5)),
+                _bin(th, offsets.shape[0] - 1)):
+        return True
+    return _near_ends(col[8], x, y) and _exact_step_ok(col, x, y, th, x, y, th)
+
+
+@nb.njit(cache=True)
+def _step_ok(col, x0, y0, t0, x1, y1, t1):
+    """A sub-step certified by :func:`_cells_ok`, or next to the start or the goal by the exact
+    check."""
+    if _cells_ok(col[0], col[1], col[2], col[3], col[4], col[5], x0, y0, t0, x1, y1, t1):
+        return True
+    return _step_near_ends(col, x0, y0, t0, x1, y1, t1)
+
+
+@nb.njit(cache=True)
+def _step_near_ends(col, x0, y0, t0, x1, y1, t1):
+    """A step the conservative maps reject: checked exactly when it is next to the start or the
+    goal, rejected elsewhere (out of line: the rare path)."""
+    ends = col[8]
+    if not (_near_ends(ends, x0, y0) or _near_ends(ends, x1, y1)):
+        return False
+    return _exact_step_ok(col, x0, y0, t0, x1, y1, t1)
+
+
+@nb.njit(cache=True)
+def each_pose_ok(col, poses):
+    """Whether every pose (x, y, θ) row of ``poses`` is valid on its own (no step between):
+    the cheap first pass over a curve sampled coarsely."""
+    for i in range(poses.shape[0]):
+        if not _pose_ok(col, poses[i, 0], poses[i, 1], poses[i, 2]):
+            return False
+    return True
+
+
+@nb.njit(cache=True)
+def poses_ok(col, poses):
+    """Whether every step between consecutive pose (x, y, θ) rows of ``poses`` (at most half a
+    pixel apart) is certified by :func:`_step_ok` (a single pose: by :func:`_pose_ok`)."""
+    if poses.shape[0] == 1:
+        return _pose_ok(col, poses[0, 0], poses[0, 1], poses[0, 2])
+    for i in range(1, poses.shape[0]):
+        if not _step_ok(col, poses[i - 1, 0], poses[i - 1, 1], poses[i - 1, 2],
+                        poses[i, 0], poses[i, 1], poses[i, 2]):
+            return False
+    return True
+
+
+@nb.njit(cache=True, inline="always")
+def _curve_h(table, x, y, th, gx, gy, gth):
+    """Obstacle-free Reeds–Shepp / Dubins length to the goal from the table of
+    :func:`cprpn.kinematics.curves.curve_length_table` (goal in the node's frame: u ahead, v
+    left, y up), the least of the 8 table entries around it; 0 off the table (the Euclidean
+    part of the heuristic covers far goals)."""
+    e = (table.shape[0] - 1) // 2
+    if e == 0:
+        return 0.0
+    n_bins = table.shape[2]
+    dx, dy = gx - x, y - gy
+    c, s = math.cos(th), math.sin(th)
+    u, v = c * dx + s * dy, -s * dx + c * dy
+    if abs(u) >= e or abs(v) >= e:
+        return 0.0
+    phi = (gth - th) / (TWO_PI / n_bins)
+    u0, v0, p0 = int(math.floor(u)) + e, int(math.floor(v)) + e, int(math.floor(phi))
+    best = math.inf
+    for du in range(2):
+        for dv in range(2):
+            for dp in range(2):
+                best = min(best, table[u0 + du, v0 + dv, (p0 + dp) % n_bins])
+    return best
+
+
+@nb.njit(cache=True)
+def hybrid_core(col, h2d, table, goal, params, slot_of, nx, ny, nth, ng, nparent, ndir, nclosed,
                 hk, hv, state, budget, cancel):
     """Run at most ``budget`` expansions; returns their number. ``state`` = [heap size, phase,
     nodes used, goal slot (-1), last expanded slot, expansions in all].
@@ -98,8 +208,10 @@ def hybrid_core(valid, h2d, goal, params, slot_of, nx, ny, nth, ng, nparent, ndi
     ``params`` = [R_px, arc_px, n_bins, reverse (0/1), reverse_penalty, change_penalty,
     steer_penalty, heuristic_weight, goal_tol_px, goal_tol_rad]. ``slot_of`` (H*W*n_bins, int32)
     holds slot + 1 of each (pixel, bin) node (0: unseen; np.zeros: pages are mapped on first
-    write). Slots keep the continuous pose, g, parent slot, direction and closed flag."""
-    n_bins, h, w = valid.shape
+    write). Slots keep the continuous pose, g, parent slot, direction and closed flag.
+    ``col``: the collision context (above); ``table``: the curve-length table (1 x 1 x 1: none)."""
+    memo, runlen, offsets, runs, kh, allowed, ends = col[0], col[1], col[2], col[3], col[4], col[5], col[8]
+    h, w = allowed.shape
     R, L = params[0], params[1]
     nb_ = int(params[2])
     rev = params[3] > 0.5
@@ -137,7 +249,10 @@ def hybrid_core(valid, h2d, goal, params, slot_of, nx, ny, nth, ng, nparent, ndi
                 for k in range(n_sub):
                     px, py, pt = cx, cy, ct
                     cx, cy, ct = _arc_step(cx, cy, ct, d, steer, ds, R)
-                    if not _step_ok(valid, px, py, pt, cx, cy, ct):
+                    if _cells_ok(memo, runlen, offsets, runs, kh, allowed, px, py, pt, cx, cy, ct):
+                        continue
+                    if not ((_near_ends(ends, px, py) or _near_ends(ends, cx, cy))
+                            and _exact_step_ok(col, px, py, pt, cx, cy, ct)):
                         ok = False
                         break
                 if not ok:
@@ -145,6 +260,8 @@ def hybrid_core(valid, h2d, goal, params, slot_of, nx, ny, nth, ng, nparent, ndi
                 ct = _wrap(ct)
                 c2 = int(math.floor(cx + 0.5))
                 r2 = int(math.floor(cy + 0.5))
+                if h2d[r2 * w + c2] == math.inf:
+                    continue  # no way to the goal from this pixel's component of the C-space
                 node = (r2 * w + c2) * nb_ + _bin(ct, nb_)
                 cost = L * (rev_pen if d < 0 else 1.0) * (1.0 + steer_pen if steer != 0 else 1.0)
                 if s != 0 and ndir[s] != d:
@@ -169,7 +286,7 @@ def hybrid_core(valid, h2d, goal, params, slot_of, nx, ny, nth, ng, nparent, ndi
                 ng[idx] = g2
                 nparent[idx] = s
                 ndir[idx] = d
-                hh = max(math.hypot(cx - gx, cy - gy), h2d[r2 * w + c2])
+                hh = max(math.hypot(cx - gx, cy - gy), h2d[r2 * w + c2], _curve_h(table, cx, cy, ct, gx, gy, gth))
                 if size >= hk.shape[0]:
                     state[1] = _FULL
                     state[0] = size

@@ -40,7 +40,7 @@ from cprpn.maps.io import map_picture
 from cprpn.planning.api import default_planner, plan_report
 from cprpn.planning.problem import Problem
 from cprpn.planning.region_rule import THRESHOLD_RANGE_TEXT, check_threshold, check_threshold_range
-from cprpn.planning.registry import CPRPN_PLANNERS, get_planner, planner_names
+from cprpn.planning.registry import CPRPN_PLANNERS, get_planner, is_kinematic, planner_names
 from cprpn.planning.service import PlannerCache
 from cprpn.planning.smooth import DENSE_STEP_PX, densify
 from cprpn.planning.stop import time_limit
@@ -84,6 +84,7 @@ Threshold = Annotated[float, _cprpn_check(check_threshold, "threshold",
                                           f"a number in {THRESHOLD_RANGE_TEXT}")]
 ThresholdRange = Annotated[tuple[float, float], _cprpn_check(_check_range, "threshold_range")]
 Point = tuple[StrictFloat, StrictFloat]  # JSON numbers: 3 and 3.0 are, true and "3" are not
+Pose = Annotated[list[StrictFloat], Field(min_length=2, max_length=3)]  # (x, y) or (x, y, θ)
 
 
 class Busy(Exception):
@@ -98,8 +99,9 @@ class PlanRequest(BaseModel):
                       "units": "px", "planner": "astar"}]})
 
     map_id: StrictStr = Field(min_length=1, max_length=200, description="an id from GET /v1/maps")
-    start: Point = Field(description="(x, y): pixels (x = column, y = row) or metres")
-    goal: Point = Field(description="(x, y), same units as start")
+    start: Pose = Field(description="(x, y): pixels (x = column, y = row) or metres; (x, y, θ) for a "
+                                    "car or dubins robot, θ in radians in the map frame (CCW from +x, y up)")
+    goal: Pose = Field(description="(x, y) or (x, y, θ), same units as start")
     units: Literal["px", "m"] = Field("px", description="px, or map metres (ROS origin convention)")
     robot_radius_m: RobotRadius = Field(ROBOT_RADIUS_M, ge=0, le=MAX_ROBOT_RADIUS_M,
                                         description="obstacles are inflated by this radius (m)")
@@ -115,6 +117,16 @@ class PlanRequest(BaseModel):
     threshold_range: ThresholdRange | None = Field(None, description=(
         "[lo, hi], 0 < lo <= hi < 1: the connecting threshold for planner cprpn, as `cprpn plan "
         "--threshold-range`"))
+    robot: Literal["holonomic", "car", "dubins"] = Field("holonomic", description=(
+        "motion model: holonomic (a point on the map inflated by robot_radius_m), car (Reeds–Shepp) "
+        "or dubins (forward only); car and dubins plan poses with planner hybrid-astar or "
+        "cprpn-hybrid and return poses_px / poses_m [x, y, θ, direction]"))
+    turning_radius_m: StrictFloat | None = Field(None, gt=0, description=(
+        "minimum turning radius of a car or dubins robot in metres (default 0.5)"))
+    footprint_m: list[StrictFloat] | None = Field(None, min_length=2, max_length=3, description=(
+        "[length, width] or [length, width, offset] in metres: an oriented rectangle for a car or "
+        "dubins robot (offset: how far its centre lies ahead of the pose); without one the robot is "
+        "a disk of robot_radius_m and the map is not inflated"))
     layers: StrictBool = Field(True, description="include the region and probability as PNG images")
     dense: StrictBool = Field(False, description=(
         "also return the path with points at most one map cell apart (path_dense_px, "
@@ -160,6 +172,7 @@ class PlanningService:
         self.shared_ids = self.store.add_shared(maps_dir)
         self.planners = PlannerCache()
         self.default_planner = default_planner()
+        self.default_kinematic_planner = default_planner(kinematic=True)
         self._executor: ThreadPoolExecutor | None = None
         self._executor_lock = threading.Lock()
         self.gate = _Gate(limits.pending)
@@ -216,11 +229,42 @@ class PlanningService:
                                           f"{' or '.join(THRESHOLD_PLANNERS)} only, not {name}")
         if req.threshold is not None and req.threshold_range is not None:
             raise _field_error("threshold_range", "give threshold or threshold_range, not both")
+        self.robot_of(req)  # the robot fields agree (422 before any work)
+
+    def robot_of(self, req: PlanRequest):
+        """The request's robot (None: a point robot), its fields checked together: 422 naming the
+        field when they disagree (a heading for a point robot, a footprint for a holonomic one)."""
+        from cprpn.kinematics.robot import robot_from_options
+
+        name = req.planner or (self.default_kinematic_planner if req.robot != "holonomic" else self.default_planner)
+        kinematic = is_kinematic(name)
+        if req.robot == "holonomic":
+            for field in ("turning_radius_m", "footprint_m"):
+                if getattr(req, field) is not None:
+                    raise _field_error(field, f"{field} applies to a car or dubins robot (robot)")
+            for field in ("start", "goal"):
+                if len(getattr(req, field)) == 3:
+                    raise _field_error(field, f"a {field} heading needs robot car or dubins")
+            if kinematic:
+                raise _field_error("planner", f"planner {name} plans for a car or dubins robot (robot)")
+            return None
+        for field in ("start", "goal"):
+            if len(getattr(req, field)) != 3:
+                raise _field_error(field, f"a {req.robot} robot needs {field} as (x, y, theta)")
+        if not kinematic:
+            raise _field_error("planner", f"planner {name} plans for a point robot; a {req.robot} robot "
+                                          f"needs hybrid-astar or cprpn-hybrid")
+        try:
+            return robot_from_options(req.robot, req.turning_radius_m,
+                                      tuple(req.footprint_m) if req.footprint_m is not None else None,
+                                      req.robot_radius_m)
+        except ConfigError as e:
+            raise _field_error("footprint_m" if req.footprint_m is not None else "robot_radius_m", str(e)) from None
 
     def planner_for(self, req: PlanRequest):
         """The cached planner, or for a threshold one sharing the cached planner's network (a
         planner per threshold value would load the network once per value a client sends)."""
-        name = req.planner or self.default_planner
+        name = req.planner or (self.default_kinematic_planner if req.robot != "holonomic" else self.default_planner)
         planner = self.planners.get(name)
         if req.threshold is None and req.threshold_range is None:
             return planner
@@ -228,17 +272,24 @@ class PlanningService:
                            threshold_range=req.threshold_range)
 
     def plan_job(self, req: PlanRequest) -> dict:
-        grid = self.store.inflated(req.map_id, req.robot_radius_m)
+        robot = self.robot_of(req)
+        # a car or dubins robot carries its footprint: the map is not inflated again
+        grid = self.store.inflated(req.map_id, 0.0 if robot is not None else req.robot_radius_m)
         start, goal = req.start, req.goal
         if req.units == "m":
-            start, goal = (tuple(float(v) for v in grid.world_to_pixel(np.array(p))[0])
+            start, goal = ((*(float(v) for v in grid.world_to_pixel(np.array(p[:2]))[0]), *p[2:])
                            for p in (start, goal))
-        problem = Problem(grid, start, goal)  # InvalidPointError -> 422
+        problem = Problem(grid, start, goal, robot=robot)  # InvalidPointError -> 422
         planner = self.planner_for(req)
         stop = time_limit(req.time_limit) if req.time_limit is not None else None
         result = planner.solve(problem, stop)
-        report = plan_report(grid, result, problem.start, problem.goal)
+        if robot is not None and str(result.status) == "invalid_input":  # e.g. a colliding pose
+            raise _field_error("start", result.info.get("reason") or "the planner refused this query")
+        ends = (problem.start_pose, problem.goal_pose) if robot is not None else (problem.start, problem.goal)
+        report = plan_report(grid, result, *ends, robot=robot)
         report.update(map_id=req.map_id, robot_radius_m=req.robot_radius_m, units=req.units)
+        if robot is not None:
+            report["robot"] = robot.to_dict()
         if req.dense:
             dense = densify(result.path, DENSE_STEP_PX) if result.success else np.zeros((0, 2))
             report.update(path_dense_px=dense.tolist(),
