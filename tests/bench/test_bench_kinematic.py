@@ -51,3 +51,37 @@ def test_bad_kinematic_bench_options_are_one_line(tmp_path, capsys, extra, says)
     assert main(["bench", "--robot", "car", "--out", str(tmp_path / "kb"), "--n", "1", *extra]) != 0
     err = capsys.readouterr().err
     assert says in err and len(err.strip().splitlines()) == 1, err
+
+
+def test_sampling_methods_race_to_the_hybrid_astar_length(tmp_path):
+    text = K.run(tmp_path / "race", ["sparse"], 1, CAR, ["rs-rrtstar", "hybrid-astar"], 5.0, size_px=96,
+                 sampling_limit_s=1.0, verbose=False)
+    recs = {r["method"]: r for r in K._read(tmp_path / "race" / "results.jsonl")}
+    ref = recs["hybrid-astar"]
+    assert ref["status"] == "ok"  # the reference ran first although listed second
+    race = recs["rs-rrtstar"]
+    assert race["target_px"] == pytest.approx(K.TARGET_RATIO * ref["length_px"]) and race["limit_s"] == 1.0
+    if race["time_to_target_s"] is not None:
+        assert race["length_px"] <= race["target_px"] + 1e-6 and race["valid"]
+    assert "OMPL race to 1.05 x" in text and "| rs-rrtstar |" in text
+
+
+def test_the_ros_suite_poses_queries_on_every_shared_ros_map():
+    from cprpn.bench.suites import default_maps_dir
+
+    root = default_maps_dir()
+    if root is None or not sorted((root / "ros").glob("*.yaml")):
+        pytest.skip("shared maps not found")
+    maps = sorted((root / "ros").glob("*.yaml"))
+    qs = K.make_queries("ros", len(maps), CAR)
+    assert {q.map_path.rsplit("/", 1)[1] for q in qs} <= {str(p.name) for p in maps} and len(qs) >= len(maps) - 1
+    assert qs == K.make_queries("ros", len(maps), CAR)
+    grid = K._grid(qs[0])
+    assert grid.free[int(qs[0].start[1]), int(qs[0].start[0])]
+
+
+def test_time_vs_size_figure(tmp_path):
+    recs = [{"method": m, "suite": f"large-{n}", "size_px": n, "status": "ok", "time_s": t}
+            for m, k in (("hybrid-astar", 1.0), ("cprpn-hybrid", 0.5)) for n, t in ((480, 0.05 * k), (960, 0.2 * k))]
+    path = K.plot_time_vs_size(recs, tmp_path / "t.png")
+    assert path.stat().st_size > 5_000

@@ -137,3 +137,35 @@ def test_cprpn_hybrid_plans_inside_the_network_corridor(tiny_ckpt):
     # a point-robot query is refused before the network looks at it
     res = planner.solve(Problem(pr.free, pr.start, pr.goal))
     assert res.status == Status.INVALID and "car or dubins" in res.info["reason"]
+
+
+def test_the_cspace_view_is_where_the_footprint_fits_at_some_heading():
+    from cprpn.kinematics.collision import cspace_projection, pose_valid_maps
+    from cprpn.planning.hybrid import HEURISTIC_BINS, cspace_view
+
+    pr = _corridor_problem()
+    fp = pr.robot.footprint
+    proj = cspace_projection(pr.free, fp, RES, HEURISTIC_BINS)
+    assert np.array_equal(proj, pose_valid_maps(pr.free, fp, RES, HEURISTIC_BINS).any(0))
+    assert proj.sum() < pr.free.sum()  # a long footprint fits in fewer places than a point
+    view = cspace_view(pr)
+    assert view.robot is None and view.start == pr.start and view.goal == pr.goal
+    assert np.array_equal(view.free & ~proj, view.free & ~proj & pr.free)  # only free pixels added
+    assert view.free[int(pr.start[1]), int(pr.start[0])] and view.free[int(pr.goal[1]), int(pr.goal[0])]
+
+
+def test_under_a_deadline_a_corridor_rung_leaves_time_for_the_full_map(monkeypatch):
+    import cprpn.planning.hybrid as hybrid
+
+    free = np.ones((160, 160), bool)
+    free[10:150, 75:85] = False  # a wall to drive round: ~1,300 expansions, more than one chunk
+    pr = Problem(free, (20.0, 80.0, 0.0), (140.0, 80.0, 0.0), resolution=RES,
+                 robot=Robot("car", 0.3, Footprint.rectangle(0.3, 0.2)))
+    monkeypatch.setattr(hybrid, "RUNG_TIME_SHARE", 0.0)  # each corridor rung: one chunk, then the next
+    res = HybridAStarPlanner().solve(pr.with_region(np.ones(free.shape, bool), "corridor"), time_limit(20.0))
+    assert res.status == Status.OK and res.rung == 2, res.info
+    assert validate_kinematic_path(pr.free, RES, pr.robot, res.poses, pr.start_pose, pr.goal_pose).ok
+    assert {"search_rung0", "search_rung1", "search_rung2"} <= set(res.timings)
+    # without a deadline a rung has all the time it needs
+    res = HybridAStarPlanner().solve(pr.with_region(np.ones(free.shape, bool), "corridor"))
+    assert res.status == Status.OK and res.rung == 0, res.info

@@ -70,3 +70,17 @@ def live_server():
     server.should_exit = True
     thread.join(timeout=10)
     sock.close()
+
+
+def stop_process(proc, sig, timeout_s: float) -> tuple[int, float]:
+    """Send ``sig`` to a started ``cprpn serve`` and wait: (exit status, seconds it took); a
+    process still alive after ``timeout_s`` is killed and the test fails."""
+    import subprocess
+
+    t0 = time.monotonic()
+    proc.send_signal(sig)
+    try:
+        return proc.wait(timeout=timeout_s), time.monotonic() - t0
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        raise

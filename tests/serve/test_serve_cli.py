@@ -10,6 +10,8 @@ import time
 
 import pytest
 
+from .conftest import stop_process
+
 from cprpn.cli import main
 
 httpx2 = pytest.importorskip("httpx2")
@@ -51,7 +53,7 @@ def test_cprpn_serve_starts_answers_and_stops(tmp_path, sig, code):
     with open(log, "w") as out:
         proc = subprocess.Popen([sys.executable, "-m", "cprpn.cli", "serve", "--port", str(port),
                                  "--no-maps", "--workers", "1"], stdout=out,
-                                stderr=subprocess.STDOUT, env=os.environ.copy())
+                                stderr=subprocess.STDOUT, env={**os.environ, "CPRPN_STORE": str(tmp_path / "store")})
     try:
         deadline = time.monotonic() + 90
         while True:
@@ -65,15 +67,9 @@ def test_cprpn_serve_starts_answers_and_stops(tmp_path, sig, code):
         assert r.status_code == 200 and r.json()["workers"] == 1 and r.json()["maps"] == 0
         assert httpx2.get(f"http://127.0.0.1:{port}/", timeout=5).status_code == 200
     finally:
-        t0 = time.monotonic()
-        proc.send_signal(sig)
-        try:
-            rc = proc.wait(timeout=30)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            raise
+        rc, took = stop_process(proc, sig, 30)
     text = log.read_text()
     assert rc == code, text
-    assert time.monotonic() - t0 < 10, text
+    assert took < 10, text
     assert "Traceback" not in text and f"stopped ({signal.Signals(sig).name})" in text, text
     assert f"http://127.0.0.1:{port}/" in text

@@ -172,3 +172,34 @@ def test_map_fills_the_canvas_with_a_scale_bar(page, live_server):
     page.check("#fit-known")
     assert page.evaluate("window.cprpnViewer.state.view.w") < raw.width / 2
     assert not page.errors, page.errors
+
+
+def test_a_car_plan_draws_its_footprints(page, live_server):
+    """Robot "car": the kinematic options show, the planner becomes the kinematic default, the
+    poses' footprints are drawn along the path, and the answer passes the kinematic checker."""
+    from cprpn.kinematics.robot import robot_from_options
+    from cprpn.kinematics.validate import validate_kinematic_path
+
+    grid = load_map(SHARED / "ros" / "tb3_sandbox.yaml")
+    (sx, sy), (gx, gy) = np.floor(grid.world_to_pixel(np.array([[-1.5, -0.5], [1.5, 0.5]])))
+    page.goto(f"{live_server}/?map=ros-tb3_sandbox")
+    page.wait_for_function("document.body.dataset.state === 'ready'", timeout=30000)
+    runs = page.evaluate("window.cprpnViewer.state.runs")
+    page.select_option("#robot-select", "car")
+    assert page.is_visible("#kinematic-options")
+    kinematic = page.evaluate("window.cprpnViewer.state.kinematicPlanners")
+    planner = page.input_value("#planner-select")
+    assert planner in kinematic and "hybrid-astar" in kinematic
+    page.fill("#turning-radius", "0.3")
+    page.fill("#footprint-l", "0.3")
+    page.fill("#footprint-w", "0.2")
+    _click_pixel(page, sx, sy)
+    _click_pixel(page, gx, gy)
+    assert _finished(page, runs + 1) == "done", page.text_content("#status")
+    report = page.evaluate(f"window.cprpnViewer.state.results['{planner}']")
+    assert report["robot"]["model"] == "car" and len(report["poses_px"]) >= 2
+    assert int(page.get_attribute("#map-canvas", "data-footprints")) >= 2
+    robot = robot_from_options("car", 0.3, (0.3, 0.2))
+    poses = np.asarray(report["poses_px"], float)
+    assert validate_kinematic_path(grid.free, grid.resolution, robot, poses, (sx, sy, 0.0), (gx, gy, 0.0)).ok
+    assert not page.errors, page.errors

@@ -106,8 +106,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     k.add_argument("--robot", choices=["car", "dubins"], default=None, help="bench a car or dubins robot")
     k.add_argument("--turning-radius", type=float, default=None, metavar="R",
                    help="minimum turning radius in metres (default 0.5)")
-    k.add_argument("--footprint", default="0.5,0.3", metavar="L,W[,OFFSET]",
-                   help="rectangle footprint in metres (default 0.5,0.3)")
+    k.add_argument("--footprint", default=None, metavar="L,W[,OFFSET]",
+                   help="rectangle footprint in metres (default: cprpn.kinematics.robot.DEFAULT_FOOTPRINT_M, "
+                        "the 0.5 x 0.3 m rectangle of issue 20)")
     p.set_defaults(func=run)
 
     sub = p.add_subparsers(dest="bench_command", metavar="{merge,report}")
@@ -155,7 +156,10 @@ def run_kinematic(args) -> int:
     from cprpn.cli.plan_cmd import parse_footprint
     from cprpn.kinematics.robot import robot_from_options
 
-    robot = robot_from_options(args.robot, args.turning_radius, parse_footprint(args.footprint))
+    from cprpn.kinematics.robot import DEFAULT_FOOTPRINT_M
+
+    footprint = DEFAULT_FOOTPRINT_M if args.footprint is None else parse_footprint(args.footprint)
+    robot = robot_from_options(args.robot, args.turning_radius, footprint)
     methods = args.methods or list(K.DEFAULT_METHODS)
     from cprpn.planning.registry import CPRPN_PLANNERS, is_kinematic
 

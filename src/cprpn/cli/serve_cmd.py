@@ -46,7 +46,36 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--maps-dir", default="shared",
                    help="folder of map folders to preload (default: the shared real maps)")
     p.add_argument("--no-maps", action="store_true", help="preload no maps (uploads only)")
+    p.add_argument("--store", default=None, metavar="DIR",
+                   help="folder uploaded maps persist in, shared by every process given it "
+                        "(default $CPRPN_STORE or ~/.local/share/cprpn/maps)")
+    p.add_argument("--store-bytes", type=int, default=None, metavar="N",
+                   help="size cap of the store; least recently used uploads go first (default 2 GiB)")
+    p.add_argument("--no-store", action="store_true", help="keep uploads in memory only")
+    p.add_argument("--batch-window", type=float, default=0.0, metavar="MS",
+                   help="batch concurrent requests' network forwards that arrive within MS milliseconds "
+                        "(default 0: off; measured in docs/services.md)")
+    p.add_argument("--max-batch", type=int, default=8, metavar="N", help="largest batch (default 8)")
+    p.add_argument("--processes", type=int, default=1, metavar="N",
+                   help="service processes sharing the port and the store, kept alive by a supervisor "
+                        "that passes SIGINT/SIGTERM on (default 1: this process serves)")
+    p.add_argument("--socket-fd", type=int, default=None, metavar="FD",
+                   help="serve on this inherited listening socket (how --processes starts its replicas)")
     p.set_defaults(func=run)
+
+
+def store_options(args: argparse.Namespace) -> dict:
+    """create_app's store_dir / store_bytes from --store / --store-bytes / --no-store."""
+    from cprpn.serve.mapdir import DEFAULT_STORE_BYTES, default_store_dir
+
+    if args.no_store:
+        if args.store is not None:
+            raise ConfigError("--store and --no-store exclude each other")
+        return {"store_dir": None}
+    size = DEFAULT_STORE_BYTES if args.store_bytes is None else args.store_bytes
+    if size < 1:
+        raise ConfigError(f"--store-bytes must be a positive number of bytes, got {size}")
+    return {"store_dir": args.store if args.store is not None else default_store_dir(), "store_bytes": size}
 
 
 def run(args: argparse.Namespace) -> int:
@@ -66,11 +95,30 @@ def run(args: argparse.Namespace) -> int:
     if args.workers is not None:
         options["workers"] = args.workers
     limits = Limits(**options)
+    store = store_options(args)
+    if not (args.batch_window >= 0) or args.max_batch < 1:
+        raise ConfigError(f"--batch-window must be >= 0 ms and --max-batch >= 1, got {args.batch_window:g}, "
+                          f"{args.max_batch}")
+    if args.processes < 1:
+        raise ConfigError(f"--processes must be a positive integer, got {args.processes}")
+    if args.processes > 1 and args.socket_fd is None:
+        from cprpn.serve.supervisor import supervise
+
+        sock = listen_socket(args.host, args.port)
+        print(f"cprpn serve: http://{_url_host(args.host)}:{args.port}/  ({args.processes} processes x "
+              f"{limits.workers} workers)", flush=True)
+        try:
+            return supervise(sock, args.processes, replica_args(args, store),
+                             say=lambda text: print(text, file=sys.stderr, flush=True))
+        finally:
+            sock.close()
     svc = None
     with StopSignals() as stop:  # Interrupted during start-up
-        sock = listen_socket(args.host, args.port)  # before the network loads: fail fast
+        # before the network loads: fail fast
+        sock = listen_socket(args.host, args.port) if args.socket_fd is None else inherited_socket(args.socket_fd)
         try:
-            app = create_app(limits, maps_dir=None if args.no_maps else args.maps_dir, warm=True)
+            app = create_app(limits, maps_dir=None if args.no_maps else args.maps_dir, warm=True, **store,
+                             batch_window_s=args.batch_window / 1e3, max_batch=args.max_batch)
             svc = app.state.service
             print(f"cprpn serve: http://{_url_host(args.host)}:{args.port}/  ({limits.workers} "
                   f"workers, {len(svc.store.list())} maps, default planner {svc.default_planner})",
@@ -92,6 +140,31 @@ def run(args: argparse.Namespace) -> int:
             leave_if_busy(lambda t: wait_until(lambda: svc.gate.in_use == 0, t), stop.exit_code,
                           lambda text: print(f"cprpn serve: {text}", file=sys.stderr))
     return stop.exit_code
+
+
+def replica_args(args: argparse.Namespace, store: dict) -> list[str]:
+    """The ``cprpn serve`` options a replica of ``--processes`` gets: this command's, resolved."""
+    out = ["--host", args.host, "--port", str(args.port), "--max-upload-bytes", str(args.max_upload_bytes),
+           "--max-map-pixels", str(args.max_map_pixels), "--request-timeout", repr(args.request_timeout)]
+    if args.workers is not None:
+        out += ["--workers", str(args.workers)]
+    if args.max_pending is not None:
+        out += ["--max-pending", str(args.max_pending)]
+    out += ["--no-maps"] if args.no_maps else ["--maps-dir", str(args.maps_dir)]
+    out += ["--batch-window", repr(args.batch_window), "--max-batch", str(args.max_batch)]
+    if store["store_dir"] is None:
+        out += ["--no-store"]
+    else:
+        out += ["--store", str(store["store_dir"]), "--store-bytes", str(store["store_bytes"])]
+    return out
+
+
+def inherited_socket(fd: int) -> socket.socket:
+    """The listening socket a supervisor passed down as file descriptor ``fd``."""
+    try:
+        return socket.socket(fileno=fd)
+    except OSError as e:
+        raise ConfigError(f"--socket-fd {fd}: not an open socket ({e.strerror})") from None
 
 
 def listen_socket(host: str, port: int) -> socket.socket:

@@ -14,7 +14,7 @@ _EXPORTS = {
     **dict.fromkeys(("bin_heading", "first_collision", "footprint_kernels", "heading_bin", "lookup_valid",
                      "pixel_of", "pose_collides", "pose_valid_maps"), "collision"),
     **dict.fromkeys(("curve_length", "curve_length_table", "sample_curve"), "curves"),
-    **dict.fromkeys(("DEFAULT_TURNING_RADIUS_M", "MODELS", "Footprint", "Robot", "robot_from_options",
+    **dict.fromkeys(("DEFAULT_FOOTPRINT_M", "DEFAULT_TURNING_RADIUS_M", "MODELS", "Footprint", "Robot", "robot_from_options",
                      "step_px"), "robot"),
     **dict.fromkeys(("KinematicReport", "validate_kinematic_path"), "validate"),
 }

@@ -18,13 +18,14 @@ from cprpn.errors import ConfigError
 MODELS = ("holonomic", "car", "dubins")  # car: Reeds–Shepp (forward and reverse); dubins: forward
 FOOTPRINTS = ("disk", "rectangle")
 DEFAULT_TURNING_RADIUS_M = 0.5  # car / dubins without a turning radius (a small AMR's, as Smac's 0.4)
+DEFAULT_FOOTPRINT_M = (0.5, 0.3)  # L, W of the rectangle the CLI, bench and viewer offer (issue 20's robot)
 
 
 @nb.njit(cache=True)
 def step_px(theta):
     """Unit motion ``(dx, dy)`` in pixel coordinates of heading ``theta`` (scalar or array).
 
-    Compiled so that numba kernels (Hybrid-A*) and numpy callers share the same convention.
+    Compiled so that numba kernels and numpy callers share the same convention.
     """
     return np.cos(theta), -np.sin(theta)
 

@@ -18,7 +18,9 @@ The search itself is :mod:`cprpn.search.hybrid_astar` (numba); this module poses
 With a corridor the search runs on the corridor grown by what the robot needs beyond a point
 (its turning radius and footprint), on the crop of the map that holds it, and climbs a ladder
 when that fails: rung 1 grows it three times as far and adds the 2-D shortest path (a bridge),
-rung 2 is the full map — complete as far as the full-map search is.
+rung 2 is the full map — complete as far as the full-map search is. Under a deadline rungs 0 and
+1 each stop after RUNG_TIME_SHARE of the time left, so a corridor that is hard for the car
+leaves time for the full map.
 
 The result's ``poses`` are [x, y, θ, direction] pixel rows at most half a pixel apart (θ the body
 heading, direction +1 forward / −1 reverse); ``path`` is their (x, y).
@@ -34,7 +36,7 @@ from cprpn.errors import ConfigError
 from cprpn.maps.grid import DEFAULT_RESOLUTION_M, inflate_mask
 from cprpn.planning.base import INVALID, NOT_FOUND, OK, REASON_KEY, TIMEOUT, PlannerBase, PlanResult
 from cprpn.planning.problem import Problem
-from cprpn.planning.stop import Progress, StopCondition, kernel_flag
+from cprpn.planning.stop import Progress, StopCondition, kernel_flag, remaining_s
 from cprpn.search.astar import astar, distance_field
 from cprpn.search.hybrid_astar import SAMPLE_PX, each_pose_ok, hybrid_core, poses_ok, trace
 
@@ -43,6 +45,7 @@ CHUNK = 512            # expansions between deadline checks and analytic-expansi
 MAX_NODES = 4_000_000  # continuous poses kept (the node index itself is map-sized and lazy)
 TABLE_RADII = 4        # the curve-length table spans +-4 turning radii (beyond: Euclidean)
 MAX_TABLE_PX = 96      # ... and at most this many pixels (a 193 x 193 x bins float32 table)
+RUNG_TIME_SHARE = 0.4  # a corridor rung may use this share of the time left, then the next rung plans
 NEAR_ENDS = 2.0        # exact checks within this many circumscribed radii (+1 px) of start/goal
 COARSE_PX = 2.0        # the analytic curve's cheap first pass: poses this far apart, alone
 NO_TABLE = np.zeros((1, 1, 1), np.float32)
@@ -128,7 +131,12 @@ class HybridAStarPlanner(PlannerBase):
         allowed = region() if callable(region) else region
         col, h2d, box = setup.context(allowed)
         tm["heuristic" + label] = time.perf_counter() - t
-        search = HybridSearch(col, h2d, setup, self, stop, box)
+        # a corridor rung has a share of the time left: a corridor the car can only weave
+        # through can cost more than the full map (seen: 5 s in a 78,000 px corridor of a 1920²
+        # forest against 0.4 s on the full map); the last rung has all of it
+        left = remaining_s(stop)
+        until = time.perf_counter() + RUNG_TIME_SHARE * left if rung in (0, 1) and math.isfinite(left) else math.inf
+        search = HybridSearch(col, h2d, setup, self, stop, box, until)
         t = time.perf_counter()
         poses, how = search.run()
         tm["search" + label] = time.perf_counter() - t
@@ -138,12 +146,14 @@ class HybridAStarPlanner(PlannerBase):
         if poses is None:
             # an exhausted search is no proof: its motions and its collision check are
             # discretised and conservative, so a path it cannot see may exist (NOT_FOUND)
-            status = {"stopped": TIMEOUT, "full": TIMEOUT, "exhausted": NOT_FOUND}[how]
+            status = {"stopped": TIMEOUT, "full": TIMEOUT, "exhausted": NOT_FOUND, "rung time": NOT_FOUND}[how]
             where = "in the region" if allowed is not None else ""
             info[REASON_KEY] = {"stopped": "stop condition fired before a path was found",
                                 "exhausted": f"the search's motion primitives reach no pose {where} from "
                                              f"which the goal is reached".replace("  ", " "),
-                                "full": f"the search ran out of its {MAX_NODES} node slots"}[how]
+                                "full": f"the search ran out of its {MAX_NODES} node slots",
+                                "rung time": f"the corridor rung's share ({RUNG_TIME_SHARE:g}) of the time left ran "
+                                             f"out"}[how]
             return PlanResult(status, planner=self.name, rung=rung, region_px=region_px, timings=tm, info=info)
         info["cusps"] = int(np.count_nonzero(np.diff(poses[:, 3]) != 0))
         return PlanResult(OK, poses[:, :2].copy(), planner=self.name, rung=rung, region_px=region_px,
@@ -263,9 +273,10 @@ def grow_region(corridor: np.ndarray, grow_px: float, points=()) -> np.ndarray:
 
 
 def _bridge(setup: _Setup, grow_px: float) -> np.ndarray:
-    """The 2-D shortest path on the full map (8-connected A*) grown by ``grow_px``: connects a
-    corridor that misses the way (empty when no 2-D path exists)."""
-    free = setup.free
+    """The 2-D shortest path (8-connected A*) on the robot's C-space view of the full map
+    (:func:`cspace_view`: no gap only a point fits) grown by ``grow_px``: connects a corridor
+    that misses the way (empty when no such path exists)."""
+    free = cspace_view(setup.problem).free
     found = astar(free, tuple(setup.start[:2]), tuple(setup.goal[:2]))
     mask = np.zeros(free.shape, bool)
     if found.found:
@@ -280,7 +291,7 @@ class HybridSearch:
     Coordinates inside are the crop's (``box`` = its (r0, c0) on the map)."""
 
     def __init__(self, col, h2d, setup: _Setup, planner: HybridAStarPlanner, stop: StopCondition | None,
-                 box: tuple[int, int]) -> None:
+                 box: tuple[int, int], until: float = math.inf) -> None:
         h, w = col[5].shape
         n_bins = setup.n_bins
         self.col, self.h2d, self.setup, self.box = col, h2d, setup, box
@@ -306,6 +317,7 @@ class HybridSearch:
         self.stop, self.flag = stop, kernel_flag(stop)
         self.progress = Progress()
         self.expanded = 0
+        self.until = until  # perf_counter time this search gives up at ("rung time")
         self.chunk = CHUNK
         self._seed(w, n_bins)
 
@@ -321,7 +333,7 @@ class HybridSearch:
 
     def run(self) -> tuple[np.ndarray | None, str]:
         """(poses on the map, how the goal was reached) or (None, "stopped" | "exhausted" |
-        "full")."""
+        "full" | "rung time")."""
         poses, how = self._run()
         if poses is not None:
             poses[:, :3] += self.shift
@@ -351,6 +363,8 @@ class HybridSearch:
                 return None, "full"
             if self.state[1] == 2:
                 return None, "exhausted"
+            if time.perf_counter() >= self.until:
+                return None, "rung time"
             self.progress.iterations += 1
             if self.stop is not None and self.stop(self.progress):
                 return None, "stopped"

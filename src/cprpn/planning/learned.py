@@ -125,6 +125,9 @@ class CPRPNProposer(ProposerBase):
         self.cost.observe(problem.free.size, _view_px(problem.shape, view.factor), t4 - t0)
         info.update(network_input=list(prob.shape), network_factor=view.factor,
                     region_rule=self.rule.to_dict())
+        batch = self.predictor.last_batch()
+        if batch is not None:
+            info["batch"] = batch
         return Proposal(region, prob, view, cutoff, {"inference": t2 - t0, "threshold": t4 - t2}, info)
 
 

@@ -231,9 +231,23 @@ class Predictor:
         """(C, h, w) float32 network input of a view (C = the model's input channels)."""
         return encode_input(view.free, view.start, view.goal, channels=self.model.config.in_chans)
 
+    batcher = None  # a ForwardBatcher once enable_batching is called
+
+    def enable_batching(self, window_s: float, max_batch: int) -> None:
+        """Group concurrent forwards of equal-sized views into one batched forward
+        (:class:`cprpn.planning.batching.ForwardBatcher`; a service's concurrent requests)."""
+        from cprpn.planning.batching import ForwardBatcher
+
+        self.batcher = ForwardBatcher(self.session.predict_proba, window_s, max_batch)
+
+    def last_batch(self) -> dict | None:
+        """The calling thread's last forward's batch size and wait, when batching is on."""
+        return self.batcher.last() if self.batcher is not None else None
+
     def forward(self, view: NetworkView) -> np.ndarray:
         """Corridor probability (h, w) float32 on ``view``."""
-        return self.session.predict_proba(self.encode(view))
+        x = self.encode(view)
+        return self.batcher(x) if self.batcher is not None else self.session.predict_proba(x)
 
     def predict(self, problem: Problem, factor: float | None = None) -> tuple[np.ndarray, NetworkView]:
         """Corridor probability (h, w) float32 on the network's view, and that view."""

@@ -18,9 +18,10 @@ class PlannerCache:
     not serialised (the planners keep no per-query state, and torch inference is re-entrant).
     """
 
-    def __init__(self) -> None:
+    def __init__(self, batching: tuple[float, int] | None = None) -> None:
         self._planners: dict[tuple, object] = {}
         self._lock = threading.Lock()
+        self.batching = batching  # (window_s, max_batch): batch the network's concurrent forwards
 
     def get(self, name: str, **options):
         """The planner registered as ``name`` built with ``options`` (ConfigError if unknown)."""
@@ -29,6 +30,9 @@ class PlannerCache:
             planner = self._planners.get(key)
             if planner is None:
                 planner = get_planner(name, **options)
+                predictor = getattr(getattr(planner, "proposer", None), "predictor", None)
+                if self.batching is not None and hasattr(predictor, "enable_batching"):
+                    predictor.enable_batching(*self.batching)
                 self._planners[key] = planner
             return planner
 

@@ -16,6 +16,7 @@ import asyncio
 import base64
 import io
 import logging
+import os
 import threading
 from concurrent.futures import Future, ThreadPoolExecutor
 from contextlib import asynccontextmanager
@@ -35,6 +36,7 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from cprpn.planning.base import strict_json  # the one JSON rule, as `cprpn plan --out`
 from cprpn.errors import ConfigError, CprpnError, InvalidPointError, MapFormatError
+from cprpn.kinematics.robot import DEFAULT_FOOTPRINT_M, DEFAULT_TURNING_RADIUS_M
 from cprpn.maps.grid import ROBOT_RADIUS_M, check_robot_radius
 from cprpn.maps.io import map_picture
 from cprpn.planning.api import default_planner, plan_report
@@ -45,7 +47,9 @@ from cprpn.planning.service import PlannerCache
 from cprpn.planning.smooth import DENSE_STEP_PX, densify
 from cprpn.planning.stop import time_limit
 from cprpn.serve.limits import MAX_ROBOT_RADIUS_M, LimitExceeded, Limits
-from cprpn.serve.store import MapStore, UnknownMap
+from cprpn.planning.batching import DEFAULT_MAX_BATCH
+from cprpn.serve.mapdir import DEFAULT_STORE_BYTES, MapDirectory
+from cprpn.serve.store import MapStore, ReadOnlyMap, UnknownMap
 
 log = logging.getLogger(__name__)
 
@@ -166,11 +170,12 @@ class _Gate:
 class PlanningService:
     """The state behind the routes: maps, planners, the worker pool and its gate."""
 
-    def __init__(self, limits: Limits, maps_dir: Path | None) -> None:
+    def __init__(self, limits: Limits, maps_dir: Path | None, store: MapDirectory | None = None,
+                 batching: tuple[float, int] | None = None) -> None:
         self.limits = limits
-        self.store = MapStore(limits)
+        self.store = MapStore(limits, store)
         self.shared_ids = self.store.add_shared(maps_dir)
-        self.planners = PlannerCache()
+        self.planners = PlannerCache(batching)
         self.default_planner = default_planner()
         self.default_kinematic_planner = default_planner(kinematic=True)
         self._executor: ThreadPoolExecutor | None = None
@@ -349,7 +354,8 @@ def viewer_style() -> dict:
             "region": _hex(viz.REGION_RGB), "region_alpha": viz.REGION_ALPHA,
             "region_edge": _hex(viz.REGION_EDGE_RGB),
             "paths": [_hex(c) for c in viz.PATH_COLOURS],
-            "start": _hex(viz.START_RGB), "goal": _hex(viz.GOAL_RGB)}
+            "start": _hex(viz.START_RGB), "goal": _hex(viz.GOAL_RGB),
+            "footprint": _hex(viz.FOOTPRINT_RGB), "cusp": _hex(viz.CUSP_RGB)}
 
 
 def _error(status: int, message: str, headers: dict | None = None) -> JSONResponse:
@@ -420,14 +426,22 @@ def _multipart_closing(content_type: bytes) -> bytes | None:
 
 
 def create_app(limits: Limits | None = None, maps_dir: str | Path | None = "shared",
-               warm: bool = False) -> FastAPI:
+               warm: bool = False, store_dir: str | Path | None = None,
+               store_bytes: int = DEFAULT_STORE_BYTES, batch_window_s: float = 0.0,
+               max_batch: int = DEFAULT_MAX_BATCH) -> FastAPI:
     """The service. ``maps_dir``: "shared" preloads ``cprpn.bench.suites.default_maps_dir()``,
-    a folder preloads that one, None preloads nothing. ``warm`` builds the default planner now."""
+    a folder preloads that one, None preloads nothing. ``warm`` builds the default planner now.
+    ``store_dir``: the folder uploads persist in (:class:`cprpn.serve.mapdir.MapDirectory`, at
+    most ``store_bytes``; shared by every process given it); None keeps them in memory only.
+    ``batch_window_s`` > 0 batches concurrent requests' network forwards (at most ``max_batch``;
+    :mod:`cprpn.planning.batching`); the answer's ``info.batch`` says how."""
     limits = limits or Limits()
     if maps_dir == "shared":
         from cprpn.bench.suites import default_maps_dir
         maps_dir = default_maps_dir()
-    svc = PlanningService(limits, Path(maps_dir) if maps_dir is not None else None)
+    store = MapDirectory(store_dir, store_bytes) if store_dir is not None else None
+    batching = (batch_window_s, max_batch) if batch_window_s > 0 else None
+    svc = PlanningService(limits, Path(maps_dir) if maps_dir is not None else None, store, batching)
     if warm:
         svc.warm()
 
@@ -454,7 +468,7 @@ def create_app(limits: Limits | None = None, maps_dir: str | Path | None = "shar
     @app.get("/healthz", summary="liveness and load")
     async def healthz() -> dict:
         return {"status": "ok", "workers": limits.workers, "in_progress": svc.gate.in_use,
-                "capacity": svc.gate.size, "maps": len(svc.store.list())}
+                "capacity": svc.gate.size, "maps": len(svc.store.list()), "pid": os.getpid()}
 
     @app.get("/v1/planners", summary="planner names, the default and the request defaults")
     async def planners() -> dict:
@@ -462,6 +476,10 @@ def create_app(limits: Limits | None = None, maps_dir: str | Path | None = "shar
                 "defaults": {"robot_radius_m": ROBOT_RADIUS_M, "time_limit": None, "units": "px",
                              "threshold": None, "threshold_range": None, "dense": False},
                 "threshold_planners": list(THRESHOLD_PLANNERS),
+                "kinematic_planners": [n for n in planner_names() if is_kinematic(n)],
+                "default_kinematic": svc.default_kinematic_planner,
+                "robot_defaults": {"turning_radius_m": DEFAULT_TURNING_RADIUS_M,
+                                   "footprint_m": list(DEFAULT_FOOTPRINT_M)},
                 "limits": {"max_upload_bytes": limits.max_upload_bytes,
                            "max_map_pixels": limits.max_map_pixels,
                            "request_timeout_s": limits.request_timeout_s}}
@@ -485,6 +503,12 @@ def create_app(limits: Limits | None = None, maps_dir: str | Path | None = "shar
     @app.get("/v1/maps/{map_id}", summary="one map's size, resolution and origin")
     async def map_info(map_id: str) -> dict:
         return svc.store.get(map_id).info()
+
+    @app.delete("/v1/maps/{map_id}", status_code=204, response_class=Response,
+                summary="delete an uploaded map (from every process on the same store)")
+    async def delete_map(map_id: str) -> Response:
+        svc.store.delete(map_id)
+        return Response(status_code=204)
 
     @app.get("/v1/maps/{map_id}/image.png", summary="the map as a picture",
              response_class=Response,
@@ -529,6 +553,10 @@ def _install_error_handlers(app: FastAPI, limits: Limits) -> None:
     @app.exception_handler(UnknownMap)
     async def unknown_map(request: Request, exc: UnknownMap) -> JSONResponse:
         return _error(404, f"no map with id {exc.args[0]!r} (see GET /v1/maps)")
+
+    @app.exception_handler(ReadOnlyMap)
+    async def read_only(request: Request, exc: ReadOnlyMap) -> JSONResponse:
+        return _error(403, str(exc))
 
     @app.exception_handler(InvalidPointError)
     async def bad_point(request: Request, exc: InvalidPointError) -> JSONResponse:

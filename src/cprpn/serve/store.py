@@ -3,12 +3,15 @@
 Maps are kept as loaded (unknown cells occupied, as every loader does) and inflated per robot
 radius on demand, with a small cache, so a viewer re-planning on one map pays the inflation once.
 Uploads go through ``cprpn.maps.io.load_map`` like any file; the store only adds the checks a
-public endpoint needs (file names, a YAML's image reference, size limits).
+public endpoint needs (file names, a YAML's image reference, size limits). An upload's id is
+its content address (:func:`cprpn.serve.mapdir.map_id`); with a :class:`MapDirectory` uploads
+are also written to disk, so a restarted service, or another process on the same directory,
+serves them, and a map deleted through any process is gone from every process (a cached upload
+is served only while its file exists).
 """
 from __future__ import annotations
 
 import logging
-import secrets
 import tempfile
 import threading
 import warnings
@@ -23,11 +26,11 @@ from cprpn.errors import MapFormatError
 from cprpn.maps.grid import OccupancyGrid
 from cprpn.maps.io import IMAGE_EXTENSIONS, YAML_EXTENSIONS, load_map
 from cprpn.serve.limits import LimitExceeded, Limits
+from cprpn.serve.mapdir import MapDirectory, map_id
 
 log = logging.getLogger(__name__)
 
 SINGLE_FILE_EXTENSIONS = (*IMAGE_EXTENSIONS, ".map", ".npy")
-UPLOAD_ID_PREFIX = "u-"
 
 
 @dataclass(frozen=True)
@@ -48,11 +51,17 @@ class UnknownMap(KeyError):
     """No map with this id (answered with 404)."""
 
 
-class MapStore:
-    """Thread-safe map registry: ids -> StoredMap, and (id, radius) -> inflated grid."""
+class ReadOnlyMap(Exception):
+    """A shared map cannot be deleted (answered with 403)."""
 
-    def __init__(self, limits: Limits) -> None:
+
+class MapStore:
+    """Thread-safe map registry: ids -> StoredMap, and (id, radius) -> inflated grid; uploads
+    also in ``directory`` when given (persistent, shared between processes)."""
+
+    def __init__(self, limits: Limits, directory: MapDirectory | None = None) -> None:
         self.limits = limits
+        self.directory = directory
         self._maps: OrderedDict[str, StoredMap] = OrderedDict()
         self._inflated: OrderedDict[tuple[str, float], OccupancyGrid] = OrderedDict()
         self._lock = threading.Lock()
@@ -61,13 +70,45 @@ class MapStore:
     def get(self, map_id: str) -> StoredMap:
         with self._lock:
             m = self._maps.get(map_id)
+        d = self.directory
+        if m is not None and m.source == "upload" and d is not None and not d.has(map_id):
+            self._forget(map_id)  # deleted or evicted through another process
+            m = None
+        elif m is None and d is not None:
+            found = d.get(map_id)
+            if found is not None:
+                m = StoredMap(map_id, found[1], "upload", found[0])
+                self._put(m)
         if m is None:
             raise UnknownMap(map_id)
         return m
 
     def list(self) -> list[dict]:
+        if self.directory is not None:  # uploads through other processes, or before a restart
+            with self._lock:
+                known = set(self._maps)
+            for mid in self.directory.ids()[-self.limits.max_uploaded_maps:]:
+                if mid not in known:
+                    try:
+                        self.get(mid)
+                    except UnknownMap:  # corrupt (logged) or deleted meanwhile
+                        pass
         with self._lock:
-            return [m.info() for m in self._maps.values()]
+            maps = list(self._maps.values())
+        d = self.directory
+        return [m.info() for m in maps if m.source != "upload" or d is None or d.has(m.id)]
+
+    def delete(self, map_id: str) -> None:
+        """Forget an upload here and on disk; UnknownMap when there is none, ReadOnlyMap for a
+        shared map."""
+        with self._lock:
+            m = self._maps.get(map_id)
+        if m is not None and m.source == "shared":
+            raise ReadOnlyMap(f"map {map_id!r} is one of the shared maps: it cannot be deleted")
+        on_disk = self.directory.delete(map_id) if self.directory is not None else False
+        if m is None and not on_disk:
+            raise UnknownMap(map_id)
+        self._forget(map_id)
 
     def inflated(self, map_id: str, radius_m: float) -> OccupancyGrid:
         """The map grown by ``radius_m`` (cached; CPU work, call it off the event loop)."""
@@ -146,19 +187,30 @@ class MapStore:
         meta = {k: v for k, v in grid.meta.items() if k not in ("source", "image")}
         grid = OccupancyGrid(grid.occupied, grid.resolution, grid.origin,
                              {**meta, "source": display})
-        stored = StoredMap(UPLOAD_ID_PREFIX + secrets.token_hex(6), display, "upload", grid)
+        mid = self.directory.put(grid, display) if self.directory is not None else map_id(grid)
+        stored = StoredMap(mid, display, "upload", grid)
         self._put(stored)
         return stored
 
     # ------------------------------------------------------------------ internals
     def _put(self, m: StoredMap) -> None:
+        """Keep ``m`` in memory (the most recent max_uploaded_maps uploads; older ones stay on
+        disk when there is a directory)."""
         with self._lock:
             self._maps[m.id] = m
+            self._maps.move_to_end(m.id)
             uploads = [k for k, v in self._maps.items() if v.source == "upload"]
             for old in uploads[:max(0, len(uploads) - self.limits.max_uploaded_maps)]:
-                del self._maps[old]
-                for key in [k for k in self._inflated if k[0] == old]:
-                    del self._inflated[key]
+                self._drop(old)
+
+    def _forget(self, map_id: str) -> None:
+        with self._lock:
+            self._drop(map_id)
+
+    def _drop(self, map_id: str) -> None:  # the caller holds the lock
+        self._maps.pop(map_id, None)
+        for key in [k for k in self._inflated if k[0] == map_id]:
+            del self._inflated[key]
 
     def _check_pixels(self, n: int, name: str) -> None:
         if n > self.limits.max_map_pixels:

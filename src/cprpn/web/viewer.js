@@ -191,6 +191,54 @@
     ctx.restore();
   }
 
+  // A car or Dubins robot: the footprint about every footprint length along the poses
+  // ([x, y, θ, direction] px, θ counter-clockwise with y up) and a mark at each cusp.
+  function kinematic() { return $("robot-select").value !== "holonomic"; }
+
+  function heading(id) { return (parseFloat($(id).value) || 0) * Math.PI / 180; }
+
+  function drawFootprints(report) {
+    const poses = report && report.poses_px;
+    if (!poses || poses.length < 2 || !report.robot || !report.robot.footprint) return 0;
+    const fp = report.robot.footprint, res = state.map.resolution_m || 0.05;
+    const len = (fp.kind === "disk" ? 2 * fp.radius_m : fp.length_m) / res;
+    const wid = (fp.kind === "disk" ? 2 * fp.radius_m : fp.width_m) / res;
+    const off = (fp.offset_m || 0) / res;
+    let drawn = 0, travelled = Infinity;
+    ctx.save();
+    ctx.strokeStyle = colours.footprint; ctx.lineWidth = 1.2;
+    poses.forEach((p, i) => {
+      if (i) travelled += Math.hypot(p[0] - poses[i - 1][0], p[1] - poses[i - 1][1]);
+      if (travelled < len && i !== poses.length - 1) return;
+      travelled = 0;
+      const ux = Math.cos(p[2]), uy = -Math.sin(p[2]);   // along the heading, in pixels
+      const cx = p[0] + off * ux, cy = p[1] + off * uy;
+      const corners = [[1, 1], [1, -1], [-1, -1], [-1, 1]].map(([a, b]) =>
+        toCanvas([cx + a * len / 2 * ux - b * wid / 2 * uy, cy + a * len / 2 * uy + b * wid / 2 * ux]));
+      ctx.beginPath();
+      corners.forEach(([x, y], k) => (k ? ctx.lineTo(x, y) : ctx.moveTo(x, y)));
+      ctx.closePath(); ctx.stroke();
+      drawn += 1;
+    });
+    ctx.fillStyle = colours.cusp;
+    for (let i = 1; i < poses.length; i++) {
+      if (poses[i][3] === poses[i - 1][3]) continue;
+      const [x, y] = toCanvas(poses[i]);
+      ctx.beginPath(); ctx.arc(x, y, Math.max(4, state.scale * 0.6), 0, 2 * Math.PI); ctx.fill();
+    }
+    ctx.restore();
+    return drawn;
+  }
+
+  function drawHeading(p, theta, colour) {
+    if (!p || !kinematic()) return;
+    const [x, y] = toCanvas(p), r = Math.max(14, state.scale * 3);
+    ctx.save();
+    ctx.strokeStyle = colour; ctx.lineWidth = 3;
+    ctx.beginPath(); ctx.moveTo(x, y); ctx.lineTo(x + r * Math.cos(theta), y - r * Math.sin(theta)); ctx.stroke();
+    ctx.restore();
+  }
+
   // Which planner's path is drawn in which colour: the current one in the first path colour
   // (solid), earlier ones in the next colours (dashed), in the order they were run.
   function pathStyles() {
@@ -220,6 +268,9 @@
                                     st.dashed ? width * 0.7 : width, st.dashed));
     const mine = state.results[$("planner-select").value];
     canvas.dataset.pathPoints = mine && mine.path_px ? String(mine.path_px.length) : "0";
+    canvas.dataset.footprints = String(drawFootprints(mine));
+    drawHeading(state.start, heading("start-heading"), colours.start);
+    drawHeading(state.goal, heading("goal-heading"), colours.goal);
     drawPoint(state.start, colours.start);
     drawPoint(state.goal, colours.goal);
     showKey(styles);
@@ -327,6 +378,14 @@
     };
     if (!isFinite(body.robot_radius_m)) delete body.robot_radius_m;
     if (!isFinite(body.time_limit)) delete body.time_limit;
+    if (kinematic()) {  // poses, the robot model and its footprint; the map is not inflated
+      body.robot = $("robot-select").value;
+      body.turning_radius_m = parseFloat($("turning-radius").value);
+      body.footprint_m = [parseFloat($("footprint-l").value), parseFloat($("footprint-w").value)];
+      body.start = [state.start[0], state.start[1], heading("start-heading")];
+      body.goal = [state.goal[0], state.goal[1], heading("goal-heading")];
+      delete body.robot_radius_m;
+    }
     setState("planning");
     status("planning with " + planner + " ...");
     const query = [state.map.id, state.start, state.goal].join("|");
@@ -459,6 +518,14 @@
       }
       sel.value = new URLSearchParams(location.search).get("planner") || p.default;
       $("radius").value = p.defaults.robot_radius_m;
+      state.kinematicPlanners = p.kinematic_planners || [];
+      state.defaultKinematic = p.default_kinematic;
+      state.defaultPlanner = p.default;
+      if (p.robot_defaults) {
+        $("turning-radius").value = p.robot_defaults.turning_radius_m;
+        $("footprint-l").value = p.robot_defaults.footprint_m[0];
+        $("footprint-w").value = p.robot_defaults.footprint_m[1];
+      }
       if (p.defaults.time_limit != null) $("time-limit").value = p.defaults.time_limit;
       const h = await api("/healthz");
       $("health").textContent = h.workers + " planning workers · " + h.maps + " maps";
@@ -471,6 +538,20 @@
 
   canvas.addEventListener("click", onClick);
   $("planner-select").addEventListener("change", () => { draw(); if (state.goal) plan(); });
+  // a car or Dubins robot needs a kinematic planner, a point robot one of the others
+  $("robot-select").addEventListener("change", () => {
+    const kin = kinematic(), sel = $("planner-select");
+    $("kinematic-options").hidden = !kin;
+    if (kin !== state.kinematicPlanners.includes(sel.value)) {
+      sel.value = kin ? state.defaultKinematic : state.defaultPlanner;
+    }
+    state.results = {};
+    draw();
+    if (state.goal) plan();
+  });
+  ["start-heading", "goal-heading"].forEach((id) => $(id).addEventListener("change", () => {
+    draw(); if (state.goal) plan();
+  }));
   $("map-select").addEventListener("change", (e) => selectMap(e.target.value));
   $("replan").addEventListener("click", plan);
   $("clear").addEventListener("click", () => {

@@ -1,0 +1,260 @@
+"""A fleet of simulated robots against ``cprpn serve`` (issue 22): throughput, latency, errors.
+
+K robots share one real map; each asks for a plan at a fixed rate for a fixed time (open loop:
+a robot sends its next request on schedule even when the last is slow, as a fleet re-planning
+once a second does; a late answer is still counted, with its latency). Loopback only, bounded in
+count and time. Per configuration (processes x workers, batching) it prints requests answered,
+throughput, p50/p99 latency, errors, 503s and the client's own CPU share; every answered path is
+checked client-side (start, goal, collision-free on the inflated map), so "none wrong" is
+measured, not assumed. Fault runs, on a 2-process service:
+
+- ``kill``: SIGKILL one replica half way (clients retry a failed request once);
+- ``restart``: SIGTERM the whole service half way and start it again on the same store;
+- ``corrupt``: a garbage file in the store beside a real upload; the upload stays served.
+
+    python benchmarks/fleet_load.py --robots 40 --rate 1 --duration 60 --configs 1x1 2x1 2x1b
+    python benchmarks/fleet_load.py --robots 40 --rate 1 --duration 60 --fault kill restart corrupt
+
+A configuration ``PxW`` is --processes P --workers W; a trailing ``b`` adds --batch-window 5.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import socket
+import statistics
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import httpx2
+import numpy as np
+
+MAP_ID = "ros-tb3_sandbox"
+RADIUS_M = 0.1
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class Service:
+    """One ``cprpn serve`` process tree on loopback (its own store folder unless given)."""
+
+    def __init__(self, processes: int, workers: int, batch: bool, store: Path, port: int | None = None,
+                 log: Path | None = None) -> None:
+        self.port = port or free_port()
+        self.url = f"http://127.0.0.1:{self.port}"
+        self.log = log or Path(tempfile.mkstemp(prefix="cprpn-fleet-", suffix=".log")[1])
+        cmd = [sys.executable, "-m", "cprpn.cli", "serve", "--port", str(self.port), "--workers", str(workers),
+               "--processes", str(processes), "--store", str(store)]
+        if batch:
+            cmd += ["--batch-window", "5"]
+        env = {**os.environ, "OMP_NUM_THREADS": "1"}
+        self.proc = subprocess.Popen(cmd, stdout=open(self.log, "a"), stderr=subprocess.STDOUT, env=env)
+
+    def wait_up(self, timeout_s: float = 180.0) -> float:
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < timeout_s:
+            if self.proc.poll() is not None:
+                raise RuntimeError(f"cprpn serve exited: {self.log.read_text()[-2000:]}")
+            try:
+                if httpx2.get(f"{self.url}/healthz", timeout=2).status_code == 200:
+                    return time.monotonic() - t0
+            except httpx2.HTTPError:
+                pass
+            time.sleep(0.2)
+        raise RuntimeError(f"cprpn serve did not come up in {timeout_s} s")
+
+    def pids(self, tries: int = 40) -> set[int]:
+        seen = set()
+        for _ in range(tries):
+            with httpx2.Client(timeout=5) as c:
+                seen.add(c.get(f"{self.url}/healthz").json()["pid"])
+        return seen
+
+    def stop(self) -> int:
+        self.proc.send_signal(signal.SIGTERM)
+        try:
+            return self.proc.wait(60)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            return self.proc.wait()
+
+
+def queries(n: int, seed: int = 0) -> list[tuple[list[int], list[int]]]:
+    """``n`` seeded (start, goal) pixel pairs on the inflated shared map, connected, far apart."""
+    from cprpn.bench.suites import default_maps_dir
+    from cprpn.maps.io import load_map
+    from cprpn.search.connectivity import free_components
+
+    grid = load_map(default_maps_dir() / "ros" / "tb3_sandbox.yaml").inflate(RADIUS_M)
+    labels = free_components(grid.free)[0]
+    cells = np.argwhere(grid.free)
+    rng = np.random.default_rng(seed)
+    out = []
+    while len(out) < n:
+        a, b = cells[rng.integers(len(cells), size=2)]
+        if labels[a[0], a[1]] == labels[b[0], b[1]] and np.hypot(*(a - b)) > 20:
+            out.append(([int(a[1]), int(a[0])], [int(b[1]), int(b[0])]))
+    return out
+
+
+def path_ok(free: np.ndarray, report: dict, start, goal) -> bool:
+    from cprpn.planning.validate import validate_path
+
+    path = np.asarray(report.get("path_px") or [], float)
+    return report.get("status") == "ok" and len(path) >= 2 and validate_path(free, path, tuple(start), tuple(goal)).ok
+
+
+def fleet(url: str, robots: int, rate: float, duration_s: float, qs, free, on_half=None) -> dict:
+    """Run the fleet; ``on_half()`` is called once, half way (the fault). Returns the tallies."""
+    lat, codes, wrong, lock = [], {}, [0], threading.Lock()
+    retried = [0]
+    t_start = time.monotonic()
+    fault_at: list[float] = []
+    first_ok_after_fault: list[float] = []
+
+    def robot(k: int) -> None:
+        start, goal = qs[k % len(qs)]
+        body = {"map_id": MAP_ID, "start": start, "goal": goal, "planner": "cprpn", "robot_radius_m": RADIUS_M,
+                "layers": False}
+        with httpx2.Client(base_url=url, timeout=30) as c:
+            n = 0
+            while True:
+                due = t_start + (k / robots + n) / rate
+                if due - t_start >= duration_s:
+                    return
+                time.sleep(max(0.0, due - time.monotonic()))
+                n += 1
+                t0 = time.monotonic()
+                code, report = None, None
+                for attempt in range(2):  # one retry on a failed request (a replica gone mid-request)
+                    try:
+                        r = c.post("/v1/plan", json=body)
+                        code, report = r.status_code, (r.json() if r.status_code == 200 else None)
+                    except httpx2.HTTPError:
+                        code = "conn"
+                    if code == 200:
+                        break
+                    if attempt == 0:
+                        with lock:
+                            retried[0] += 1
+                dt = time.monotonic() - t0
+                with lock:
+                    codes[code] = codes.get(code, 0) + 1
+                    if code == 200:
+                        lat.append(dt)
+                        if report and not path_ok(free, report, start, goal):
+                            wrong[0] += 1
+                        if fault_at and not first_ok_after_fault and t0 > fault_at[0]:
+                            first_ok_after_fault.append(time.monotonic() - fault_at[0])
+
+    threads = [threading.Thread(target=robot, args=(k,), daemon=True) for k in range(robots)]
+    cpu0 = os.times()
+    for t in threads:
+        t.start()
+    if on_half is not None:
+        time.sleep(duration_s / 2)
+        fault_at.append(time.monotonic())
+        on_half()
+    for t in threads:
+        t.join(duration_s + 120)
+    wall = time.monotonic() - t_start
+    cpu1 = os.times()
+    total = sum(codes.values())
+    ok = codes.get(200, 0)
+    lat.sort()
+    return {"requests": total, "answered": ok, "answered_share": ok / total if total else 0.0,
+            "throughput_rps": ok / wall, "p50_ms": 1e3 * statistics.median(lat) if lat else None,
+            "p99_ms": 1e3 * lat[min(len(lat) - 1, int(0.99 * len(lat)))] if lat else None,
+            "errors": total - ok - codes.get(503, 0), "503": codes.get(503, 0), "wrong": wrong[0],
+            "retried": retried[0], "codes": {str(k): v for k, v in codes.items()},
+            "client_cpu_share": ((cpu1.user - cpu0.user) + (cpu1.system - cpu0.system)) / wall,
+            "recovery_s": first_ok_after_fault[0] if first_ok_after_fault else None}
+
+
+def parse_config(text: str) -> tuple[int, int, bool]:
+    batch = text.endswith("b")
+    p, w = text.rstrip("b").split("x")
+    return int(p), int(w), batch
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--robots", type=int, default=40)
+    ap.add_argument("--rate", type=float, default=1.0, help="plans per second per robot")
+    ap.add_argument("--duration", type=float, default=60.0, help="seconds of load per run")
+    ap.add_argument("--configs", nargs="*", default=["1x1", "2x1"], help="PxW[b] per run")
+    ap.add_argument("--fault", nargs="*", default=[], choices=["kill", "restart", "corrupt"])
+    ap.add_argument("--out", default=None, help="append one JSON line per run here")
+    a = ap.parse_args(argv)
+    if a.robots > 200 or a.duration > 600 or a.rate > 20:
+        ap.error("bounded: at most 200 robots, 20 plans/s each, 600 s")
+    from cprpn.bench.suites import default_maps_dir
+    from cprpn.maps.io import load_map
+
+    free = load_map(default_maps_dir() / "ros" / "tb3_sandbox.yaml").inflate(RADIUS_M).free
+    qs = queries(16)
+    runs = [(c, None) for c in a.configs] + [("2x1", f) for f in a.fault]
+    print("| run | requests | answered | req/s | p50 ms | p99 ms | errors | 503 | wrong | retried | "
+          "recovery s | client CPU |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
+    for config, fault in runs:
+        p, w, batch = parse_config(config)
+        with tempfile.TemporaryDirectory(prefix="cprpn-fleet-store-") as store:
+            svc = Service(p, w, batch, Path(store))
+            holder = {"svc": svc}
+            try:
+                svc.wait_up()
+                httpx2.post(f"{svc.url}/v1/plan", json={"map_id": MAP_ID, "start": qs[0][0], "goal": qs[0][1]},
+                            timeout=60)  # warm every path once
+                on_half = None
+                if fault == "kill":
+                    victim = next(iter(svc.pids()))
+                    on_half = lambda: os.kill(victim, signal.SIGKILL)  # noqa: E731
+                elif fault == "restart":
+                    def on_half():
+                        svc.stop()
+                        holder["svc"] = Service(p, w, batch, Path(store), port=svc.port, log=svc.log)
+                elif fault == "corrupt":
+                    up = httpx2.post(f"{svc.url}/v1/maps", files=[(
+                        "files", ("m.npy", _npy(np.zeros((50, 60), bool))))], timeout=30).json()["id"]
+                    (Path(store) / f"u-{'0' * 64}.npz").write_bytes(b"garbage")
+
+                    def on_half():
+                        assert httpx2.get(f"{svc.url}/v1/maps/{up}", timeout=10).status_code == 200
+                        assert httpx2.get(f"{svc.url}/v1/maps/u-{'0' * 64}", timeout=10).status_code == 404
+                res = fleet(svc.url, a.robots, a.rate, a.duration, qs, free, on_half)
+            finally:
+                holder["svc"].stop()
+        name = config + (f" + {fault}" if fault else "")
+        rec = res.get("recovery_s")
+        print(f"| {name} | {res['requests']} | {100 * res['answered_share']:.1f} % | {res['throughput_rps']:.1f} | "
+              f"{res['p50_ms'] or float('nan'):.0f} | {res['p99_ms'] or float('nan'):.0f} | {res['errors']} | "
+              f"{res['503']} | {res['wrong']} | {res['retried']} | "
+              f"{'' if rec is None else f'{rec:.2f}'} | {100 * res['client_cpu_share']:.0f} % |", flush=True)
+        if a.out:
+            with open(a.out, "a") as fh:
+                fh.write(json.dumps({"run": name, "robots": a.robots, "rate": a.rate, "duration_s": a.duration,
+                                     **res}) + "\n")
+    return 0
+
+
+def _npy(arr: np.ndarray) -> bytes:
+    import io
+
+    buf = io.BytesIO()
+    np.save(buf, arr)
+    return buf.getvalue()
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
