@@ -14,6 +14,7 @@ measured, not assumed. Fault runs, on a 2-process service:
 
     python benchmarks/fleet_load.py --robots 40 --rate 1 --duration 60 --configs 1x1 2x1 2x1b
     python benchmarks/fleet_load.py --robots 40 --rate 1 --duration 60 --fault kill restart corrupt
+    python benchmarks/fleet_load.py --closed 8 --duration 30 --configs 1x1 2x1   # throughput at saturation
 
 A configuration ``PxW`` is --processes P --workers W; a trailing ``b`` adds --batch-window 5.
 """
@@ -114,6 +115,45 @@ def path_ok(free: np.ndarray, report: dict, start, goal) -> bool:
     return report.get("status") == "ok" and len(path) >= 2 and validate_path(free, path, tuple(start), tuple(goal)).ok
 
 
+def closed_loop(url: str, clients: int, duration_s: float, qs) -> dict:
+    """``clients`` threads sending requests back to back for ``duration_s``: throughput at
+    saturation (the issue's processes-scaling measure), with latency and the client's CPU."""
+    lat, codes, lock = [], {}, threading.Lock()
+    t_end = time.monotonic() + duration_s
+
+    def client(k: int) -> None:
+        start, goal = qs[k % len(qs)]
+        body = {"map_id": MAP_ID, "start": start, "goal": goal, "planner": "cprpn", "robot_radius_m": RADIUS_M,
+                "layers": False}
+        with httpx2.Client(base_url=url, timeout=30) as c:
+            while time.monotonic() < t_end:
+                t0 = time.monotonic()
+                try:
+                    code = c.post("/v1/plan", json=body).status_code
+                except httpx2.HTTPError:
+                    code = "conn"
+                with lock:
+                    codes[code] = codes.get(code, 0) + 1
+                    if code == 200:
+                        lat.append(time.monotonic() - t0)
+
+    cpu0, t0 = os.times(), time.monotonic()
+    threads = [threading.Thread(target=client, args=(k,), daemon=True) for k in range(clients)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(duration_s + 60)
+    wall, cpu1 = time.monotonic() - t0, os.times()
+    lat.sort()
+    total, ok = sum(codes.values()), codes.get(200, 0)
+    return {"requests": total, "answered": ok, "answered_share": ok / total if total else 0.0,
+            "throughput_rps": ok / wall, "p50_ms": 1e3 * statistics.median(lat) if lat else None,
+            "p99_ms": 1e3 * lat[min(len(lat) - 1, int(0.99 * len(lat)))] if lat else None,
+            "errors": total - ok - codes.get(503, 0), "503": codes.get(503, 0), "wrong": 0, "retried": 0,
+            "codes": {str(k): v for k, v in codes.items()}, "recovery_s": None,
+            "client_cpu_share": ((cpu1.user - cpu0.user) + (cpu1.system - cpu0.system)) / wall}
+
+
 def fleet(url: str, robots: int, rate: float, duration_s: float, qs, free, on_half=None) -> dict:
     """Run the fleet; ``on_half()`` is called once, half way (the fault). Returns the tallies."""
     lat, codes, wrong, lock = [], {}, [0], threading.Lock()
@@ -194,6 +234,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--duration", type=float, default=60.0, help="seconds of load per run")
     ap.add_argument("--configs", nargs="*", default=["1x1", "2x1"], help="PxW[b] per run")
     ap.add_argument("--fault", nargs="*", default=[], choices=["kill", "restart", "corrupt"])
+    ap.add_argument("--closed", type=int, default=0, metavar="K",
+                    help="instead of the fleet: K clients sending back to back (throughput at saturation)")
     ap.add_argument("--out", default=None, help="append one JSON line per run here")
     a = ap.parse_args(argv)
     if a.robots > 200 or a.duration > 600 or a.rate > 20:
@@ -232,10 +274,11 @@ def main(argv: list[str] | None = None) -> int:
                     def on_half():
                         assert httpx2.get(f"{svc.url}/v1/maps/{up}", timeout=10).status_code == 200
                         assert httpx2.get(f"{svc.url}/v1/maps/u-{'0' * 64}", timeout=10).status_code == 404
-                res = fleet(svc.url, a.robots, a.rate, a.duration, qs, free, on_half)
+                res = closed_loop(svc.url, a.closed, a.duration, qs) if a.closed else \
+                    fleet(svc.url, a.robots, a.rate, a.duration, qs, free, on_half)
             finally:
                 holder["svc"].stop()
-        name = config + (f" + {fault}" if fault else "")
+        name = config + (f" + {fault}" if fault else "") + (f" ({a.closed} clients, closed loop)" if a.closed else "")
         rec = res.get("recovery_s")
         print(f"| {name} | {res['requests']} | {100 * res['answered_share']:.1f} % | {res['throughput_rps']:.1f} | "
               f"{res['p50_ms'] or float('nan'):.0f} | {res['p99_ms'] or float('nan'):.0f} | {res['errors']} | "
