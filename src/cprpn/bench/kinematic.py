@@ -71,9 +71,13 @@ def _grid(q: KinQuery):
         from cprpn.maps.io import load_map
 
         return load_map(q.map_path)
+    return _forest(q.seed, q.size_px, q.density, q.keep_scale)
+
+
+def _forest(seed: int, side: int, density: str, keep_scale: bool):
     from cprpn.maps.forest import random_forest
 
-    return random_forest(q.seed, q.density, size_px=q.size_px, keep_scale=q.keep_scale)
+    return random_forest(seed, density, size_px=side, keep_scale=keep_scale)
 
 
 def _suite_envs(suite: str, n: int, size_px: int | None) -> list[tuple[int, int, str, bool]]:
@@ -154,7 +158,7 @@ def make_queries(suite: str, n: int, robot, size_px: int | None = None) -> list[
         return _ros_queries(n, robot)
     out = []
     for seed, side, density, keep in _suite_envs(suite, n, size_px):
-        grid = _grid(KinQuery("", suite, seed, side, density, keep, (0, 0, 0), (0, 0, 0)))
+        grid = _forest(seed, side, density, keep)
         rng = np.random.default_rng([seed, side, KINEMATIC_SALT])
         pair = sample_poses(grid.free, robot, RESOLUTION_M, rng, side / 4)
         if pair is not None:
@@ -162,8 +166,7 @@ def make_queries(suite: str, n: int, robot, size_px: int | None = None) -> list[
     return out
 
 
-def solve_one(planner, q: KinQuery, robot, time_limit_s: float, grid=None,
-              target_px: float | None = None) -> dict:
+def solve_one(planner, q: KinQuery, robot, time_limit_s: float, target_px: float | None = None) -> dict:
     """Solve ``q`` with ``planner`` under the time limit (and, with ``target_px``, until a path
     at most that long: the sampling race); the record of the attempt."""
     from cprpn.kinematics.validate import validate_kinematic_path
@@ -171,7 +174,7 @@ def solve_one(planner, q: KinQuery, robot, time_limit_s: float, grid=None,
     from cprpn.planning.problem import Problem
     from cprpn.planning.metrics import min_clearance
 
-    grid = grid if grid is not None else _grid(q)
+    grid = _grid(q)
     problem = Problem(grid, q.start, q.goal, robot=robot)
     stop = st.time_limit(time_limit_s)
     if target_px is not None:

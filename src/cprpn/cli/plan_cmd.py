@@ -211,14 +211,6 @@ def network_options(args: argparse.Namespace, name: str) -> dict:
     return kwargs
 
 
-def metre_points(grid, start, goal) -> tuple[tuple[float, ...], tuple[float, ...]]:
-    """--units m: the metre points (or poses: θ is the same in both frames) as pixel ones."""
-    import numpy as np
-
-    return tuple((*(float(v) for v in grid.world_to_pixel(np.array(p[:2]))[0]), *p[2:])  # type: ignore[return-value]
-                 for p in (start, goal))
-
-
 def in_metres(e: InvalidPointError, given: tuple[float, float], grid) -> ConfigError:
     """An InvalidPointError about a point given in metres, said in metres (with the pixel and
     the map's extent), so the user recognises the numbers they typed."""
@@ -259,7 +251,7 @@ def run(args: argparse.Namespace) -> int:
     started = getattr(args, "started", None) or time.perf_counter()  # set by cli.main
     from cprpn.cli import EXIT_NO_PATH, EXIT_OK, output_file
     from cprpn.maps.io import load_map, load_region_mask
-    from cprpn.planning.api import default_planner
+    from cprpn.planning.api import default_planner, metre_points
     from cprpn.planning.problem import Problem
     from cprpn.planning.registry import get_planner
 
@@ -324,8 +316,6 @@ def _write_report(out: Path, grid, result, start, goal, reference, map_path, rad
         report["metrics"]["reference"] = strict_json(reference.to_dict())
     report["map"] = str(map_path)
     report["robot_radius_m"] = radius
-    if robot is not None:
-        report["robot"] = robot.to_dict()
     report["load_s"] = load_s
     atomic_write_json(out, report)
 

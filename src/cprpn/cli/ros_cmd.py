@@ -62,16 +62,12 @@ def run(args: argparse.Namespace) -> int:
         overrides["time_limit"] = float(args.time_limit)
     if args.robot is not None:
         overrides["robot_model"] = args.robot
-    for option, name in (("turning_radius", "turning_radius"), ("footprint", "footprint")):
-        value = getattr(args, option)
-        if value is None:
-            continue
-        if option == "footprint":
-            try:
-                value = [float(v) for v in value.split(",")]
-            except ValueError:
-                raise ConfigError(f"--footprint must be L,W or L,W,OFFSET in metres, got {value!r}") from None
-        overrides[name] = value  # checked by the node's own rule below
+    if args.turning_radius is not None:
+        overrides["turning_radius"] = args.turning_radius  # checked by the node's own rule below
+    if args.footprint is not None:
+        from cprpn.cli.plan_cmd import parse_footprint
+
+        overrides["footprint"] = list(parse_footprint(args.footprint))
     if args.planner is not None:
         if args.planner not in planner_names():
             raise ConfigError(f"unknown planner {args.planner!r}; choose one of: "

@@ -78,19 +78,28 @@ def plan(free_or_grid, start, goal, planner: str | Planner | None = None,
     return planner.solve(problem, stop)
 
 
+def metre_points(grid: OccupancyGrid, *points) -> tuple[tuple[float, ...], ...]:
+    """Map-metre points (x, y), or poses (x, y, θ: the same in both frames), as pixel ones of
+    ``grid`` (``--units m``, the services' ``"units": "m"``)."""
+    return tuple((*(float(v) for v in grid.world_to_pixel(np.array(p[:2], dtype=float))[0]),
+                  *(float(v) for v in p[2:])) for p in points)
+
+
 def plan_report(free_or_grid, result: PlanResult, start, goal, *,
                 reference_length: float | None = None, robot=None, resolution: float | None = None) -> dict:
     """Strict-JSON record of a plan: ``result.to_dict`` (metres too when given a grid) plus
     ``metrics`` (planning.metrics; ``ratio`` only with a ``reference_length``) and
     ``validation`` (the independent validator: for a kinematic ``robot`` the kinematic checker of
-    the result's poses, with ``start`` / ``goal`` poses (x, y, θ), else the 2-D one). The same
-    record for the CLI and the services."""
+    the result's poses, with ``start`` / ``goal`` poses (x, y, θ), else the 2-D one), and the
+    ``robot`` when there is one. The same record for the CLI and the services."""
     from cprpn.planning.metrics import path_metrics  # here: scipy's spatial index, reports only
     from cprpn.planning.validate import validate_path
 
     grid = free_or_grid if isinstance(free_or_grid, OccupancyGrid) else None
     free = free_mask(free_or_grid)
     d = result.to_dict(grid)
+    if robot is not None:
+        d["robot"] = robot.to_dict()  # the robot it planned for
     d["start_px"] = [float(v) for v in start]  # (x, y) or a pose (x, y, θ)
     d["goal_px"] = [float(v) for v in goal]
     if result.success:

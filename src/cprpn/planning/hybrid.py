@@ -171,7 +171,7 @@ class _Setup:
         self.problem, self.robot, self.n_bins, self.res = problem, robot, n_bins, res
         self.start = np.asarray(problem.start_pose, float)
         self.goal = np.asarray(problem.goal_pose, float)
-        self.r_px = robot.turning_radius_m / res
+        self.r_px = robot.turning_radius_px(res)
         self.rho_px = robot.footprint.circumscribed_radius_m / res
         self.offsets, self.runs, self.kh = kernel_run_table(robot.footprint, res, n_bins)
         self.shape = footprint_shape_px(robot.footprint, res)
@@ -191,13 +191,13 @@ class _Setup:
 
     def context(self, allowed: np.ndarray | None):
         """(collision context, 2-D heuristic field, crop (r0, c0)) for a search in ``allowed``."""
+        from cprpn.kinematics.collision import free_run_lengths
+
         r0, r1, c0, c1 = self.crop_of(allowed)
         free = self.free[r0:r1, c0:c1]
         inside = np.ones(free.shape, bool) if allowed is None else np.ascontiguousarray(allowed[r0:r1, c0:c1])
         ends = np.array([self.start[0] - c0, self.start[1] - r0, self.goal[0] - c0, self.goal[1] - r0,
                          self.near_px, self.r_px])
-        from cprpn.kinematics.collision import free_run_lengths
-
         free = np.ascontiguousarray(free)
         runlen = free_run_lengths(free)
         memo = np.zeros((*free.shape, self.n_bins), np.int8)  # lazily mapped: touched pages only

@@ -27,8 +27,6 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-import numpy as np
-
 from cprpn.data.rescale import network_shape, upsample_mask
 from cprpn.planning.base import PlannerBase
 from cprpn.planning.compose import ProposerBase, ProposeThenPlan
@@ -111,7 +109,6 @@ class CPRPNProposer(ProposerBase):
         deadline = deadline_of(stop)
         t0 = time.perf_counter()
         view = self.predictor.view(problem, factor)
-        t1 = time.perf_counter()
         if deadline is not None:
             deadline.check("the network's view")
         prob = self.predictor.forward(view)
@@ -119,7 +116,6 @@ class CPRPNProposer(ProposerBase):
         if deadline is not None:
             deadline.check("the network's forward")
         region, cutoff = apply_rule(self.rule, view.free, prob, view.start, view.goal, view.strict)
-        t3 = time.perf_counter()
         region = upsample_mask(region, problem.shape)
         t4 = time.perf_counter()
         self.cost.observe(problem.free.size, _view_px(problem.shape, view.factor), t4 - t0)
@@ -166,6 +162,11 @@ _NETWORK_OPTIONS = ("weights", "threshold", "threshold_range", "backend", "threa
                     "max_input_side", "predictor", "rule")
 
 
+def _network_options(kwargs: dict) -> dict:
+    """Take the network options out of ``kwargs`` (the rest go to the planner)."""
+    return {k: kwargs.pop(k) for k in _NETWORK_OPTIONS if k in kwargs}
+
+
 def cprpn_masked(algorithm: str = "rrtstar", name: str = "cprpn-rrtstar", kinematic: bool = False,
                  **kwargs) -> LearnedPlanner:
     """CP-RPN's region as OMPL's restriction (the ``cprpn-rrtstar`` planner; ``kinematic``: in
@@ -177,7 +178,7 @@ def cprpn_masked(algorithm: str = "rrtstar", name: str = "cprpn-rrtstar", kinema
     else:
         from cprpn.planning.sampling import OMPLPlanner as planner_class
 
-    net = {k: kwargs.pop(k) for k in _NETWORK_OPTIONS if k in kwargs}
+    net = _network_options(kwargs)
     return LearnedPlanner(**net, planner=planner_class(algorithm, masked=True, **kwargs), name=name)
 
 
@@ -188,7 +189,7 @@ def cprpn_hybrid(name: str = "cprpn-hybrid", **kwargs) -> LearnedPlanner:
     robot needs and climbs its ladder to the full map when the corridor holds no path)."""
     from cprpn.planning.hybrid import HybridAStarPlanner
 
-    net = {k: kwargs.pop(k) for k in _NETWORK_OPTIONS if k in kwargs}
+    net = _network_options(kwargs)
     return LearnedPlanner(**net, planner=HybridAStarPlanner(**kwargs), name=name)
 
 

@@ -117,27 +117,12 @@ def path_msg(path_px: np.ndarray, grid: OccupancyGrid, frame_id: str, stamp=None
     :func:`cprpn.planning.smooth.densify` first for Nav2's one-cell spacing); each pose faces the
     next one (:func:`headings`) and the last takes ``goal_orientation`` (the request's) when
     given, else the heading of the last segment. Empty path -> no poses."""
-    msg = PathMsg()
-    msg.header.frame_id = frame_id
-    if stamp is not None:
-        msg.header.stamp = stamp
     pts = np.asarray(path_px, dtype=float).reshape(-1, 2)
-    if not len(pts):
-        return msg
-    xy = grid.pixel_to_world(pts)
-    yaws = headings(xy)
-    poses = []
-    for i, ((x, y), yaw) in enumerate(zip(xy, yaws)):
-        ps = PoseStamped()
-        ps.header = msg.header
-        ps.pose = Pose()
-        ps.pose.position.x, ps.pose.position.y = float(x), float(y)
-        last = i + 1 == len(xy)
-        ps.pose.orientation = goal_orientation if last and goal_orientation is not None \
-            else quaternion_from_yaw(float(yaw))
-        poses.append(ps)
-    msg.poses = poses
-    return msg
+    xy = grid.pixel_to_world(pts) if len(pts) else np.zeros((0, 2))
+    turns = [quaternion_from_yaw(float(yaw)) for yaw in headings(xy)]
+    if turns and goal_orientation is not None:
+        turns[-1] = goal_orientation
+    return _path(xy, turns, frame_id, stamp)
 
 
 def pose_path_msg(poses_px: np.ndarray, grid: OccupancyGrid, frame_id: str, stamp=None) -> PathMsg:
@@ -145,19 +130,24 @@ def pose_path_msg(poses_px: np.ndarray, grid: OccupancyGrid, frame_id: str, stam
     a cell apart) in map metres, each oriented with the robot's *body* heading θ — on a reverse
     segment the robot faces away from its motion, as Nav2's Smac planner encodes it, so a
     controller reads the cusps from the orientations."""
+    p = np.asarray(poses_px, dtype=float).reshape(-1, 4)
+    xy = grid.pixel_to_world(p[:, :2]) if len(p) else np.zeros((0, 2))
+    return _path(xy, [quaternion_from_yaw(float(yaw)) for yaw in p[:, 2]], frame_id, stamp)
+
+
+def _path(xy: np.ndarray, orientations: list, frame_id: str, stamp) -> PathMsg:
+    """A Path with one pose per (x, y) metre point and orientation, all in the header's frame."""
     msg = PathMsg()
     msg.header.frame_id = frame_id
     if stamp is not None:
         msg.header.stamp = stamp
-    p = np.asarray(poses_px, dtype=float).reshape(-1, 4)
-    xy = grid.pixel_to_world(p[:, :2]) if len(p) else np.zeros((0, 2))
     out = []
-    for (x, y), yaw in zip(xy, p[:, 2]):
+    for (x, y), q in zip(xy, orientations):
         ps = PoseStamped()
         ps.header = msg.header
         ps.pose = Pose()
         ps.pose.position.x, ps.pose.position.y = float(x), float(y)
-        ps.pose.orientation = quaternion_from_yaw(float(yaw))
+        ps.pose.orientation = q
         out.append(ps)
     msg.poses = out
     return msg

@@ -39,7 +39,7 @@ from cprpn.errors import ConfigError, CprpnError, InvalidPointError, MapFormatEr
 from cprpn.kinematics.robot import DEFAULT_FOOTPRINT_M, DEFAULT_TURNING_RADIUS_M
 from cprpn.maps.grid import ROBOT_RADIUS_M, check_robot_radius
 from cprpn.maps.io import map_picture
-from cprpn.planning.api import default_planner, plan_report
+from cprpn.planning.api import default_planner, metre_points, plan_report
 from cprpn.planning.problem import Problem
 from cprpn.planning.region_rule import THRESHOLD_RANGE_TEXT, check_threshold, check_threshold_range
 from cprpn.planning.registry import CPRPN_PLANNERS, get_planner, is_kinematic, planner_names
@@ -227,7 +227,7 @@ class PlanningService:
         if req.time_limit is not None and req.time_limit > timeout:
             raise _field_error("time_limit", f"time_limit must be at most the service's request "
                                              f"timeout, {timeout:g} s; got {req.time_limit:g}")
-        name = req.planner or self.default_planner
+        name = self.planner_name(req)
         for field in ("threshold", "threshold_range"):
             if getattr(req, field) is not None and name not in THRESHOLD_PLANNERS:
                 raise _field_error(field, f"{field} applies to planner "
@@ -241,7 +241,7 @@ class PlanningService:
         field when they disagree (a heading for a point robot, a footprint for a holonomic one)."""
         from cprpn.kinematics.robot import robot_from_options
 
-        name = req.planner or (self.default_kinematic_planner if req.robot != "holonomic" else self.default_planner)
+        name = self.planner_name(req)
         kinematic = is_kinematic(name)
         if req.robot == "holonomic":
             for field in ("turning_radius_m", "footprint_m"):
@@ -266,10 +266,14 @@ class PlanningService:
         except ConfigError as e:
             raise _field_error("footprint_m" if req.footprint_m is not None else "robot_radius_m", str(e)) from None
 
+    def planner_name(self, req: PlanRequest) -> str:
+        """The request's planner, else the default for its robot (point, or car / dubins)."""
+        return req.planner or (self.default_kinematic_planner if req.robot != "holonomic" else self.default_planner)
+
     def planner_for(self, req: PlanRequest):
         """The cached planner, or for a threshold one sharing the cached planner's network (a
         planner per threshold value would load the network once per value a client sends)."""
-        name = req.planner or (self.default_kinematic_planner if req.robot != "holonomic" else self.default_planner)
+        name = self.planner_name(req)
         planner = self.planners.get(name)
         if req.threshold is None and req.threshold_range is None:
             return planner
@@ -282,8 +286,7 @@ class PlanningService:
         grid = self.store.inflated(req.map_id, 0.0 if robot is not None else req.robot_radius_m)
         start, goal = req.start, req.goal
         if req.units == "m":
-            start, goal = ((*(float(v) for v in grid.world_to_pixel(np.array(p[:2]))[0]), *p[2:])
-                           for p in (start, goal))
+            start, goal = metre_points(grid, start, goal)
         problem = Problem(grid, start, goal, robot=robot)  # InvalidPointError -> 422
         planner = self.planner_for(req)
         stop = time_limit(req.time_limit) if req.time_limit is not None else None
@@ -293,8 +296,6 @@ class PlanningService:
         ends = (problem.start_pose, problem.goal_pose) if robot is not None else (problem.start, problem.goal)
         report = plan_report(grid, result, *ends, robot=robot)
         report.update(map_id=req.map_id, robot_radius_m=req.robot_radius_m, units=req.units)
-        if robot is not None:
-            report["robot"] = robot.to_dict()
         if req.dense:
             dense = densify(result.path, DENSE_STEP_PX) if result.success else np.zeros((0, 2))
             report.update(path_dense_px=dense.tolist(),
