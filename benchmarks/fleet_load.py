@@ -16,13 +16,18 @@ measured, not assumed. Fault runs, on a 2-process service:
     python benchmarks/fleet_load.py --robots 40 --rate 1 --duration 60 --fault kill restart corrupt
     python benchmarks/fleet_load.py --closed 8 --duration 30 --configs 1x1 2x1   # throughput at saturation
 
-A configuration ``PxW`` is --processes P --workers W; a trailing ``b`` adds --batch-window 5.
+A configuration ``PxW`` is --processes P --workers W; a trailing ``b`` adds --batch-window 5,
+``pN`` --max-pending N; a leading ``r`` serves on Ray Serve instead (``cprpn serve --ray
+--replicas P``, a local cluster on loopback; the [ray] extra), e.g. ``r2x1``, ``r2x2b``, and
+``r1-2x1`` autoscales between 1 and 2 replicas. The last column counts the replicas (pids) that
+answered /healthz after the load.
 """
 from __future__ import annotations
 
 import argparse
 import json
 import os
+import re
 import signal
 import socket
 import statistics
@@ -49,15 +54,17 @@ def free_port() -> int:
 class Service:
     """One ``cprpn serve`` process tree on loopback (its own store folder unless given)."""
 
-    def __init__(self, processes: int, workers: int, batch: bool, store: Path, port: int | None = None,
-                 log: Path | None = None) -> None:
+    def __init__(self, config: Config, store: Path, port: int | None = None, log: Path | None = None) -> None:
         self.port = port or free_port()
         self.url = f"http://127.0.0.1:{self.port}"
         self.log = log or Path(tempfile.mkstemp(prefix="cprpn-fleet-", suffix=".log")[1])
-        cmd = [sys.executable, "-m", "cprpn.cli", "serve", "--port", str(self.port), "--workers", str(workers),
-               "--processes", str(processes), "--store", str(store)]
-        if batch:
+        cmd = [sys.executable, "-m", "cprpn.cli", "serve", "--port", str(self.port), "--workers", str(config.workers),
+               "--store", str(store)]
+        cmd += ["--ray", "--replicas", str(config.processes)] if config.ray else ["--processes", str(config.processes)]
+        if config.batch:
             cmd += ["--batch-window", "5"]
+        if config.max_pending:
+            cmd += ["--max-pending", str(config.max_pending)]
         env = {**os.environ, "OMP_NUM_THREADS": "1"}
         self.proc = subprocess.Popen(cmd, stdout=open(self.log, "a"), stderr=subprocess.STDOUT, env=env)
 
@@ -160,7 +167,7 @@ def fleet(url: str, robots: int, rate: float, duration_s: float, qs, free, on_ha
     retried = [0]
     t_start = time.monotonic()
     fault_at: list[float] = []
-    first_ok_after_fault: list[float] = []
+    after_fault: list[tuple[float, float, bool]] = []  # (sent, done, answered) of requests after it
 
     def robot(k: int) -> None:
         start, goal = qs[k % len(qs)]
@@ -194,8 +201,8 @@ def fleet(url: str, robots: int, rate: float, duration_s: float, qs, free, on_ha
                         lat.append(dt)
                         if report and not path_ok(free, report, start, goal):
                             wrong[0] += 1
-                        if fault_at and not first_ok_after_fault and t0 > fault_at[0]:
-                            first_ok_after_fault.append(time.monotonic() - fault_at[0])
+                    if fault_at:
+                        after_fault.append((t0, time.monotonic(), code == 200))
 
     threads = [threading.Thread(target=robot, args=(k,), daemon=True) for k in range(robots)]
     cpu0 = os.times()
@@ -218,13 +225,28 @@ def fleet(url: str, robots: int, rate: float, duration_s: float, qs, free, on_ha
             "errors": total - ok - codes.get(503, 0), "503": codes.get(503, 0), "wrong": wrong[0],
             "retried": retried[0], "codes": {str(k): v for k, v in codes.items()},
             "client_cpu_share": ((cpu1.user - cpu0.user) + (cpu1.system - cpu0.system)) / wall,
-            "recovery_s": first_ok_after_fault[0] if first_ok_after_fault else None}
+            "recovery_s": _recovery_s(after_fault, fault_at[0]) if fault_at else None}
 
 
-def parse_config(text: str) -> tuple[int, int, bool]:
-    batch = text.endswith("b")
-    p, w = text.rstrip("b").split("x")
-    return int(p), int(w), batch
+def _recovery_s(after: list[tuple[float, float, bool]], fault: float) -> float | None:
+    """Seconds from the fault until the first answer to a request sent after the last failed one
+    (no failure: until the first answer after the fault): how long the fleet went unserved."""
+    failed = [sent for sent, _, ok in after if not ok]
+    since = max(failed) if failed else fault
+    done = [end for sent, end, ok in after if ok and sent >= since]
+    return min(done) - fault if done else None
+
+
+class Config:
+    """One service configuration, from its name (see the module's docstring)."""
+
+    def __init__(self, text: str) -> None:
+        m = re.fullmatch(r"(r?)(\d+(?:-\d+)?)x(\d+)(b?)(?:p(\d+))?", text)
+        if m is None or ("-" in m[2] and not m[1]):
+            raise ValueError(f"configuration {text!r} is not [r]PxW[b][pN] (P may be MIN-MAX with r)")
+        self.ray, self.batch = bool(m[1]), bool(m[4])
+        self.processes, self.workers = m[2].replace("-", ":"), int(m[3])  # MIN:MAX: Ray autoscaling
+        self.max_pending = int(m[5]) if m[5] else None
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -232,7 +254,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--robots", type=int, default=40)
     ap.add_argument("--rate", type=float, default=1.0, help="plans per second per robot")
     ap.add_argument("--duration", type=float, default=60.0, help="seconds of load per run")
-    ap.add_argument("--configs", nargs="*", default=["1x1", "2x1"], help="PxW[b] per run")
+    ap.add_argument("--configs", nargs="*", default=["1x1", "2x1"], help="[r]PxW[b][pN] per run")
+    ap.add_argument("--fault-config", default="2x1", help="the configuration the fault runs use")
     ap.add_argument("--fault", nargs="*", default=[], choices=["kill", "restart", "corrupt"])
     ap.add_argument("--closed", type=int, default=0, metavar="K",
                     help="instead of the fleet: K clients sending back to back (throughput at saturation)")
@@ -245,14 +268,14 @@ def main(argv: list[str] | None = None) -> int:
 
     free = load_map(default_maps_dir() / "ros" / "tb3_sandbox.yaml").inflate(RADIUS_M).free
     qs = queries(16)
-    runs = [(c, None) for c in a.configs] + [("2x1", f) for f in a.fault]
+    runs = [(c, None) for c in a.configs] + [(a.fault_config, f) for f in a.fault]
     print("| run | requests | answered | req/s | p50 ms | p99 ms | errors | 503 | wrong | retried | "
-          "recovery s | client CPU |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
+          "recovery s | client CPU | replicas |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for config, fault in runs:
-        p, w, batch = parse_config(config)
+        cfg = Config(config)
         with tempfile.TemporaryDirectory(prefix="cprpn-fleet-store-") as store:
-            svc = Service(p, w, batch, Path(store))
+            svc = Service(cfg, Path(store))
             holder = {"svc": svc}
             try:
                 svc.wait_up()
@@ -263,9 +286,12 @@ def main(argv: list[str] | None = None) -> int:
                     victim = next(iter(svc.pids()))
                     on_half = lambda: os.kill(victim, signal.SIGKILL)  # noqa: E731
                 elif fault == "restart":
+                    up = httpx2.post(f"{svc.url}/v1/maps", files=[(
+                        "files", ("m.npy", _npy(np.ones((50, 60), bool))))], timeout=30).json()["id"]
+
                     def on_half():
                         svc.stop()
-                        holder["svc"] = Service(p, w, batch, Path(store), port=svc.port, log=svc.log)
+                        holder["svc"] = Service(cfg, Path(store), port=svc.port, log=svc.log)
                 elif fault == "corrupt":
                     up = httpx2.post(f"{svc.url}/v1/maps", files=[(
                         "files", ("m.npy", _npy(np.zeros((50, 60), bool))))], timeout=30).json()["id"]
@@ -276,6 +302,9 @@ def main(argv: list[str] | None = None) -> int:
                         assert httpx2.get(f"{svc.url}/v1/maps/u-{'0' * 64}", timeout=10).status_code == 404
                 res = closed_loop(svc.url, a.closed, a.duration, qs) if a.closed else \
                     fleet(svc.url, a.robots, a.rate, a.duration, qs, free, on_half)
+                res["replicas_seen"] = len(holder["svc"].pids())
+                if fault == "restart":  # the upload survived the restart (the store)
+                    assert httpx2.get(f"{svc.url}/v1/maps/{up}", timeout=10).status_code == 200
             finally:
                 holder["svc"].stop()
         name = config + (f" + {fault}" if fault else "") + (f" ({a.closed} clients, closed loop)" if a.closed else "")
@@ -283,7 +312,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"| {name} | {res['requests']} | {100 * res['answered_share']:.1f} % | {res['throughput_rps']:.1f} | "
               f"{res['p50_ms'] or float('nan'):.0f} | {res['p99_ms'] or float('nan'):.0f} | {res['errors']} | "
               f"{res['503']} | {res['wrong']} | {res['retried']} | "
-              f"{'' if rec is None else f'{rec:.2f}'} | {100 * res['client_cpu_share']:.0f} % |", flush=True)
+              f"{'' if rec is None else f'{rec:.2f}'} | {100 * res['client_cpu_share']:.0f} % | "
+              f"{res['replicas_seen']} |", flush=True)
         if a.out:
             with open(a.out, "a") as fh:
                 fh.write(json.dumps({"run": name, "robots": a.robots, "rate": a.rate, "duration_s": a.duration,

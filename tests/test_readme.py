@@ -112,7 +112,7 @@ def test_ci_runs_the_readme_test_line():
     first_block = _blocks("bash")[0]
     assert line in first_block.splitlines(), f".ci/run runs {line!r}, which the README does not show"
     assert first_block.splitlines()[0].startswith("pip install . && cprpn demo")
-    assert line.endswith("&& pytest") and "'.[test,ros,serve]'" in line
+    assert line.endswith("&& pytest") and "'.[test,ros,serve,ray]'" in line
 
 
 def test_examples_write_under_out():

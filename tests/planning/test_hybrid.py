@@ -148,6 +148,9 @@ def test_the_cspace_view_is_where_the_footprint_fits_at_some_heading():
     proj = cspace_projection(pr.free, fp, RES, HEURISTIC_BINS)
     assert np.array_equal(proj, pose_valid_maps(pr.free, fp, RES, HEURISTIC_BINS).any(0))
     assert proj.sum() < pr.free.sum()  # a long footprint fits in fewer places than a point
+    inside = np.zeros(pr.free.shape, bool)
+    inside[::3, 5:] = True  # only there (a corridor's search needs no more)
+    assert np.array_equal(cspace_projection(pr.free, fp, RES, HEURISTIC_BINS, inside=inside), proj & inside)
     view = cspace_view(pr)
     assert view.robot is None and view.start == pr.start and view.goal == pr.goal
     assert np.array_equal(view.free & ~proj, view.free & ~proj & pr.free)  # only free pixels added

@@ -1,7 +1,7 @@
 """HTTP service tests: in-process API tests, a live loopback server for the browser and load
 tests, and schema fuzzing.
 
-Without the [serve] extra or a Chromium the tests skip; in CI (CI=true) they are required, so a
+Without the [serve] (or [ray]) extra or a Chromium the tests skip; in CI (CI=true) they are required, so a
 missing dependency fails the run instead of passing it silently.
 """
 import os
@@ -13,7 +13,8 @@ from pathlib import Path
 
 import pytest
 
-SERVE_MODULES = ("fastapi", "uvicorn", "httpx2", "python_multipart", "playwright", "schemathesis")
+SERVE_MODULES = ("fastapi", "uvicorn", "httpx2", "python_multipart", "playwright", "schemathesis",
+                 "ray.serve")  # the last: the [ray] extra, for the Ray Serve deployment's test
 
 
 def chromium_path() -> str | None:
@@ -32,7 +33,7 @@ if os.environ.get("CI", "").lower() == "true":
             importlib.import_module(_name)
         except ImportError as e:
             raise RuntimeError(f"CI must run the HTTP service tests, but {e.name} is missing: "
-                               f"install the [serve] and [test] extras (the README's test line)"
+                               f"install the [serve], [ray] and [test] extras (the README's test line)"
                                ) from e
     if chromium_path() is None:
         raise RuntimeError("CI must run the browser test, but no chromium was found: "

@@ -28,6 +28,11 @@ pytest.importorskip("fastapi")
     (["ros", "--time-limit=-2"], "--time-limit"),
     (["serve", "--host", "999.1.1.1", "--no-maps"], "--host '999.1.1.1' is not an IPv4 address"),
     (["serve", "--host", "no-such-host.invalid", "--no-maps"], "--host"),
+    (["serve", "--replicas", "2", "--no-maps"], "--ray-address and --replicas need --ray"),
+    (["serve", "--ray", "--processes", "2", "--no-maps"], "not with --processes"),
+    (["serve", "--ray", "--replicas", "3:2", "--no-maps"], "--replicas must be N or MIN:MAX"),
+    (["serve", "--ray", "--replicas", "two", "--no-maps"], "--replicas must be N or MIN:MAX"),
+    (["serve", "--ray", "--replica-cpus", "0", "--no-maps"], "--replica-cpus and --target-ongoing"),
 ])
 def test_bad_options_are_one_line_and_exit_1(argv, words, capsys):
     assert main(argv) == 1
@@ -73,3 +78,17 @@ def test_cprpn_serve_starts_answers_and_stops(tmp_path, sig, code):
     assert took < 10, text
     assert "Traceback" not in text and f"stopped ({signal.Signals(sig).name})" in text, text
     assert f"http://127.0.0.1:{port}/" in text
+
+
+def test_ray_replica_counts_become_serve_deployment_options():
+    """A fixed count, or autoscaling bounds; each replica admits what its own gate admits."""
+    from cprpn.serve.ray_serve import ReplicaSet, parse_replicas
+
+    assert parse_replicas("2") == (2, 2) and parse_replicas("1:4") == (1, 4)
+    fixed = ReplicaSet((2, 2)).deployment_options(max_ongoing=8)
+    assert fixed["num_replicas"] == 2 and "autoscaling_config" not in fixed
+    assert fixed["max_ongoing_requests"] == 8 and fixed["max_queued_requests"] == 16
+    auto = ReplicaSet((1, 4), cpus=0.5, target_ongoing=3).deployment_options(max_ongoing=8)
+    assert "num_replicas" not in auto and auto["ray_actor_options"] == {"num_cpus": 0.5}
+    assert auto["autoscaling_config"] == {"min_replicas": 1, "max_replicas": 4, "initial_replicas": 1,
+                                          "target_ongoing_requests": 3}

@@ -61,6 +61,20 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "that passes SIGINT/SIGTERM on (default 1: this process serves)")
     p.add_argument("--socket-fd", type=int, default=None, metavar="FD",
                    help="serve on this inherited listening socket (how --processes starts its replicas)")
+    from cprpn.serve.ray_serve import DEFAULT_REPLICA_CPUS, DEFAULT_TARGET_ONGOING
+
+    ray = p.add_argument_group("Ray Serve (the [ray] extra; docs/services.md)")
+    ray.add_argument("--ray", action="store_true",
+                     help="serve as a Ray Serve deployment: a local Ray cluster on 127.0.0.1 with the "
+                          "dashboard off, or the cluster at --ray-address")
+    ray.add_argument("--ray-address", default=None, metavar="ADDR",
+                     help="join this running Ray cluster (e.g. auto, or HEAD:6379) instead of starting one")
+    ray.add_argument("--replicas", default=None, metavar="N|MIN:MAX",
+                     help="a fixed number of replicas, or autoscaling bounds (default 1)")
+    ray.add_argument("--replica-cpus", type=float, default=DEFAULT_REPLICA_CPUS, metavar="C",
+                     help=f"Ray CPUs per replica; its default --workers (default {DEFAULT_REPLICA_CPUS:g})")
+    ray.add_argument("--target-ongoing", type=float, default=DEFAULT_TARGET_ONGOING, metavar="R",
+                     help=f"autoscaling aims at R requests in flight per replica (default {DEFAULT_TARGET_ONGOING:g})")
     p.set_defaults(func=run)
 
 
@@ -101,6 +115,12 @@ def run(args: argparse.Namespace) -> int:
                           f"{args.max_batch}")
     if args.processes < 1:
         raise ConfigError(f"--processes must be a positive integer, got {args.processes}")
+    if args.ray:
+        if args.processes > 1 or args.socket_fd is not None:
+            raise ConfigError("--ray runs replicas itself (--replicas): not with --processes or --socket-fd")
+        return run_ray(args, limits, store)
+    if args.ray_address is not None or args.replicas is not None:
+        raise ConfigError("--ray-address and --replicas need --ray")
     if args.processes > 1 and args.socket_fd is None:
         from cprpn.serve.supervisor import supervise
 
@@ -139,6 +159,46 @@ def run(args: argparse.Namespace) -> int:
         if svc is not None:
             leave_if_busy(lambda t: wait_until(lambda: svc.gate.in_use == 0, t), stop.exit_code,
                           lambda text: print(f"cprpn serve: {text}", file=sys.stderr))
+    return stop.exit_code
+
+
+def run_ray(args: argparse.Namespace, limits, store: dict) -> int:
+    """``cprpn serve --ray``: deploy the service on Ray Serve and wait for SIGINT/SIGTERM."""
+    import dataclasses
+    import math
+    import time
+
+    from cprpn.serve import ray_serve
+    from cprpn.serve.signals import Interrupted, StopSignals
+
+    if not args.replica_cpus > 0 or not args.target_ongoing > 0:
+        raise ConfigError(f"--replica-cpus and --target-ongoing must be positive, got "
+                          f"{args.replica_cpus:g}, {args.target_ongoing:g}")
+    replica_set = ray_serve.ReplicaSet(ray_serve.parse_replicas(args.replicas or "1"), args.replica_cpus,
+                                       args.target_ongoing)
+    if args.workers is None:  # a replica plans on the CPUs Ray reserved for it
+        limits = dataclasses.replace(limits, workers=max(1, math.ceil(args.replica_cpus)))
+    listen_socket(args.host, args.port).close()  # fail fast: a bad address or a port in use
+    app_options = {"limits": limits, "maps_dir": None if args.no_maps else args.maps_dir, **store,
+                   "batch_window_s": args.batch_window / 1e3, "max_batch": args.max_batch}
+    lo, hi = replica_set.replicas
+    with StopSignals() as stop:
+        try:
+            logs = ray_serve.start(args.ray_address, args.host, args.port, limits.request_timeout_s)
+            stop.reclaim()  # ray.init installs its own SIGTERM handler
+            ray_serve.deploy(app_options, replica_set)
+            print(f"cprpn serve: http://{_url_host(args.host)}:{args.port}/  (Ray Serve: "
+                  f"{lo if lo == hi else f'{lo} to {hi}'} replicas x {limits.workers} workers; "
+                  f"Ray logs in {logs})", flush=True)
+            stop.serving()
+            while stop.signum is None:
+                time.sleep(0.2)
+        except Interrupted:
+            pass
+        finally:
+            ray_serve.shutdown()
+    if stop.signum is not None:
+        print(f"cprpn serve: stopped ({stop.name})", file=sys.stderr, flush=True)
     return stop.exit_code
 
 

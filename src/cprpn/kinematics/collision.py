@@ -267,18 +267,22 @@ def _kernel_fits(runlen, offsets, runs, kh, r, c, b):
 
 
 @nb.njit(cache=True)
-def any_heading_valid(runlen: np.ndarray, offsets: np.ndarray, runs: np.ndarray, kh: int) -> np.ndarray:
+def any_heading_valid(runlen: np.ndarray, offsets: np.ndarray, runs: np.ndarray, kh: int,
+                      inside: np.ndarray | None = None) -> np.ndarray:
     """Bool (H, W): ``pose_valid_maps(...).any(0)`` — pixels where the reference point fits at
     some heading bin — without the (n_bins, H, W) maps (a pixel stops at its first valid bin,
-    a bin at its first blocked run). Why: the C-space's projection on the plane is the 2-D
-    heuristic's map for a kinematic search (a much tighter bound than the inscribed disk, and
-    still a lower bound, since the search moves only through such pixels)."""
+    a bin at its first blocked run); with ``inside`` (bool (H, W)) only there, False elsewhere.
+    Why: the C-space's projection on the plane is the 2-D heuristic's map for a kinematic
+    search (a much tighter bound than the inscribed disk, and still a lower bound, since the
+    search moves only through such pixels); a corridor's search needs it in the corridor only."""
     height, width = runlen.shape
     n_bins = offsets.shape[0] - 1
     out = np.zeros((height, width), np.bool_)
     for r in range(height):
         for c in range(width):
             if runlen[r, c] == 0:
+                continue
+            if inside is not None and not inside[r, c]:
                 continue
             for b in range(n_bins):
                 if _kernel_fits(runlen, offsets, runs, kh, r, c, b):
@@ -288,16 +292,18 @@ def any_heading_valid(runlen: np.ndarray, offsets: np.ndarray, runs: np.ndarray,
 
 
 def cspace_projection(free: np.ndarray, footprint: Footprint, resolution_m: float, n_bins: int,
-                      keep=(), keep_radius_px: float = 0.0, runlen: np.ndarray | None = None) -> np.ndarray:
+                      keep=(), keep_radius_px: float = 0.0, runlen: np.ndarray | None = None,
+                      inside: np.ndarray | None = None) -> np.ndarray:
     """Bool (H, W): the pixels where the footprint's reference point fits at some heading bin
-    (:func:`any_heading_valid` over ``n_bins`` bins), plus the free pixels within
-    ``keep_radius_px`` of each (x, y) in ``keep`` (a start or goal that only an exact check
-    admits). A kinematic planner's 2-D picture of where it can go: its heuristic's map, and the
-    map a point-robot network proposes a corridor on for it."""
+    (:func:`any_heading_valid` over ``n_bins`` bins; only ``inside`` when given), plus the free
+    pixels within ``keep_radius_px`` of each (x, y) in ``keep`` (a start or goal that only an
+    exact check admits). A kinematic planner's 2-D picture of where it can go: its heuristic's
+    map, and the map a point-robot network proposes a corridor on for it."""
     free = np.ascontiguousarray(free, dtype=bool)
     runlen = free_run_lengths(free) if runlen is None else runlen
     offsets, runs, kh = kernel_run_table(footprint, resolution_m, n_bins)
-    out = any_heading_valid(runlen, offsets, runs, int(kh))
+    mask = None if inside is None else np.ascontiguousarray(inside, dtype=bool)
+    out = any_heading_valid(runlen, offsets, runs, int(kh), mask)
     add_disks(out, free, keep, keep_radius_px)
     return out
 

@@ -217,7 +217,7 @@ class _Setup:
 
         ends = [(x - origin[1], y - origin[0]) for x, y in (self.start[:2], self.goal[:2])]
         passable = cspace_projection(runlen > 0, self.robot.footprint, self.res, HEURISTIC_BINS, ends,
-                                     self.near_px, runlen) & inside
+                                     self.near_px, runlen, inside=inside) & inside
         goal = (self.goal[0] - origin[1], self.goal[1] - origin[0])
         return np.ascontiguousarray(distance_field(passable, goal).reshape(-1))
 

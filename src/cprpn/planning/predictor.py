@@ -11,6 +11,7 @@ way. Loading happens once, in the constructor.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -233,12 +234,14 @@ class Predictor:
 
     batcher = None  # a ForwardBatcher once enable_batching is called
 
-    def enable_batching(self, window_s: float, max_batch: int) -> None:
-        """Group concurrent forwards of equal-sized views into one batched forward
-        (:class:`cprpn.planning.batching.ForwardBatcher`; a service's concurrent requests)."""
+    def enable_batching(self, window_s: float, max_batch: int, batcher: Callable | None = None) -> None:
+        """Group concurrent forwards of equal-sized views into one batched forward (a service's
+        concurrent requests): ``batcher(run, window_s, max_batch)``, by default
+        :class:`cprpn.planning.batching.ForwardBatcher` (Ray Serve's own batching in a Ray
+        deployment: :class:`cprpn.serve.ray_serve.ServeBatcher`)."""
         from cprpn.planning.batching import ForwardBatcher
 
-        self.batcher = ForwardBatcher(self.session.predict_proba, window_s, max_batch)
+        self.batcher = (batcher or ForwardBatcher)(self.session.predict_proba, window_s, max_batch)
 
     def last_batch(self) -> dict | None:
         """The calling thread's last forward's batch size and wait, when batching is on."""

@@ -18,10 +18,11 @@ class PlannerCache:
     not serialised (the planners keep no per-query state, and torch inference is re-entrant).
     """
 
-    def __init__(self, batching: tuple[float, int] | None = None) -> None:
+    def __init__(self, batching: tuple | None = None) -> None:
         self._planners: dict[tuple, object] = {}
         self._lock = threading.Lock()
-        self.batching = batching  # (window_s, max_batch): batch the network's concurrent forwards
+        # (window_s, max_batch[, batcher class]): batch the network's concurrent forwards
+        self.batching = batching
 
     def get(self, name: str, **options):
         """The planner registered as ``name`` built with ``options`` (ConfigError if unknown)."""

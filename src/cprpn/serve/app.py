@@ -22,6 +22,7 @@ from concurrent.futures import Future, ThreadPoolExecutor
 from contextlib import asynccontextmanager
 from importlib.resources import files as package_files
 from pathlib import Path
+from collections.abc import Callable
 from typing import Annotated, Literal
 
 import numpy as np
@@ -171,7 +172,7 @@ class PlanningService:
     """The state behind the routes: maps, planners, the worker pool and its gate."""
 
     def __init__(self, limits: Limits, maps_dir: Path | None, store: MapDirectory | None = None,
-                 batching: tuple[float, int] | None = None) -> None:
+                 batching: tuple | None = None) -> None:
         self.limits = limits
         self.store = MapStore(limits, store)
         self.shared_ids = self.store.add_shared(maps_dir)
@@ -429,19 +430,20 @@ def _multipart_closing(content_type: bytes) -> bytes | None:
 def create_app(limits: Limits | None = None, maps_dir: str | Path | None = "shared",
                warm: bool = False, store_dir: str | Path | None = None,
                store_bytes: int = DEFAULT_STORE_BYTES, batch_window_s: float = 0.0,
-               max_batch: int = DEFAULT_MAX_BATCH) -> FastAPI:
+               max_batch: int = DEFAULT_MAX_BATCH, batcher: Callable | None = None) -> FastAPI:
     """The service. ``maps_dir``: "shared" preloads ``cprpn.bench.suites.default_maps_dir()``,
     a folder preloads that one, None preloads nothing. ``warm`` builds the default planner now.
     ``store_dir``: the folder uploads persist in (:class:`cprpn.serve.mapdir.MapDirectory`, at
     most ``store_bytes``; shared by every process given it); None keeps them in memory only.
     ``batch_window_s`` > 0 batches concurrent requests' network forwards (at most ``max_batch``;
-    :mod:`cprpn.planning.batching`); the answer's ``info.batch`` says how."""
+    :mod:`cprpn.planning.batching`; ``batcher(run, window_s, max_batch)`` makes what groups them, by default
+    ``ForwardBatcher``, Ray Serve's in a Ray deployment); the answer's ``info.batch`` says how."""
     limits = limits or Limits()
     if maps_dir == "shared":
         from cprpn.bench.suites import default_maps_dir
         maps_dir = default_maps_dir()
     store = MapDirectory(store_dir, store_bytes) if store_dir is not None else None
-    batching = (batch_window_s, max_batch) if batch_window_s > 0 else None
+    batching = (batch_window_s, max_batch, batcher) if batch_window_s > 0 else None
     svc = PlanningService(limits, Path(maps_dir) if maps_dir is not None else None, store, batching)
     if warm:
         svc.warm()

@@ -47,6 +47,12 @@ class StopSignals:
             self._previous[sig] = signal.signal(sig, self._handle)
         return self
 
+    def reclaim(self) -> None:
+        """Install the handlers again: a library that replaced one (``ray.init`` sets its own
+        SIGTERM handler) no longer gets the signal; the handlers restored on exit are unchanged."""
+        for sig in STOP_SIGNALS:
+            signal.signal(sig, self._handle)
+
     def __exit__(self, *exc) -> None:
         for sig, handler in self._previous.items():
             signal.signal(sig, handler)
