@@ -196,7 +196,7 @@ def run_ray(args: argparse.Namespace, limits, store: dict) -> int:
         except Interrupted:
             pass
         finally:
-            ray_serve.shutdown()
+            ray_serve.shutdown(own_cluster=args.ray_address is None)
     if stop.signum is not None:
         print(f"cprpn serve: stopped ({stop.name})", file=sys.stderr, flush=True)
     return stop.exit_code

@@ -170,7 +170,7 @@ def start(address: str | None, host: str, port: int, request_timeout_s: float,
         serve.start(http_options={"host": host, "port": port, "request_timeout_s": request_timeout_s + 5},
                     logging_config={"log_level": "WARNING"})
     except (ConnectionError, RuntimeError, ValueError) as e:
-        shutdown()
+        shutdown(own_cluster=address is None)
         raise ConfigError(f"cprpn serve --ray: Ray did not start: {str(e).splitlines()[0]}") from None
     # Ray's default temporary folder (ray.init's _temp_dir); a cluster started elsewhere keeps its own
     return "/tmp/ray/session_latest/logs" if address is None else "the cluster's session folder"
@@ -184,8 +184,10 @@ def deploy(app_options: dict, replica_set: ReplicaSet) -> None:
               blocking=False)
 
 
-def shutdown() -> None:
-    """Stop Serve and leave the cluster (a local cluster started by :func:`start` stops)."""
+def shutdown(own_cluster: bool = True) -> None:
+    """Leave the cluster: on a local cluster started by :func:`start` stop Serve (and the cluster
+    stops with the driver); on a joined one delete only this application, leaving Serve and
+    whatever else runs there to its operator."""
     try:
         import ray
         from ray import serve
@@ -193,6 +195,9 @@ def shutdown() -> None:
         return
     if ray.is_initialized():
         try:
-            serve.shutdown()
+            if own_cluster:
+                serve.shutdown()
+            else:
+                serve.delete(APP_NAME)
         finally:
             ray.shutdown()
