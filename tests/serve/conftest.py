@@ -73,6 +73,16 @@ def live_server():
     sock.close()
 
 
+def service_up(url: str) -> bool:
+    """Whether a started ``cprpn serve`` answers ``/healthz`` at ``url`` yet."""
+    import httpx2
+
+    try:
+        return httpx2.get(f"{url}/healthz", timeout=2).status_code == 200
+    except httpx2.HTTPError:
+        return False
+
+
 def stop_process(proc, sig, timeout_s: float) -> tuple[int, float]:
     """Send ``sig`` to a started ``cprpn serve`` and wait: (exit status, seconds it took); a
     process still alive after ``timeout_s`` is killed and the test fails."""

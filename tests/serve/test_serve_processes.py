@@ -12,7 +12,7 @@ import time
 import numpy as np
 import pytest
 
-from .conftest import stop_process
+from .conftest import service_up, stop_process
 from PIL import Image
 
 httpx2 = pytest.importorskip("httpx2")
@@ -37,13 +37,6 @@ def _wait(cond, timeout_s: float, what: str, log) -> None:
         time.sleep(0.2)
 
 
-def _up(url: str) -> bool:
-    try:
-        return httpx2.get(f"{url}/healthz", timeout=2).status_code == 200
-    except httpx2.HTTPError:
-        return False
-
-
 def test_two_replicas_share_the_port_and_the_store_and_are_kept_alive(tmp_path):
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -55,7 +48,7 @@ def test_two_replicas_share_the_port_and_the_store_and_are_kept_alive(tmp_path):
         proc = subprocess.Popen([sys.executable, "-m", "cprpn.cli", "serve", "--port", str(port), "--no-maps",
                                  "--workers", "1", "--processes", "2"], stdout=out, stderr=subprocess.STDOUT, env=env)
     try:
-        _wait(lambda: _up(url), 120, "the service did not come up", log)
+        _wait(lambda: service_up(url), 120, "the service did not come up", log)
         pids = set()
         _wait(lambda: len(pids.update(_pids(url)) or pids) >= 2, 120, "one replica only", log)
         assert proc.pid not in pids

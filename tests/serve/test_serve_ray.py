@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from .conftest import stop_process
+from .conftest import service_up, stop_process
 
 httpx2 = pytest.importorskip("httpx2")
 pytest.importorskip("fastapi")
@@ -61,13 +61,6 @@ def owners(inodes: set[str], pids) -> dict[str, int]:
 LOOPBACK = {"0100007F", "00000000000000000000000001000000", "0000000000000000FFFF00000100007F"}
 
 
-def _up(url: str) -> bool:
-    try:
-        return httpx2.get(f"{url}/healthz", timeout=2).status_code == 200
-    except httpx2.HTTPError:
-        return False
-
-
 def _png(a: np.ndarray) -> bytes:
     buf = io.BytesIO()
     Image.fromarray(a).save(buf, format="PNG")
@@ -90,7 +83,7 @@ def test_ray_deployment_serves_replicas_on_loopback_and_stops(tmp_path):
                                 stdout=out, stderr=subprocess.STDOUT, env=env)
     try:
         deadline = time.monotonic() + 240
-        while not _up(url):
+        while not service_up(url):
             assert proc.poll() is None and time.monotonic() < deadline, log.read_text()
             time.sleep(0.5)
         # two replicas behind the one port
