@@ -8,6 +8,7 @@ import time
 import numpy as np
 import pytest
 
+from cprpn.errors import ConfigError
 from cprpn.kinematics.collision import pose_collides
 from cprpn.kinematics.robot import Footprint, Robot
 from cprpn.kinematics.validate import validate_kinematic_path
@@ -129,8 +130,12 @@ def test_cprpn_hybrid_plans_inside_the_network_corridor(tiny_ckpt):
 
     pr = _corridor_problem()
     planner = get_planner("cprpn-hybrid", weights=tiny_ckpt, backend="inference_mode")
+    seen = []  # the composition tells the planner how coarsely the network will look
+    view_of = planner.planner.proposal_view
+    planner.planner.proposal_view = lambda problem, factor=None: seen.append(factor) or view_of(problem, factor)
     res = planner.solve(pr, time_limit(20.0))
     assert res.status == Status.OK, res.info
+    assert seen and seen[0] == planner.predictor.view_factor(pr)
     assert res.planner == "cprpn-hybrid" and res.proposal is not None and res.rung is not None
     assert "inference" in res.timings and "fast_path" not in res.info
     assert validate_kinematic_path(pr.free, RES, pr.robot, res.poses, pr.start_pose, pr.goal_pose).ok
@@ -155,6 +160,27 @@ def test_the_cspace_view_is_where_the_footprint_fits_at_some_heading():
     assert view.robot is None and view.start == pr.start and view.goal == pr.goal
     assert np.array_equal(view.free & ~proj, view.free & ~proj & pr.free)  # only free pixels added
     assert view.free[int(pr.start[1]), int(pr.start[0])] and view.free[int(pr.goal[1]), int(pr.goal[0])]
+
+
+def test_the_cspace_view_is_drawn_on_blocks_of_half_the_proposers_view_pixel():
+    from cprpn.planning.hybrid import cspace_view, near_ends_px, view_block
+
+    pr = _corridor_problem()
+    assert view_block(pr, 4.0) == 2 and view_block(pr, 8.0) == 4 and view_block(pr, 1.5) == 1
+    assert view_block(pr) == 1  # a proposer that does not say: the side rule (200 px < 480)
+    fine, view = cspace_view(pr).free, cspace_view(pr, 2).free
+    assert np.array_equal(HybridAStarPlanner().proposal_view(pr, 4.0).free, view)
+    assert view.shape == pr.free.shape and not np.array_equal(view, fine)
+    assert not (view & ~pr.free).any()  # never a pixel the map blocks
+    # uniform 2 x 2 blocks, but in the disks about the start and the goal (checked exactly)
+    h, w = view.shape
+    rebuilt = np.repeat(np.repeat(view[::2, ::2], 2, 0), 2, 1)[:h, :w]
+    yy, xx = np.mgrid[:h, :w]
+    r = near_ends_px(pr.robot, RES) + 2
+    near = np.logical_or.reduce([(xx - x) ** 2 + (yy - y) ** 2 <= r * r for x, y in (pr.start, pr.goal)])
+    assert (view == rebuilt)[~near].all()
+    with pytest.raises(ConfigError, match="block"):
+        cspace_view(pr, 0)
 
 
 def test_under_a_deadline_a_corridor_rung_leaves_time_for_the_full_map(monkeypatch):

@@ -183,9 +183,11 @@ class PlannerBase:
     def _solve(self, problem: Problem, stop: StopCondition | None) -> PlanResult:
         raise NotImplementedError
 
-    def proposal_view(self, problem: Problem) -> Problem:
+    def proposal_view(self, problem: Problem, view_factor: float | None = None) -> Problem:
         """The problem a point-robot proposer should see before this planner plans ``problem``
-        (``ProposeThenPlan``): itself, unless a kinematic planner draws its robot's picture."""
+        (``ProposeThenPlan``): itself, unless a kinematic planner draws its robot's picture.
+        ``view_factor``: map pixels per pixel of the proposer's own view, when it says (a
+        picture finer than that is detail the proposer drops)."""
         return problem
 
     def given(self, problem: Problem, region: np.ndarray | None) -> Problem:

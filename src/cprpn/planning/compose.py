@@ -44,11 +44,19 @@ class RegionProposer(Protocol):
                     stop: StopCondition | None = None) -> Proposal | None:
         ...
 
+    def view_factor(self, problem: Problem) -> float | None:
+        ...
+
 
 class ProposerBase:
-    """Defaults for proposers: no second look, no description beyond the name."""
+    """Defaults for proposers: no second look, no description beyond the name, no view factor."""
 
     name: str = ""
+
+    def view_factor(self, problem: Problem) -> float | None:
+        """Map pixels per pixel of the view this proposer looks at ``problem`` through (None:
+        it does not say); a kinematic planner draws its picture no finer than needed."""
+        return None
 
     def propose(self, problem: Problem, stop: StopCondition | None = None) -> Proposal | None:
         raise NotImplementedError
@@ -113,7 +121,8 @@ class ProposeThenPlan(PlannerBase):
             return PlanResult(OK, fast, planner=self.name, rung=0,
                               info={"fast_path": "start sees goal", "proposer": self.proposer.name})
         # a kinematic planner may show the proposer its robot's picture of the map
-        view = self.planner.proposal_view(problem) if problem.kinematic else problem
+        view = self.planner.proposal_view(problem, self.proposer.view_factor(problem)) if problem.kinematic \
+            else problem
         proposal = self.proposer.propose(view, stop)
         if proposal is None:  # no proposal fits in the time left: plan without the network
             if fallback is self.planner and self.planner.region_role == "restriction":

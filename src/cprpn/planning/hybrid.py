@@ -49,7 +49,8 @@ RUNG_TIME_SHARE = 0.4  # a corridor rung may use this share of the time left, th
 NEAR_ENDS = 2.0        # exact checks within this many circumscribed radii (+1 px) of start/goal
 COARSE_PX = 2.0        # the analytic curve's cheap first pass: poses this far apart, alone
 NO_TABLE = np.zeros((1, 1, 1), np.float32)
-VIEW_CSPACE_SIDE = 480  # px: a larger map's C-space view for the proposer is projected on blocks
+VIEW_CSPACE_SIDE = 480  # px: a larger map's C-space view is projected on blocks (proposer's factor unknown)
+VIEW_BLOCK_SHARE = 0.5  # ... else on blocks of half the proposer's view pixel (see view_block)
 HEURISTIC_BINS = 16    # coarse bins for the heuristic's C-space projection (see _Setup._heuristic)
 
 
@@ -85,10 +86,11 @@ class HybridAStarPlanner(PlannerBase):
         self.goal_tolerance_px, self.goal_tolerance_rad = float(goal_tolerance_px), float(goal_tolerance_rad)
         self.corridor_grow = float(corridor_grow)
 
-    def proposal_view(self, problem: Problem) -> Problem:
+    def proposal_view(self, problem: Problem, view_factor: float | None = None) -> Problem:
         """The problem a point-robot proposer sees for this robot: the map where its reference
-        point fits at some heading (a corridor through gaps only a point fits is no use)."""
-        return cspace_view(problem)
+        point fits at some heading (a corridor through gaps only a point fits is no use), on
+        blocks of :func:`view_block` pixels."""
+        return cspace_view(problem, view_block(problem, view_factor))
 
     def _solve(self, problem: Problem, stop: StopCondition | None) -> PlanResult:
         from cprpn.kinematics.collision import pose_collides
@@ -228,19 +230,33 @@ def near_ends_px(robot, res: float) -> float:
     return NEAR_ENDS * robot.footprint.circumscribed_radius_m / res + 1.0
 
 
-def cspace_view(problem: Problem) -> Problem:
+def view_block(problem: Problem, view_factor: float | None = None) -> int:
+    """Side k (px) of the blocks :func:`cspace_view` projects on for a proposer that sees the
+    map at ``view_factor`` map pixels per view pixel: half its view pixel (VIEW_BLOCK_SHARE),
+    or, when it does not say, the map's side over VIEW_CSPACE_SIDE. Why half: the projection's
+    detail finer than the view is lost in the view, and its cost falls with k²; on whole view
+    pixels (k = the factor) a block is blocked by any obstacle under it, which closes gaps the
+    car takes (rung 0 on 41 of 50 dense 480² queries and 2 of 10 at 1920², against 48 of 50 and
+    8 of 10 at half; 49 of 50 on full-resolution 480² views, which cost 9.1 ms against 4.1)."""
+    if view_factor is not None:
+        return max(1, int(VIEW_BLOCK_SHARE * view_factor))
+    return max(1, max(problem.shape) // VIEW_CSPACE_SIDE)
+
+
+def cspace_view(problem: Problem, block: int | None = None) -> Problem:
     """``problem`` for a point robot on its robot's C-space projection (HEURISTIC_BINS bins;
     start and goal kept, with the disks about them the search checks exactly): what a kinematic
-    planner gives a point-robot proposer (``ProposeThenPlan``). A map larger than
-    VIEW_CSPACE_SIDE is projected on blocks of k x k pixels (a block free when all its pixels
-    are), k the side over VIEW_CSPACE_SIDE: the network sees such maps at 4-8 px per view pixel,
-    so the full-resolution projection would cost ~k² more for detail the view drops."""
+    planner gives a point-robot proposer (``ProposeThenPlan``), projected on blocks of ``block``
+    x ``block`` pixels (a block free when all its pixels are; None: :func:`view_block`'s side
+    rule) and drawn back on the map's pixels."""
     from cprpn.kinematics.collision import add_disks, cspace_projection
 
     robot, res = problem.robot, problem.resolution or DEFAULT_RESOLUTION_M
     free = problem.free
     h, w = free.shape
-    k = max(1, max(h, w) // VIEW_CSPACE_SIDE)
+    k = view_block(problem) if block is None else int(block)
+    if k < 1:
+        raise ConfigError(f"block must be an integer >= 1, got {block!r}")
     near = near_ends_px(robot, res)
     if k == 1:
         proj = cspace_projection(free, robot.footprint, res, HEURISTIC_BINS)

@@ -76,6 +76,10 @@ class CPRPNProposer(ProposerBase):
                 factor = fit
         return self._propose_at(problem, factor, stop, info)
 
+    def view_factor(self, problem: Problem) -> float | None:
+        """The weights' view rule (:meth:`Predictor.view_factor`)."""
+        return self.predictor.view_factor(problem)
+
     def second_look(self, problem: Problem, first: Proposal,
                     stop: StopCondition | None = None) -> Proposal | None:
         k = self.finer_factor(problem, first)

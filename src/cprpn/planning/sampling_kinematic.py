@@ -56,11 +56,11 @@ class KinematicOMPLPlanner(PlannerBase):
         self.name = "rs-" + algorithm + ("-masked" if masked else "")
         self.region_role = "restriction" if masked else None
 
-    def proposal_view(self, problem: Problem) -> Problem:
+    def proposal_view(self, problem: Problem, view_factor: float | None = None) -> Problem:
         """As Hybrid-A*'s: the robot's C-space projection (:func:`cprpn.planning.hybrid.cspace_view`)."""
-        from cprpn.planning.hybrid import cspace_view
+        from cprpn.planning.hybrid import cspace_view, view_block
 
-        return cspace_view(problem)
+        return cspace_view(problem, view_block(problem, view_factor))
 
     def default_stop(self) -> StopCondition:
         return time_limit(DEFAULT_BUDGET_S)
