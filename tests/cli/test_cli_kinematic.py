@@ -72,6 +72,25 @@ def test_bad_kinematic_options_are_one_line(block_map, capsys, extra, says):
     assert says in err and len(err.strip().splitlines()) == 1, err
 
 
+def test_a_heuristic_weight_makes_the_search_greedier(block_map, tmp_path, capsys):
+    runs = {}
+    for w in ("1", "1.5"):
+        out = tmp_path / f"w{w}.json"
+        assert main(["plan", "--map", str(block_map), "--start", "15,50,0", "--goal", "85,50,0", *CAR,
+                     "--planner", "hybrid-astar", "--heuristic-weight", w, "--out", str(out)]) == 0, _err(capsys)
+        runs[w] = json.loads(out.read_text())
+        assert runs[w]["validation"]["ok"]
+    assert runs["1.5"]["info"]["expanded"] < runs["1"]["info"]["expanded"]
+    assert runs["1.5"]["length_px"] <= 1.5 * runs["1"]["length_px"]
+    for extra, says in ((["--heuristic-weight", "0.5"], "must be a number >= 1"),
+                        (["--heuristic-weight", "1.2", "--planner", "rs-rrtstar"], "applies to --planner")):
+        argv = ["plan", "--map", str(block_map), "--start", "15,50,0", "--goal", "85,50,0", *CAR,
+                "--planner", "hybrid-astar", *extra]
+        assert main(argv) == 1
+        err = _err(capsys)
+        assert says in err and len(err.strip().splitlines()) == 1, err
+
+
 def test_a_heading_needs_a_car(block_map, capsys):
     assert main(["plan", "--map", str(block_map), "--start", "15,50,0", "--goal", "85,50", "--planner",
                  "anyangle"]) == 1

@@ -66,6 +66,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="oriented rectangle in metres: length along the heading, width, and how far its "
                         "centre lies ahead of the pose (default 0; e.g. a rear-axle pose has OFFSET > 0); "
                         f"without it a car/dubins robot is a disk of the robot radius (default {ROBOT_RADIUS_M:g})")
+    p.add_argument("--heuristic-weight", type=float, metavar="W",
+                   help="weighted search for astar, hybrid-astar and cprpn-hybrid: W >= 1 trades length for "
+                        "speed (length <= W x the planner's optimum; default 1). For a car, 1.05 measured "
+                        "1.4-1.65x faster for paths 0.3-0.6 %% longer (docs/kinematic.md)")
     p.add_argument("--units", choices=["px", "m"], default="px",
                    help="units of --start/--goal: pixels (x = column, y = row) or map metres")
     p.add_argument("--weights", help="CP-RPN checkpoint for --planner cprpn (default: the shipped weights)")
@@ -211,6 +215,20 @@ def network_options(args: argparse.Namespace, name: str) -> dict:
     return kwargs
 
 
+def weight_option(args: argparse.Namespace, name: str) -> dict:
+    """--heuristic-weight as a planner keyword argument, for the planners that take one."""
+    from cprpn.planning.registry import WEIGHTED_PLANNERS
+
+    w = args.heuristic_weight
+    if w is None:
+        return {}
+    if name not in WEIGHTED_PLANNERS:
+        raise ConfigError(f"--heuristic-weight applies to --planner {', '.join(WEIGHTED_PLANNERS)} only")
+    if not (math.isfinite(w) and w >= 1.0):
+        raise ConfigError(f"--heuristic-weight must be a number >= 1, got {w:g}")
+    return {"heuristic_weight": w}
+
+
 def in_metres(e: InvalidPointError, given: tuple[float, float], grid) -> ConfigError:
     """An InvalidPointError about a point given in metres, said in metres (with the pixel and
     the map's extent), so the user recognises the numbers they typed."""
@@ -261,7 +279,7 @@ def run(args: argparse.Namespace) -> int:
     start_in = parse_xy(args.start, "start", robot is not None)
     goal_in = parse_xy(args.goal, "goal", robot is not None)
     name = args.planner or default_planner(kinematic=robot is not None)
-    kwargs = network_options(args, name)
+    kwargs = {**network_options(args, name), **weight_option(args, name)}
     t_map = time.perf_counter()
     grid = load_map(args.map).inflate(radius)
     start, goal = metre_points(grid, start_in, goal_in) if args.units == "m" else (start_in, goal_in)

@@ -56,6 +56,11 @@ KINEMATIC_PLANNERS = ("hybrid-astar", "cprpn-hybrid", "rs-rrtstar", "rs-bitstar"
                       "cprpn-rs-rrtstar")
 
 
+# planners with a heuristic weight (``heuristic_weight`` >= 1: weighted A*, length <= weight x
+# optimum for its own costs); the one place that knows (``cprpn plan --heuristic-weight``)
+WEIGHTED_PLANNERS = ("astar", "hybrid-astar", "cprpn-hybrid")
+
+
 def is_kinematic(name: str) -> bool:
     """Whether planner ``name`` plans for a car or dubins robot (poses), without building it."""
     return name in KINEMATIC_PLANNERS
