@@ -84,7 +84,7 @@ def main(argv: list[str] | None = None) -> int:
                     stages[name].setdefault(k, []).append(float(v))
             stages[name].setdefault("rung", []).append(-1 if r.rung is None else r.rung)
             stages[name].setdefault("expanded", []).append(r.info.get("expanded") or 0)
-            lengths[name].append(path_length(r.poses) if r.status == "ok" and r.poses is not None else np.nan)
+            lengths[name].append(r.length_px if r.success else np.nan)
     print(f"{a.suite}: {len(queries)} queries, car R 0.5 m, footprint 0.5 x 0.3 m")
     print("| variant | stage | median | queries |")
     print("|---|---|---|---|")
@@ -107,11 +107,6 @@ def main(argv: list[str] | None = None) -> int:
         print(f"| {name} | {int(np.isfinite(ln).sum())}/{len(ln)} | {rung0} | {1e3 * np.median(t):.1f} | "
               f"{np.median(ref_t) / np.median(t):.2f}x | {np.median(ref_t[both] / t[both]):.2f}x | {lr:.3f} |")
     return 0
-
-
-def path_length(poses: np.ndarray) -> float:
-    """Length (px) of a pose sequence's (x, y) polyline."""
-    return float(np.hypot(*np.diff(poses[:, :2], axis=0).T).sum())
 
 
 if __name__ == "__main__":
