@@ -44,6 +44,16 @@ def test_masks_have_the_input_shape(mod):
         assert m.shape == (1, h, w) and m.dtype == bool
 
 
+def test_unet_takes_views_smaller_than_its_pooling_depth():
+    """A 12 px view (a 24 px map at twice the pixel) halves to nothing after four pools: the
+    UNet pads to a multiple of 2**levels and crops back instead of failing in max_pool2d."""
+    model = unet.build_model({"base_width": 4, "levels": 4}).eval()
+    for h, w in ((12, 12), (7, 30), (33, 17)):
+        with torch.no_grad():
+            logits = model(torch.rand(1, 2, h, w))
+        assert logits.shape == (1, 2, h, w)
+
+
 @pytest.mark.parametrize("mod", FAMILIES, ids=lambda m: m.NAME)
 def test_unknown_config_keys_are_refused(mod):
     with pytest.raises(ConfigError, match="unknown keys"):

@@ -141,3 +141,10 @@ def test_learned_png_draws_the_region(small_map, tiny_ckpt, tmp_path, capsys):
     assert _plan(small_map, "--planner", "anyangle", "--png", str(tmp_path / "plain.png")) == 0
     # the region's outline (and its legend entry) is drawn; a planner without a region has none
     assert _outline_px(tmp_path / "cprpn.png") > 500 > 50 > _outline_px(tmp_path / "plain.png")
+
+
+def test_unet_rrtstar_plans_from_the_cli(small_map):
+    """The shipped UNet-RRT* through ``cprpn plan``: its warm-up (a 24 px map) and a 48 x 64 map
+    both give views smaller than the UNet's pooling depth; the answer is a plan or no path, never
+    a traceback."""
+    assert _plan(small_map, "--planner", "unet-rrtstar", "--time-limit", "2") in (0, 3)

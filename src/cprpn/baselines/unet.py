@@ -87,13 +87,18 @@ class UNet(nn.Module):
         self.head = nn.Conv2d(b, 2, 1)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
+        # Pad (zeros: occupied, no start/goal context) to a multiple of 2**levels so that every
+        # max-pool halves a non-empty map, whatever the view's size; crop the logits back.
+        h, w = x.shape[-2:]
+        m = 2 ** self.config.levels
+        x = F.pad(x, [0, -w % m, 0, -h % m])
         skips = [self.inc(x)]
         for block in self.down:
             skips.append(block(F.max_pool2d(skips[-1], 2)))
         y = skips.pop()
         for block in self.up:
             y = block(y, skips.pop())
-        return self.head(y)
+        return self.head(y)[..., :h, :w]
 
 
 def build_model(config: dict) -> UNet:
