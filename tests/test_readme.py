@@ -163,3 +163,6 @@ def test_readme_python_snippet(index, checkout):
     res = subprocess.run([sys.executable, script.name], cwd=checkout, env=_env(),
                          capture_output=True, text=True, timeout=TIMEOUT_S)
     assert res.returncode == 0, f"{res.stdout}\n{res.stderr}"
+    # it prints what its comments say: statuses "ok", validations True (a fresh process pays its
+    # one-time loading before the deadline's clock starts)
+    assert not re.search(r"^(timeout|no_path|not_found|invalid_input|False)\b", res.stdout, re.M), res.stdout

@@ -15,7 +15,6 @@ from pathlib import Path
 from cprpn.errors import ConfigError, InvalidPointError
 
 SAMPLING_MODULES = ("cprpn.planning.sampling", "cprpn.planning.sampling_kinematic")  # the OMPL planners
-WARMUP_LIMIT_S = 2.0  # the warm-up solve's cap: far more than a 24 px problem needs once loaded
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -105,14 +104,28 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.set_defaults(func=run)
 
 
+HEADING_UNITS = {"rad": 1.0, "deg": math.pi / 180}  # THETA's optional suffix; bare: radians
+
+
 def parse_xy(text: str, name: str, heading: bool = False) -> tuple[float, ...]:
-    """'X,Y' -> (x, y); with ``heading`` 'X,Y,THETA' -> (x, y, θ); ConfigError naming the
-    option otherwise."""
-    want = "X,Y,THETA (three numbers)" if heading else "X,Y (two numbers)"
+    """'X,Y' -> (x, y); with ``heading`` 'X,Y,THETA' -> (x, y, θ), THETA in radians or with an
+    explicit unit ('90deg', '1.57rad'); ConfigError naming the option otherwise (a heading
+    beyond ±2π is refused by the Problem: degrees typed as radians)."""
+    want = "X,Y,THETA (three numbers; THETA in radians, or e.g. 90deg)" if heading else "X,Y (two numbers)"
+    parts = text.split(",")
+    scale = 1.0
+    if heading and len(parts) == 3:
+        unit = parts[2].strip().lower()
+        for suffix, factor in HEADING_UNITS.items():
+            if unit.endswith(suffix):
+                parts[2], scale = unit[:-len(suffix)], factor
+                break
     try:
-        values = tuple(float(v) for v in text.split(","))
+        values = tuple(float(v) for v in parts)
     except ValueError:
         raise ConfigError(f"--{name} must be {want}, got {text!r}") from None
+    if len(values) == 3:
+        values = (values[0], values[1], values[2] * scale)
     if len(values) != (3 if heading else 2):
         extra = " (a heading needs --robot car or dubins)" if len(values) == 3 else ""
         raise ConfigError(f"--{name} must be {want}{extra}, got {text!r}")
@@ -239,32 +252,6 @@ def in_metres(e: InvalidPointError, given: tuple[float, float], grid) -> ConfigE
                        f"y {y0:g}..{y1:g} m")
 
 
-def warm_up(planner, role: str | None, robot=None, resolution: float | None = None) -> None:
-    """Solve a tiny problem (a wall between start and goal, so every stage runs) once, so the
-    timed solve excludes one-time costs; a region planner gets the whole tiny map as region. For
-    a kinematic ``robot`` the map is sized by its turning radius and the query has headings (the
-    search, the analytic curve and the curve-length table all warm up)."""
-    import numpy as np
-
-    from cprpn.planning import stop as st
-    from cprpn.planning.problem import Problem
-
-    if robot is not None:
-        res = resolution or 0.05
-        r = max(robot.turning_radius_px(res), robot.footprint.circumscribed_radius_m / res)
-        n = int(min(max(8 * r, 24), 400))
-        free = np.ones((n, n), dtype=bool)
-        free[n // 6:n - n // 6, n // 2 - 1:n // 2 + 1] = False
-        problem = Problem(free, (n / 6, n / 2, 0.0), (5 * n / 6, n / 2, 0.0), resolution=res, robot=robot)
-    else:
-        free = np.ones((24, 24), dtype=bool)
-        free[4:20, 11:13] = False
-        problem = Problem(free, (3.0, 12.0), (20.0, 12.0))
-    if role is not None:
-        problem = problem.with_region(np.ones_like(free), role)
-    planner.solve(problem, st.first_solution() | st.time_limit(WARMUP_LIMIT_S))
-
-
 def run(args: argparse.Namespace) -> int:
     started = getattr(args, "started", None) or time.perf_counter()  # set by cli.main
     from cprpn.cli import EXIT_NO_PATH, EXIT_OK, output_file
@@ -300,7 +287,8 @@ def run(args: argparse.Namespace) -> int:
 
     planner = get_planner(name, **kwargs)
     problem = planner.given(problem, region)  # in the field it reads; ConfigError if it takes none
-    warm_up(planner, planner.region_role if region is not None else None, robot, grid.resolution)
+    planner.warm_up(robot if problem.kinematic else None,
+                    planner.region_role if region is not None else None, grid.resolution)
     load_s = time.perf_counter() - started - map_s  # parsing, imports, planner, warm-up
     result = planner.solve(problem, stop)
     shown = result.proposal if png is not None else None  # the corridor, for the picture

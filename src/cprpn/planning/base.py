@@ -10,10 +10,16 @@ raise when the Problem is made; ``plan`` turns that into status INVALID).
 (:func:`cprpn.planning.stop.start_clock`: the deadline is fixed here and shared by every stage
 and inner planner), checks that the problem carries only the region this planner reads
 (``region_role``), calls the planner's ``_solve`` and sets ``timings["total"]``; a
-:class:`~cprpn.planning.stop.DeadlineExceeded` raised by any stage becomes TIMEOUT.
+:class:`~cprpn.planning.stop.DeadlineExceeded` raised by any stage becomes TIMEOUT. One-time
+costs (compiling kernels, loading them from numba's cache, torch's first forward) are paid
+before the clock starts: the first outermost solve of each kind of query warms the planner up
+on a tiny problem (:meth:`PlannerBase.warm_up`) and says how long in ``info["load_s"]``, so a
+user's deadline is spent on their problem only.
 """
 from __future__ import annotations
 
+import math
+import threading
 import time
 from dataclasses import dataclass, field
 from enum import Enum
@@ -109,6 +115,11 @@ class PlanResult:
 def strict_json(obj):
     """JSON-ready copy of ``obj``: numpy values as Python ones, non-finite floats as None (strict
     JSON has no NaN/inf), dict keys as strings. The one rule for every JSON cprpn writes."""
+    kind = type(obj)
+    if kind is float:  # the bulk of a report (its paths): first, and math's check, not numpy's
+        return obj if math.isfinite(obj) else None
+    if kind is list:
+        return [strict_json(v) for v in obj]
     if isinstance(obj, dict):
         return {str(k): strict_json(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
@@ -147,6 +158,30 @@ class Planner(Protocol):
         ...
 
 
+WARMUP_LIMIT_S = 30.0  # each warm-up solve's cap: compiling every kernel from scratch fits in it
+WARMUP_MIN_SIDE, WARMUP_MAX_SIDE = 24, 400  # px: the warm-up map's side bounds
+_inside = threading.local()  # set while a solve runs: inner planners never warm up on the clock
+
+
+def _warmup_forest(n: int) -> tuple[np.ndarray, tuple[float, float], tuple[float, float]]:
+    """A seeded forest of side ``n`` at the training obstacle scale, and a start and goal in
+    opposite corners (the free pixels, clear of obstacles by one pixel, nearest to them)."""
+    from cprpn.maps.forest import random_forest
+
+    free = random_forest(0, size_px=n, keep_scale=True).free
+    pad = np.pad(free, 1)
+    clear = np.ones_like(free)
+    for dr in range(3):
+        for dc in range(3):
+            clear &= pad[dr:dr + free.shape[0], dc:dc + free.shape[1]]
+    clear = np.argwhere(clear)  # (row, col) of the pixels whose 3 x 3 neighbourhood is free
+    ends = []
+    for corner in ((n / 8, n / 8), (7 * n / 8, 7 * n / 8)):
+        r, c = clear[np.argmin(((clear - corner) ** 2).sum(axis=1))]
+        ends.append((float(c), float(r)))
+    return free, ends[0], ends[1]
+
+
 class PlannerBase:
     """The planner template: ``solve`` owns the clock, the region check and the total time;
     subclasses implement ``_solve(problem, stop)`` (``stop`` already clocked, or None)."""
@@ -159,8 +194,75 @@ class PlannerBase:
         """The stop condition used when ``solve`` is given none (None: run to completion)."""
         return None
 
+    def warm_up(self, robot=None, role: str | None = None, resolution: float | None = None) -> float:
+        """Solve small problems once (a block past posts, a long wall between start and goal, a
+        forest: every stage and the ladder run) and return the seconds they took: kernels compile or load from their cache, the network runs
+        its first forward. ``role``: the tiny problem carries the whole map as that region. For a
+        kinematic ``robot`` the map is sized by its turning radius and the query has headings.
+        Called by the first outermost :meth:`solve` of each (robot, role) pair; services call it
+        at start-up."""
+        t0 = time.perf_counter()
+        self._warmed().add((robot, role))
+        n = self.warmup_side(resolution)
+        if robot is not None:
+            resolution = resolution or 0.05
+            r = max(robot.turning_radius_px(resolution), robot.footprint.circumscribed_radius_m / resolution)
+            n = max(n, int(min(8 * r, WARMUP_MAX_SIDE)))
+        from cprpn.planning.stop import first_solution, time_limit
+
+        heading = (0.0,) if robot is not None else ()
+        block = np.ones((n, n), dtype=bool)  # a path around it, past posts (a region with
+        block[n // 3:2 * n // 3, n // 3:2 * n // 3] = False  # holes): the first rung's stages
+        q = max(n // 8, 3)
+        for r0 in range(q, n - q, q):
+            for c0 in range(2 * q, n - 2 * q, q):
+                block[r0:r0 + q // 3, c0:c0 + q // 3] = False
+        wall = np.ones((n, n), dtype=bool)   # a long wall: the ladder's further rungs too
+        wall[n // 6:n - n // 6, n // 2 - 1:n // 2 + 1] = False
+        queries = [(free, (n / 6, n / 2, *heading), (5 * n / 6, n / 2, *heading)) for free in (block, wall)]
+        if robot is None:  # a forest, the maps the network was trained on: holes, refinements
+            queries.append(_warmup_forest(n))
+        for free, start, goal in queries:
+            tiny = Problem(free, start, goal, resolution=resolution, robot=robot)
+            if role is not None:
+                tiny = tiny.with_region(np.ones_like(free), role)
+            self.solve(tiny, first_solution() | time_limit(WARMUP_LIMIT_S))
+        return time.perf_counter() - t0
+
+    def warmup_side(self, resolution: float | None) -> int:
+        """Side in pixels of :meth:`warm_up`'s map at ``resolution``: big enough for every
+        stage of this planner to run (a proposer overrides it so that its view is worth a
+        forward)."""
+        return WARMUP_MIN_SIDE
+
+    def _warmed(self) -> set:
+        if "_warmed_keys" not in self.__dict__:
+            self._warmed_keys: set = set()
+        return self._warmed_keys
+
     def solve(self, problem: Problem, stop: StopCondition | None = None) -> PlanResult:
-        """Plan ``problem`` until ``stop`` (default :meth:`default_stop`); the clock starts now."""
+        """Plan ``problem`` until ``stop`` (default :meth:`default_stop`); the clock starts now,
+        after the one-time warm-up of the first solve of its kind (``info["load_s"]``)."""
+        if getattr(_inside, "solving", False):
+            return self._clocked(problem, stop)
+        role = next((r for r in REGION_ROLES if getattr(problem, r) is not None), None)
+        robot = problem.robot if problem.kinematic else None
+        key = (robot, role)
+        load_s = None
+        _inside.solving = True
+        try:
+            if key not in self._warmed():
+                _inside.solving = False  # the warm-up is an outermost solve of its own
+                load_s = self.warm_up(robot, role, problem.resolution)
+                _inside.solving = True
+            result = self._clocked(problem, stop)
+        finally:
+            _inside.solving = False
+        if load_s is not None:
+            result.info["load_s"] = load_s
+        return result
+
+    def _clocked(self, problem: Problem, stop: StopCondition | None) -> PlanResult:
         t0 = time.perf_counter()
         stop = start_clock(stop if stop is not None else self.default_stop(), t0)
         if problem.kinematic and not self.kinematic:
@@ -183,11 +285,13 @@ class PlannerBase:
     def _solve(self, problem: Problem, stop: StopCondition | None) -> PlanResult:
         raise NotImplementedError
 
-    def proposal_view(self, problem: Problem, view_factor: float | None = None) -> Problem:
+    def proposal_view(self, problem: Problem, view_factor: float | None = None,
+                      stop: StopCondition | None = None) -> Problem:
         """The problem a point-robot proposer should see before this planner plans ``problem``
         (``ProposeThenPlan``): itself, unless a kinematic planner draws its robot's picture.
         ``view_factor``: map pixels per pixel of the proposer's own view, when it says (a
-        picture finer than that is detail the proposer drops)."""
+        picture finer than that is detail the proposer drops). ``stop``: the call's clocked
+        condition, whose deadline a picture that scales with the map polls."""
         return problem
 
     def given(self, problem: Problem, region: np.ndarray | None) -> Problem:

@@ -100,6 +100,22 @@ class ProposeThenPlan(PlannerBase):
     def default_stop(self) -> StopCondition | None:
         return self.planner.default_stop()
 
+    def warmup_side(self, resolution: float | None) -> int:
+        """The smallest doubling of the base side whose view the proposer runs its network on
+        (so the warm-up loads the forward and the region stages too), capped."""
+        from cprpn.data.rescale import network_shape
+        from cprpn.planning.base import WARMUP_MAX_SIDE, WARMUP_MIN_SIDE
+        from cprpn.planning.learned import MIN_VIEW_SIDE
+
+        n = WARMUP_MIN_SIDE
+        while n < WARMUP_MAX_SIDE:
+            k = self.proposer.view_factor(Problem(np.ones((n, n), dtype=bool), (1.0, 1.0), (2.0, 2.0),
+                                                  resolution=resolution))
+            if k is None or min(network_shape((n, n), k)) >= MIN_VIEW_SIDE:
+                break
+            n *= 2
+        return min(n, WARMUP_MAX_SIDE)
+
     def propose(self, problem: Problem, stop: StopCondition | None = None) -> Proposal | None:
         """The proposer's region for ``problem`` (no planning), e.g. for figures."""
         return self.proposer.propose(problem, stop)
@@ -121,8 +137,8 @@ class ProposeThenPlan(PlannerBase):
             return PlanResult(OK, fast, planner=self.name, rung=0,
                               info={"fast_path": "start sees goal", "proposer": self.proposer.name})
         # a kinematic planner may show the proposer its robot's picture of the map
-        view = self.planner.proposal_view(problem, self.proposer.view_factor(problem)) if problem.kinematic \
-            else problem
+        view = self.planner.proposal_view(problem, self.proposer.view_factor(problem), stop=stop) \
+            if problem.kinematic else problem
         proposal = self.proposer.propose(view, stop)
         if proposal is None:  # no proposal fits in the time left: plan without the network
             if fallback is self.planner and self.planner.region_role == "restriction":
