@@ -18,6 +18,9 @@ from cprpn.errors import ConfigError
 MODELS = ("holonomic", "car", "dubins")  # car: Reeds–Shepp (forward and reverse); dubins: forward
 FOOTPRINTS = ("disk", "rectangle")
 DEFAULT_TURNING_RADIUS_M = 0.5  # car / dubins without a turning radius (a small AMR's, as Smac's 0.4)
+# Turning radii above this are refused (a long truck turns on ~12 m; 1e9 is a typo, not a robot);
+# a radius larger than the map's diagonal is refused by the Problem (no turn fits on the map).
+MAX_TURNING_RADIUS_M = 100.0
 DEFAULT_FOOTPRINT_M = (0.5, 0.3)  # L, W of the rectangle the CLI, bench and viewer offer (issue 20's robot)
 
 
@@ -135,6 +138,9 @@ class Robot:
                                   f"got {self.turning_radius_m!r}")
         else:
             _positive(f"turning radius of a {self.model} robot", self.turning_radius_m)
+            if self.turning_radius_m > MAX_TURNING_RADIUS_M:
+                raise ConfigError(f"turning radius {self.turning_radius_m:g} m is above the "
+                                  f"{MAX_TURNING_RADIUS_M:g} m maximum")
 
     @property
     def reverse(self) -> bool:
@@ -144,6 +150,16 @@ class Robot:
 
     def turning_radius_px(self, resolution_m: float) -> float:
         return self.turning_radius_m / resolution_m
+
+    def check_fits(self, shape: tuple[int, int], resolution_m: float) -> None:
+        """ConfigError when the turning radius exceeds the diagonal of a map of ``shape`` pixels
+        at ``resolution_m``: no turn of it stays on the map, so a search would only time out."""
+        h, w = shape
+        diagonal = math.hypot(h, w) * resolution_m
+        if self.model != "holonomic" and self.turning_radius_m > diagonal:
+            raise ConfigError(f"turning radius {self.turning_radius_m:g} m does not fit the "
+                              f"{w * resolution_m:g} x {h * resolution_m:g} m map (diagonal "
+                              f"{diagonal:.3g} m)")
 
     def to_dict(self) -> dict:
         """JSON-ready description (the reports and the services echo the robot they planned for)."""

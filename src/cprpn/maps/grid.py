@@ -127,8 +127,9 @@ def point_pixels(p: Point) -> tuple[set[int], set[int]]:
             {int(np.floor(x + 0.5)), int(np.ceil(x - 0.5))})
 
 
-def check_point(free: np.ndarray, p, name: str = "point") -> Point:
-    """Validate that ``p`` = (x, y) lies inside the map on a free cell; raise InvalidPointError."""
+def check_point(free: np.ndarray, p, name: str = "point", inflated_m: float = 0.0) -> Point:
+    """Validate that ``p`` = (x, y) lies inside the map on a free cell; raise InvalidPointError
+    (which says the obstacles were inflated only when ``inflated_m`` > 0)."""
     try:
         x, y = as_point(p)
     except (TypeError, ValueError):
@@ -140,5 +141,6 @@ def check_point(free: np.ndarray, p, name: str = "point") -> Point:
     if not all(0 <= r < h for r in rows) or not all(0 <= c < w for c in cols):
         raise InvalidPointError(name, (x, y), f"outside the {w}x{h} map")
     if not all(free[r, c] for r in rows for c in cols):
-        raise InvalidPointError(name, (x, y), "inside or touching an obstacle (after inflation)")
+        after = f" (after inflation by {inflated_m:g} m)" if inflated_m > 0 else ""
+        raise InvalidPointError(name, (x, y), f"inside or touching an obstacle{after}")
     return x, y

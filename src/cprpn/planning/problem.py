@@ -57,9 +57,12 @@ class Problem:
         self.free: np.ndarray = free
         self.grid: OccupancyGrid | None = grid
         (start, self.start_heading), (goal, self.goal_heading) = _pose(start, "start"), _pose(goal, "goal")
-        self.start: Point = check_point(free, start, "start")
-        self.goal: Point = check_point(free, goal, "goal")
+        inflated = float(grid.meta.get("inflation_m", 0.0)) if grid is not None else 0.0
+        self.start: Point = check_point(free, start, "start", inflated)
+        self.goal: Point = check_point(free, goal, "goal", inflated)
         self.robot = robot
+        if robot is not None and self._resolution is not None:
+            robot.check_fits(free.shape, self._resolution)
         self.corridor: np.ndarray | None = _check_region(corridor, free.shape)
         self.restriction: np.ndarray | None = _check_region(restriction, free.shape)
         if self.corridor is not None and self.restriction is not None:
@@ -115,6 +118,9 @@ class Problem:
         return f"Problem({w}x{h}, start={self.start}, goal={self.goal}, region={reg})"
 
 
+MAX_HEADING_RAD = 2 * np.pi + 1e-9  # a larger heading is degrees typed as radians: refused
+
+
 def _pose(p, name: str) -> tuple[object, float | None]:
     """Split (x, y) or (x, y, θ) into the point and the heading (None when absent)."""
     try:
@@ -124,6 +130,9 @@ def _pose(p, name: str) -> tuple[object, float | None]:
     if a.size == 3:
         if not np.isfinite(a[2]):
             raise ConfigError(f"{name} heading must be a finite number of radians, got {a[2]!r}")
+        if abs(a[2]) > MAX_HEADING_RAD:
+            raise ConfigError(f"{name} heading {a[2]:g} is outside [-2π, 2π]: headings are radians "
+                              f"(for degrees write {a[2]:g}deg on the command line, or convert)")
         return (float(a[0]), float(a[1])), float(np.arctan2(np.sin(a[2]), np.cos(a[2])))
     return p, None
 
