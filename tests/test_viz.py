@@ -116,3 +116,31 @@ def test_one_palette_for_every_viewer():
     assert all(re.fullmatch(r"#[0-9a-f]{6}", h) for h in hexes), hexes
     assert viz.COLOURS["start"] == viz.START_RGB and viz.COLOURS["paths"][0] == viz.PATH_COLOURS[0]
     assert viz.COLOURS["obstacle"] == "#" + "".join(f"{round(255 * c):02x}" for c in viz.OBSTACLE_RGB)
+
+
+def test_a_narrow_map_puts_its_legend_below_the_scale_bar(tmp_path):
+    """On a tall, narrow map the legend is wider than the room right of the scale bar's label:
+    it gets a strip of its own below it instead of covering the label."""
+    from cprpn import viz
+
+    free = np.ones((600, 120), dtype=bool)
+    path = np.array([[60.0, 20.0], [60.0, 580.0]])
+    region = np.zeros_like(free)
+    region[:, 40:80] = True
+    args = (free, region, None, path, {"other": path + 5}, (60.0, 20.0), (60.0, 580.0), "t", None,
+            None, 0.05, False, None, None)
+    fig, crowded = viz._figure(*args, strips=1)
+    assert crowded
+    fig, _ = viz._figure(*args, strips=2)
+    renderer = fig.canvas.get_renderer()
+    legend = fig.legends[0].get_window_extent(renderer)
+    label = next(t for t in fig.texts if t.get_text().endswith(" m")).get_window_extent(renderer)
+    assert legend.y1 <= label.y0  # the legend's strip lies wholly below the label's
+    wide = np.ones((120, 600), dtype=bool)
+    assert not viz._figure(wide, None, None, np.array([[20.0, 60.0], [580.0, 60.0]]), None,
+                           (20.0, 60.0), (580.0, 60.0), "t", None, None, 0.05, False, None, None,
+                           strips=1)[1]
+    out = render(tmp_path / "narrow.png", free, region=region, path=path, start=(60, 20),
+                 goal=(60, 580), resolution=0.05)
+    with Image.open(out) as two, Image.open(render(tmp_path / "one.png", free, resolution=0.05)) as one:
+        assert two.size[1] > one.size[1]  # the extra strip

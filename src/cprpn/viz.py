@@ -194,6 +194,27 @@ def render(out_path: str | os.PathLike, free: np.ndarray, *, region: np.ndarray 
     ``resolution`` (metres per pixel) adds a scale bar. ``crop`` draws only the map's free part
     and the marks (see :func:`crop_window`) instead of the whole image. Returns the written path.
     """
+    from cprpn.fsutil import atomic_path
+
+    fig, crowded = _figure(free, region, prob, path, paths, start, goal, title, scale, cmap,
+                           resolution, crop, poses, robot, strips=1)
+    if crowded:  # a narrow map: the legend gets a strip of its own below the scale bar
+        fig, _ = _figure(free, region, prob, path, paths, start, goal, title, scale, cmap,
+                         resolution, crop, poses, robot, strips=2)
+    out = Path(out_path)
+    fmt = out.suffix.lstrip(".").lower() or "png"
+    try:
+        with atomic_path(out) as tmp:  # parent folders created; never a half-written picture
+            fig.savefig(tmp, format=fmt, dpi=DPI)
+    except ValueError as e:  # unknown format
+        raise CprpnError(f"cannot write picture {out}: {e}") from None
+    return out
+
+
+def _figure(free, region, prob, path, paths, start, goal, title, scale, cmap, resolution, crop,
+            poses, robot, strips: int):
+    """The figure of :func:`render` with ``strips`` legend strips below the map (1: legend and
+    scale bar side by side; 2: the scale bar above the legend), and whether they collide."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
     from matplotlib.lines import Line2D
@@ -228,7 +249,7 @@ def render(out_path: str | os.PathLike, free: np.ndarray, *, region: np.ndarray 
 
     top = 0.34 if title else 0.08          # inches for the title
     right = 0.85 if prob is not None else 0.08  # inches for the colour bar
-    bottom = 0.08 + LEGEND_STRIP_IN         # inches for the legend
+    bottom = 0.08 + strips * LEGEND_STRIP_IN  # inches for the legend (and scale bar)
     fig_w, fig_h = vw * scale / DPI + 0.08 + right, vh * scale / DPI + bottom + top
     fig = Figure(figsize=(fig_w, fig_h), dpi=DPI)
     FigureCanvasAgg(fig)
@@ -280,12 +301,13 @@ def render(out_path: str | os.PathLike, free: np.ndarray, *, region: np.ndarray 
     extra = [Line2D([], [], ls="", marker="o", color=c, mec="white", label=n)
              for pt, c, n in ((start, START_RGB, "start"), (goal, GOAL_RGB, "goal")) if pt is not None]
     map_right = (0.08 + vw * scale / DPI) / fig_w
+    legend = bar_label = None
     if handles or extra:  # below the map, right-aligned: it never hides part of the map
-        fig.legend(handles=handles + extra, loc="lower right", ncol=len(handles) + len(extra),
-                   fontsize=8, frameon=False, bbox_to_anchor=(map_right, 0.0),
-                   handletextpad=0.4, columnspacing=1.2, borderaxespad=0.3)
+        legend = fig.legend(handles=handles + extra, loc="lower right", ncol=len(handles) + len(extra),
+                            fontsize=8, frameon=False, bbox_to_anchor=(map_right, 0.0),
+                            handletextpad=0.4, columnspacing=1.2, borderaxespad=0.3)
     if resolution is not None:  # below the map, left
-        _scale_bar(fig, fig_w, fig_h, vw, float(resolution), scale)
+        bar_label = _scale_bar(fig, fig_w, fig_h, vw, float(resolution), scale, strips - 1)
     if prob is not None:
         from matplotlib.cm import ScalarMappable
         from matplotlib.colors import Normalize
@@ -298,16 +320,11 @@ def render(out_path: str | os.PathLike, free: np.ndarray, *, region: np.ndarray 
     if title:
         fig.text(0.5, 1 - 0.06 / fig_h, title, ha="center", va="top", fontsize=10)
 
-    from cprpn.fsutil import atomic_path
-
-    out = Path(out_path)
-    fmt = out.suffix.lstrip(".").lower() or "png"
-    try:
-        with atomic_path(out) as tmp:  # parent folders created; never a half-written picture
-            fig.savefig(tmp, format=fmt, dpi=DPI)
-    except ValueError as e:  # unknown format
-        raise CprpnError(f"cannot write picture {out}: {e}") from None
-    return out
+    crowded = False
+    if strips == 1 and legend is not None and bar_label is not None:
+        renderer = fig.canvas.get_renderer()
+        crowded = legend.get_window_extent(renderer).x0 < bar_label.get_window_extent(renderer).x1 + 4
+    return fig, crowded
 
 
 def _draw_footprints(ax, poses: np.ndarray, robot, resolution: float, lw: float, ms: float) -> list:
@@ -345,20 +362,21 @@ def _nice_length(target: float) -> float:
     return float(max(m * k for m in (1, 2, 5) if m * k <= target))
 
 
-def _scale_bar(fig, fig_w: float, fig_h: float, w: int, resolution: float, scale: float) -> None:
+def _scale_bar(fig, fig_w: float, fig_h: float, w: int, resolution: float, scale: float,
+               strip: int = 0):
     """A bar of a round number of metres (at most a fifth of the map's width) under the map's
-    left edge, labelled, in the legend strip."""
+    left edge, labelled, in legend strip ``strip`` (0: the lowest); returns the label."""
     from matplotlib.lines import Line2D
 
     if not np.isfinite(resolution) or resolution <= 0:
         raise CprpnError(f"resolution must be > 0 metres per pixel, got {resolution}")
     metres = _nice_length(0.2 * w * resolution)
     length_in = metres / resolution * scale / DPI
-    x0, y = 0.08 + 0.05, 0.08 + 0.5 * LEGEND_STRIP_IN - 0.06
+    x0, y = 0.08 + 0.05, 0.08 + (strip + 0.5) * LEGEND_STRIP_IN - 0.06
     fig.add_artist(Line2D([x0 / fig_w, (x0 + length_in) / fig_w], [y / fig_h, y / fig_h],
                           color="black", lw=3, solid_capstyle="butt"))
-    fig.text((x0 + length_in + 0.08) / fig_w, y / fig_h, f"{metres:g} m", ha="left", va="center",
-             fontsize=8)
+    return fig.text((x0 + length_in + 0.08) / fig_w, y / fig_h, f"{metres:g} m", ha="left",
+                    va="center", fontsize=8)
 
 
 def plot_curves(history: list[dict], path: str | os.PathLike) -> Path:

@@ -203,3 +203,33 @@ def test_a_car_plan_draws_its_footprints(page, live_server):
     poses = np.asarray(report["poses_px"], float)
     assert validate_kinematic_path(grid.free, grid.resolution, robot, poses, (sx, sy, 0.0), (gx, gy, 0.0)).ok
     assert not page.errors, page.errors
+
+
+def test_a_car_is_offered_car_planners_and_only_the_latest_answer_speaks(page, live_server):
+    """With a car, the planner list offers the kinematic planners only (a point robot: the
+    others); picking another planner while one is still planning leaves the status line and the
+    drawn path to the planner now selected, whichever answer arrives last."""
+    grid = load_map(SHARED / "ros" / "tb3_sandbox.yaml")
+    (sx, sy), (gx, gy) = np.floor(grid.world_to_pixel(np.array([[-1.5, -0.5], [1.5, 0.5]])))
+    page.goto(f"{live_server}/?map=ros-tb3_sandbox")
+    page.wait_for_function("document.body.dataset.state === 'ready'", timeout=30000)
+    offered = "Array.from(document.querySelectorAll('#planner-select option')).filter(o => !o.disabled).map(o => o.value)"
+    kinematic = set(page.evaluate("window.cprpnViewer.state.kinematicPlanners"))
+    assert not set(page.evaluate(offered)) & kinematic  # a point robot: no car planner offered
+    page.select_option("#robot-select", "car")
+    assert set(page.evaluate(offered)) == kinematic
+    page.fill("#turning-radius", "0.3")
+    page.fill("#footprint-l", "0.3")
+    page.fill("#footprint-w", "0.2")
+    runs = page.evaluate("window.cprpnViewer.state.runs")
+    _click_pixel(page, sx, sy)
+    _click_pixel(page, gx, gy)  # plans with the kinematic default ...
+    page.select_option("#planner-select", "hybrid-astar")  # ... and at once with hybrid-astar
+    page.wait_for_function("document.body.dataset.state === 'done' && "
+                           "window.cprpnViewer.state.results['hybrid-astar'] !== undefined", timeout=60000)
+    page.wait_for_timeout(3000)  # room for the superseded answer to arrive, and be ignored
+    assert page.text_content("#status").startswith("hybrid-astar: ok")
+    assert page.evaluate("window.cprpnViewer.state.runs") >= runs + 1
+    page.select_option("#robot-select", "holonomic")
+    assert page.input_value("#planner-select") not in kinematic
+    assert not page.errors, page.errors

@@ -25,7 +25,7 @@
     start: null, goal: null,           // [x, y] pixel centres (x = column, y = row)
     results: {},                       // planner name -> last report for this map and query
     layers: { prob: null, region: null, regionFill: null },
-    planners: [], defaults: {}, busy: false, runs: 0,
+    planners: [], defaults: {}, busy: false, runs: 0, requests: 0,
   };
 
   function rgb(hex) {
@@ -388,12 +388,12 @@
     }
     setState("planning");
     status("planning with " + planner + " ...");
-    const query = [state.map.id, state.start, state.goal].join("|");
+    const ticket = ++state.requests;  // only the latest request may speak (planner, robot or query changed)
     try {
       const report = await api("/v1/plan", {
         method: "POST", headers: { "Content-Type": "application/json" }, body: JSON.stringify(body),
       });
-      if (query !== [state.map.id, state.start, state.goal].join("|")) return;  // superseded
+      if (ticket !== state.requests) return;  // superseded by a later request
       state.results[planner] = report;
       state.runs += 1;
       await showLayers(report);
@@ -404,10 +404,23 @@
       status(planner + ": " + report.status + len + why, report.success ? "ok" : "error");
       setState(report.success ? "done" : "no-path");
     } catch (err) {
+      if (ticket !== state.requests) return;
       status(err.message, "error");
       setState("error");
     }
     draw();
+  }
+
+  // A car or Dubins robot is offered the kinematic planners only, a point robot the others.
+  function offerPlanners() {
+    const kin = kinematic(), sel = $("planner-select");
+    for (const o of sel.options) {
+      const fits = kin === state.kinematicPlanners.includes(o.value);
+      o.hidden = o.disabled = !fits;
+    }
+    if (sel.selectedOptions.length === 0 || sel.selectedOptions[0].disabled) {
+      sel.value = kin ? state.defaultKinematic : state.defaultPlanner;
+    }
   }
 
   function onClick(ev) {
@@ -521,6 +534,7 @@
       state.kinematicPlanners = p.kinematic_planners || [];
       state.defaultKinematic = p.default_kinematic;
       state.defaultPlanner = p.default;
+      offerPlanners();
       if (p.robot_defaults) {
         $("turning-radius").value = p.robot_defaults.turning_radius_m;
         $("footprint-l").value = p.robot_defaults.footprint_m[0];
@@ -540,11 +554,9 @@
   $("planner-select").addEventListener("change", () => { draw(); if (state.goal) plan(); });
   // a car or Dubins robot needs a kinematic planner, a point robot one of the others
   $("robot-select").addEventListener("change", () => {
-    const kin = kinematic(), sel = $("planner-select");
+    const kin = kinematic();
     $("kinematic-options").hidden = !kin;
-    if (kin !== state.kinematicPlanners.includes(sel.value)) {
-      sel.value = kin ? state.defaultKinematic : state.defaultPlanner;
-    }
+    offerPlanners();
     state.results = {};
     draw();
     if (state.goal) plan();
