@@ -5,19 +5,21 @@ pixels as closed squares and the supercover rule no collision-free path is short
 1e-6 px per bend). Two ways to get it:
 
 - whole map (``cprpn.search.anyangle``): build the graph of every corner once, then Dijkstra per
-  query; pays off over many queries of one map;
-- per query (``cprpn.search.visibility.anyangle_reference``, the bench's reference): Theta*
-  first, then A* over the corners inside the ellipse its length bounds, edges found lazily;
-  above ``REFERENCE_MAX_CORNERS`` corners in that ellipse it keeps Theta* and says so.
+  query; pays off over many queries of one map, O(corners^2) to build;
+- per query (``cprpn.search.visibility.anyangle_reference``, the bench's and demo's reference):
+  Theta* first, then A* over the corners inside the ellipse its length bounds, each expanded
+  corner's edges found by shadow casting what it sees inside its own ellipse; past
+  ``REFERENCE_MAX_WORK`` (or the memory guards) it keeps Theta*, says so, and gives the lower
+  bound the search proved.
 
-``--timings`` (default): build + solve times of both on a 64 px and a 480 px dense forest and
+``--timings`` (default): build + solve times of both on a 64 px and a 480 px dense forest,
 Moving AI maps (``--movingai NAME ...`` under the shared maps' movingai-dev/, validation maps
-only), with the Theta* / optimum ratio. ``--stored DIR ...``: for every stored bench problem
-(``DIR/problems.jsonl``, e.g. docs/bench*), which reference it now gets and the Theta* gap;
-maps larger than ``--max-side`` only count the corners in their ellipse (the stored Theta*
-length bounds it), which decides the reference without running the search.
+only) and any ``--map FILE`` (e.g. a held-out maze512-1-0.map), with the Theta* / optimum ratio.
+``--stored DIR ...``: for every stored bench problem (``DIR/problems.jsonl``, e.g. docs/bench*),
+which reference it now gets and the Theta* gap (maps larger than ``--max-side`` are skipped and
+counted).
 
-    .venv/bin/python benchmarks/anyangle_optimality.py [--pairs 5] [--movingai AR0603SR ...]
+    .venv/bin/python benchmarks/anyangle_optimality.py [--pairs 5] [--movingai AR0603SR ...] [--map F]
     .venv/bin/python benchmarks/anyangle_optimality.py --stored docs/bench docs/bench-real ...
 """
 from __future__ import annotations
@@ -39,8 +41,7 @@ from cprpn.maps.io import load_map  # noqa: E402
 from cprpn.planning.validate import validate_path  # noqa: E402
 from cprpn.search import reachable, theta_star  # noqa: E402
 from cprpn.search.anyangle import corner_graph, visibility_graph_shortest  # noqa: E402
-from cprpn.search.visibility import (BOUND_SLACK_PX, REFERENCE_MAX_CORNERS,  # noqa: E402
-                                     anyangle_reference, ellipse_corners)
+from cprpn.search.visibility import anyangle_reference, ellipse_corners  # noqa: E402
 
 MOVINGAI = ("AR0603SR", "maze512-8-0", "random512-40-7")
 
@@ -62,12 +63,14 @@ def _pairs(free: np.ndarray, rng, n: int) -> list:
     return out
 
 
-def timings(pairs: int, movingai: list[str], whole_max_corners: int) -> None:
+def timings(pairs: int, movingai: list[str], files: list[str], whole_max_corners: int) -> None:
     maps = [("forest 64 px dense", random_forest(200_000, "dense", size_px=64).inflate().free),
             ("forest 480 px dense", random_forest(200_000, "dense").inflate().free)]
     root = S.default_maps_dir()
     for name in movingai:
         maps.append((f"{name} (Moving AI)", load_map(Path(root) / "movingai-dev" / f"{name}.map").free))
+    for f in files:
+        maps.append((Path(f).name, load_map(f).free))
     warm = np.ones((8, 8), bool)
     warm[3, 3] = False
     anyangle_reference(warm, (0, 0), (7, 7)), visibility_graph_shortest(warm, (0, 0), (7, 7))
@@ -81,6 +84,7 @@ def timings(pairs: int, movingai: list[str], whole_max_corners: int) -> None:
         for s, g in _pairs(free, rng, pairs):
             ref, t_ref = _timed(lambda: anyangle_reference(free, s, g))
             assert validate_path(free, ref.result.path, s, g).ok
+            assert ref.lower_bound <= ref.length + 1e-9
             _, t_theta = _timed(lambda: theta_star(free, s, g))
             t_q = None
             if graph is not None:
@@ -97,13 +101,13 @@ def timings(pairs: int, movingai: list[str], whole_max_corners: int) -> None:
               f"{np.median(gap) if len(gap) else np.nan:10.4f} {gap.max() if len(gap) else np.nan:7.4f}",
               flush=True)
     print("graph s / query ms: whole-map graph build and one query on it; per-query: "
-          "anyangle_reference (Theta* + bounded lazy A*), median and max; ellipse: median corners "
-          "inside the bound; exact: queries answered with the optimum (the rest fell back to Theta*); "
-          "theta*/opt over the exact queries.")
+          "anyangle_reference (Theta* + bounded A* with shadow-cast edges), median and max; ellipse: "
+          "median corners inside the bound; exact: queries answered with the optimum (the rest are "
+          "Theta*, an upper bound, not the optimum); theta*/opt over the exact queries.")
 
 
 def stored(dirs: list[str], max_side: int) -> None:
-    by_suite: dict[str, dict] = defaultdict(lambda: {"n": 0, "exact": 0, "gaps": [], "t": [], "counted": 0})
+    by_suite: dict[str, dict] = defaultdict(lambda: {"n": 0, "exact": 0, "gaps": [], "t": [], "skipped": 0})
     for d in dirs:
         for p in S.read_problems(Path(d) / "problems.jsonl"):
             if not p.reachable:
@@ -112,10 +116,8 @@ def stored(dirs: list[str], max_side: int) -> None:
             row = by_suite[key]
             row["n"] += 1
             free = S.problem_free(p)
-            if max(free.shape) > max_side:  # the stored length is Theta*'s: it decides the bound
-                m = len(ellipse_corners(free, p.start, p.goal, p.ref_length + BOUND_SLACK_PX)[0])
-                row["exact"] += int(m <= REFERENCE_MAX_CORNERS)
-                row["counted"] += 1
+            if max(free.shape) > max_side:
+                row["skipped"] += 1
                 continue
             ref, t = _timed(lambda: anyangle_reference(free, p.start, p.goal))
             row["t"].append(t)
@@ -124,7 +126,7 @@ def stored(dirs: list[str], max_side: int) -> None:
                 row["gaps"].append(p.ref_length / ref.length if p.ref_kind == S.REF_THETA
                                    else ref.theta_length / ref.length)
             if t > 1.0 or not ref.exact:  # the slow ones and the fallbacks, by name
-                print(f"  {p.id}: {ref.kind} ({ref.corners} corners, {t * 1e3:.0f} ms)", flush=True)
+                print(f"  {p.id}: {ref.label} ({ref.corners} corners, {t * 1e3:.0f} ms)", flush=True)
     print(f"\n{'stored suite':<36} {'reachable':>9} {'exact':>6} {'theta*/opt median':>17} "
           f"{'max':>7} {'ref ms median':>13} {'max':>8}")
     tot_n = tot_e = 0
@@ -133,7 +135,7 @@ def stored(dirs: list[str], max_side: int) -> None:
         g, t = r["gaps"], [v * 1e3 for v in r["t"]]
         tot_n, tot_e = tot_n + r["n"], tot_e + r["exact"]
         all_gaps += r["gaps"]
-        note = f" ({r['counted']} by corner count)" if r["counted"] else ""
+        note = f" ({r['skipped']} larger than --max-side: not checked)" if r["skipped"] else ""
         print(f"{key:<36} {r['n']:>9} {r['exact']:>6} {_med(g):17.4f} {_max(g):7.4f} "
               f"{_med(t):13.1f} {_max(t):8.1f}{note}")
     print(f"{'all':<36} {tot_n:>9} {tot_e:>6} {_med(all_gaps):17.4f} {_max(all_gaps):7.4f}")
@@ -151,16 +153,18 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--pairs", type=int, default=5, help="queries per map (--timings)")
     ap.add_argument("--movingai", nargs="*", default=list(MOVINGAI), metavar="NAME")
+    ap.add_argument("--map", action="append", default=[], metavar="FILE",
+                    help="another map file to time (repeatable)")
     ap.add_argument("--whole-max-corners", type=int, default=20_000,
                     help="skip the whole-map graph above this many corners (random512-40-7: 28 s)")
     ap.add_argument("--stored", nargs="+", default=None, metavar="DIR")
-    ap.add_argument("--max-side", type=int, default=1100,
-                    help="--stored: larger maps only count their ellipse's corners")
+    ap.add_argument("--max-side", type=int, default=5000,
+                    help="--stored: skip (and count) larger maps")
     args = ap.parse_args()
     if args.stored:
         stored(args.stored, args.max_side)
     else:
-        timings(args.pairs, args.movingai, args.whole_max_corners)
+        timings(args.pairs, args.movingai, args.map, args.whole_max_corners)
 
 
 if __name__ == "__main__":

@@ -270,9 +270,9 @@ def _reference_note(problems: dict, suites: list[str]) -> str:
             "(A* on the obstacle-corner visibility graph, `cprpn.search.visibility`) for "
             f"{exact} of {len(reach)} reachable problems; "
             + ("none falls back. " if exact == len(reach) else
-               f"the other {len(reach) - exact} use Lazy Theta* (their visibility graph would "
-               f"exceed {S.REFERENCE_MAX_CORNERS:,} corners, or they were stored before the exact "
-               "reference), which is not optimal: a ratio below 1 can occur there. ")
+               f"the other {len(reach) - exact} use Lazy Theta* (the exact search ran past its "
+               "budget, or they were stored before the exact reference), an upper bound, not the "
+               "optimum: a ratio below 1 can occur there and is not a ratio to the optimum. ")
             + "Each table's header names its reference.\n")
 
 

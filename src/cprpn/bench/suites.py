@@ -8,9 +8,10 @@ generated once, deterministically, and cached as ``problems.jsonl`` so that ever
 method sees exactly the same list.
 
 The any-angle reference (:func:`cprpn.search.visibility.anyangle_reference`) is the exact optimum
-(A* on the obstacle-corner visibility graph, within the ellipse Theta*'s path bounds) when that
-ellipse holds at most ``REFERENCE_MAX_CORNERS`` convex corners, else the Lazy Theta* path, which is
-not the optimum (17 % longer on Moving AI's random512-40-7); ``ref_kind`` records which
+(A* on the obstacle-corner visibility graph, within the ellipse Theta*'s path bounds, each
+corner's edges found by a local visibility scan) unless it runs past its work budget or memory
+guards; then the Lazy Theta* path, an upper bound, not the optimum (17 % longer on Moving AI's
+random512-40-7, a third on 1-px mazes); ``ref_kind`` records which
 (:data:`REF_EXACT` or :data:`REF_THETA`) and the report labels its ratios by it. Queries stored
 before ``ref_kind`` existed used Theta* and read back as :data:`REF_THETA`.
 

@@ -33,8 +33,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.description = (
         f"Generate a seeded {MAP_SIZE_PX}x{MAP_SIZE_PX} forest map (or load --map), pick a start and "
         "goal, predict the corridor with the shipped network, plan inside it, compare with the "
-        "exact any-angle optimum (the visibility graph; Lazy Theta*, named so, on maps too large "
-        "for it), and write a PNG of map, probability, predicted region, path, start and goal "
+        "exact any-angle optimum (the visibility graph; where its budget stops it, Lazy Theta* "
+        "named as an upper bound, with the optimum's bracket), and write a PNG of map, "
+        "probability, predicted region, path, start and goal "
         f"(default {DEMO_OUT}). Exit status: 0 path, 1 bad input, 3 no path.")
     p.add_argument("--map", help="map file (ROS .yaml, .png/.pgm, .npy, Moving AI .map); default: a forest")
     p.add_argument("--seed", type=int, default=200_000,
@@ -94,6 +95,18 @@ def found_text(result) -> str:
     return f"{RUNGS.get(result.rung, f'at rung {result.rung}')}; {region}"
 
 
+def reference_text(length_px: float, ref) -> str:
+    """The demo's reference line for a path of ``length_px`` against ``ref`` (a
+    :class:`cprpn.search.visibility.AnyAngleReference`): a ratio to the optimum only when the
+    reference is the optimum; against a Theta* upper bound, the ratio to that bound and the range
+    the ratio to the optimum lies in (bounded by the proved lower bound)."""
+    if ref.exact:
+        return f"{ref.label}: {ref.length:.3f} px -> ratio {length_px / ref.length:.3f}"
+    top = f"{length_px / ref.lower_bound:.3f}" if ref.lower_bound > 0 else "inf"
+    return (f"{ref.label}: path / upper bound {length_px / ref.length:.3f}; ratio to the optimum "
+            f"in [{length_px / ref.length:.3f}, {top}]")
+
+
 def run(args: argparse.Namespace) -> int:
     import numpy as np
 
@@ -103,10 +116,10 @@ def run(args: argparse.Namespace) -> int:
     from cprpn.maps.forest import random_forest
     from cprpn.maps.grid import check_robot_radius
     from cprpn.maps.io import load_map
-    from cprpn.planning.metrics import reference_length
     from cprpn.planning.problem import Problem
     from cprpn.planning.registry import get_planner
     from cprpn.planning.validate import validate_path
+    from cprpn.search.visibility import anyangle_reference
     from cprpn.viz import render
 
     if (args.start is None) != (args.goal is None):
@@ -135,7 +148,7 @@ def run(args: argparse.Namespace) -> int:
         planner.solve(problem)
     result = planner.solve(problem)
     shown = result.proposal
-    ref = reference_length(free, problem.start, problem.goal)
+    ref = anyangle_reference(free, problem.start, problem.goal)
 
     src = args.map or f"forest seed {args.seed} ({args.density})"
     print(f"map: {src}, {free.shape[1]}x{free.shape[0]} px; start {problem.start}, goal {problem.goal}")
@@ -152,8 +165,8 @@ def run(args: argparse.Namespace) -> int:
     print(f"planned in {1000 * t['total']:.1f} ms" + (f" ({stages})" if stages else ""))
     print(f"path: {result.length_px:.1f} px ({result.length_px * grid.resolution:.2f} m), found "
           f"{found_text(result)}; validator: {'ok' if report.ok else report.reason}")
-    if ref.found and ref.length_px > 0:
-        print(f"{ref.label}: {ref.length_px:.3f} px -> ratio {result.length_px / ref.length_px:.3f}")
+    if ref.result.found and ref.length > 0:
+        print(reference_text(result.length_px, ref))
     region = shown.region if shown is not None else None
     prob = shown.prob_on_map() if shown is not None else None
     what = f"region {result.region_px} px" if region is not None else "start sees goal"

@@ -357,7 +357,7 @@ def summary(result, resolution: float, reference=None, load_s: float | None = No
     if result.success:
         length = f"length {result.length_px:.1f} px ({result.length_px * resolution:.2f} m)"
         if reference is not None and reference.found and reference.length_px > 0:
-            what = "optimum" if reference.exact else "Theta*"
+            what = "optimum" if reference.exact else "Theta* upper bound"
             length += f", {result.length_px / reference.length_px:.3f} x {what}"
     else:
         length = f"no path ({result.info.get('reason', result.info.get('error', ''))})".replace(" ()", "")

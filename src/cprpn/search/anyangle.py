@@ -121,10 +121,15 @@ def _lazy_theta_core(free, start, goal, g, parent, hf, hg, hn, pos, stamp, gen, 
     return expanded
 
 
+# String pulling looks at most this many vertices ahead: every path of fewer vertices gets the
+# full greedy pass, and a maze path of 67,000 vertices takes 0.3 s instead of 45 s (quadratic).
+SHORTCUT_WINDOW = 256
+
+
 @nb.njit(cache=True)
 def _shortcut(free, path):
     """Greedy string pulling over pixel-centre vertices: from each kept vertex jump to the
-    farthest vertex it sees."""
+    farthest vertex it sees among the next SHORTCUT_WINDOW."""
     n = path.shape[0]
     keep = np.empty(n, np.int64)
     m = 0
@@ -132,7 +137,7 @@ def _shortcut(free, path):
     keep[m] = 0
     m += 1
     while i < n - 1:
-        j = n - 1
+        j = min(n - 1, i + SHORTCUT_WINDOW)
         while j > i + 1 and not los_centres(free, int(path[i, 0]), int(path[i, 1]),
                                             int(path[j, 0]), int(path[j, 1])):
             j -= 1
@@ -168,8 +173,9 @@ def theta_star(free: np.ndarray, start, goal, *, shortcut: bool = True,
     """Any-angle path between the start and goal pixel centres (Lazy Theta*).
 
     Vertices are pixel centres; every segment has supercover line of sight. The length is
-    typically within 1 % of the continuous optimum (see benchmarks/anyangle_optimality.py) and
-    below the 8-connected grid optimum. ``shortcut`` runs a final greedy string-pulling pass,
+    within 1 % of the continuous optimum on forests but not in general (benchmarks/
+    anyangle_optimality.py: 18 % longer on random512-40-7, 32 % on a 1 px corridor maze, whose
+    staircase corners only corner points can cut) and never above the 8-connected grid optimum. ``shortcut`` runs a final greedy string-pulling pass,
     which can only shorten the path. Same validation, not-found and interruption behaviour
     (``should_stop``, ``max_expansions``, ``stopped``) as astar().
     """
