@@ -16,7 +16,7 @@ minutes, CPU minutes, steps and samples seen, so the budget is stated beside eve
 step's clock runs from the end of the previous step: loading its batch counts; logging,
 validation, checkpoints and evaluations do not.
 
-The budgeted protocol (issue 21, :mod:`cprpn.train.curve`): ``eval_at`` (``--eval-at 7,15,30,45``)
+The budgeted protocol (:mod:`cprpn.train.curve`): ``eval_at`` (``--eval-at 7,15,30,45``)
 evaluates the model at those training minutes on the fixed validation problems (UNet/MPT: in-mask
 success of the masked RRT* planner; MPNet: neural-only success) and appends each evaluation to
 ``curve.jsonl``; a mark already recorded is not evaluated again on resume, last.pt is written

@@ -42,7 +42,7 @@ def train_arguments(p: argparse.ArgumentParser) -> None:
                 "Budget: --max-minutes is the run's total (resumes add up); minutes, CPU minutes,\n"
                 "steps and samples seen are recorded in last.pt and in the exported weights.\n"
                 "Resume exactly: cprpn train-baseline NAME --out RUN --resume [--max-minutes M]\n"
-                "Learning curve (issue 21): --eval-at 7,15,30,45 evaluates at those training minutes\n"
+                "Learning curve (the budgeted protocol): --eval-at 7,15,30,45 evaluates at those training minutes\n"
                 "on the first --eval-problems validation problems (UNet/MPT: in-mask success of\n"
                 "the masked RRT*; MPNet: neural-only success) into RUN/curve.jsonl, once per mark;\n"
                 "--plateau-from 30 ends the run there on a plateau (< --plateau-gain points gained\n"

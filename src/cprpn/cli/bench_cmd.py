@@ -108,7 +108,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="minimum turning radius in metres (default 0.5)")
     k.add_argument("--footprint", default=None, metavar="L,W[,OFFSET]",
                    help="rectangle footprint in metres (default: cprpn.kinematics.robot.DEFAULT_FOOTPRINT_M, "
-                        "the 0.5 x 0.3 m rectangle of issue 20)")
+                        "a 0.5 x 0.3 m rectangle)")
     p.set_defaults(func=run)
 
     sub = p.add_subparsers(dest="bench_command", metavar="{merge,report}")

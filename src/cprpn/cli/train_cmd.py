@@ -45,7 +45,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                "On resume only run-control flags (--max-minutes, --max-steps, --workers, "
                "--threads, --device, checkpoint/log intervals, data paths, the protocol's "
                "flags) may change.\n"
-               "Learning curve (issue 21): --max-train-minutes 45 --eval-at 7,15,30,45 "
+               "Learning curve (the budgeted protocol): --max-train-minutes 45 --eval-at 7,15,30,45 "
                "--plateau-from 30 evaluates rung 0 and region size at those training minutes "
                "on the first --eval-problems validation problems into RUN_DIR/curve.jsonl (once "
                "per mark) and stops at 45 minutes or on a plateau from 30 on.\n"

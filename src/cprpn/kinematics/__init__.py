@@ -1,6 +1,6 @@
 """Robot models in (x, y, θ) and what every kinematic planner shares: footprints, their
 collision checking on the pixel grid, Reeds–Shepp / Dubins curves, and the independent
-kinematic path validator (issue 20). A layer beside ``search/``: planners use it, it uses no
+kinematic path validator. A layer beside ``search/``: planners use it, it uses no
 planner.
 
 Names are re-exported lazily: a point-robot plan that reads ``cprpn.kinematics.robot`` does

@@ -1,6 +1,6 @@
 """Robot models and footprints for planning in (x, y, θ).
 
-Heading convention (issue 20, as ROS): θ is in radians in the map frame, counter-clockwise from +x
+Heading convention (as ROS): θ is in radians in the map frame, counter-clockwise from +x
 with y up, also when points are pixels. Pixel rows grow downwards, so in pixel coordinates
 (x = column, y = row) heading θ moves ``(cos θ, −sin θ)``: :func:`step_px` is the one place that
 says so, and every module of this package goes through it.
@@ -21,7 +21,7 @@ DEFAULT_TURNING_RADIUS_M = 0.5  # car / dubins without a turning radius (a small
 # Turning radii above this are refused (a long truck turns on ~12 m; 1e9 is a typo, not a robot);
 # a radius larger than the map's diagonal is refused by the Problem (no turn fits on the map).
 MAX_TURNING_RADIUS_M = 100.0
-DEFAULT_FOOTPRINT_M = (0.5, 0.3)  # L, W of the rectangle the CLI, bench and viewer offer (issue 20's robot)
+DEFAULT_FOOTPRINT_M = (0.5, 0.3)  # L, W of the rectangle the CLI, bench and viewer offer (a small AMR's)
 
 
 @nb.njit(cache=True)

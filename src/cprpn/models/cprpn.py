@@ -176,9 +176,9 @@ CONFIGS: dict[str, ModelConfig] = {
     # For the <= 80 ms inference target; see benchmarks/bench_inference.py for its numbers.
     "cpu-fast": _CPU.replace(depths=(1, 2, 2, 2), stage_types=("N", "ND", "ND", "DD")),
     # "cpu" plus the coarse cost-to-go hint as a third input channel (cprpn.data.hint): the
-    # generalisation model of issue 11 (fine-tuned from "cpu" weights via widen_input).
+    # generalisation model (fine-tuned from "cpu" weights via widen_input).
     "cpu-hint": _CPU.replace(in_chans=3),
-    # The fast model of issue 10: "cpu-hint" with 6 of its 10 blocks (N / D / ND / DD; the
+    # The fast model (the shipped weights' config): "cpu-hint" with 6 of its 10 blocks (N / D / ND / DD; the
     # stride-4 stage, a quarter of the time, keeps one block), trained at 0.2 m per network pixel
     # (a 480 px forest is a 120 px view). Deformable strides 4 / 2 / 1 / 1 give every
     # deformable stage about 8 x 8 sampled keys at that view (the cap keeps larger views linear).

@@ -1,4 +1,4 @@
-"""Learning curves of the budgeted protocol (issue 21): time-marked evaluation and the stop rule.
+"""Learning curves of the budgeted protocol: time-marked evaluation and the stop rule.
 
 Both trainers (``cprpn train`` and ``cprpn train-baseline``) evaluate the model they are training
 at marks of *training* minutes (``--eval-at 7,15,30,45``: wall minutes of training steps, the

@@ -9,7 +9,7 @@ Stopping. SIGINT/SIGTERM set a flag; the current step finishes, ``last.pt`` is w
 same way. In DDP all ranks agree on every stop/checkpoint decision through one all-reduce per
 step, so they never diverge; only rank 0 writes files, and validation is sharded over ranks.
 
-The budgeted protocol (issue 21, :mod:`cprpn.train.curve`). ``max_train_minutes`` is the run's
+The budgeted protocol (:mod:`cprpn.train.curve`). ``max_train_minutes`` is the run's
 total of training-step minutes (a step's clock runs from the end of the previous one: loading
 its batch counts, validation, checkpoints and evaluations do not; resumes add up; rank 0's
 clock decides). ``eval_at`` evaluates the model at those training minutes on the fixed

@@ -1,4 +1,4 @@
-"""Issue 19, the defects a new user meets in the first hour of the command line: one rule per
+"""The defects a new user meets in the first hour of the command line: one rule per
 check, no tracebacks (a missing extra, Ctrl-C while starting), a light start-up, planning time
 apart from loading, a demo on the README's own map, one-line usage errors, pictures that cost
 what the picture costs."""
