@@ -8,12 +8,17 @@ size and limit the median, p95 and worst overrun (ms) against the targets p95 <=
 10 % of the limit) and worst <= max(30 ms, 30 %); and for the learned planners their success and
 length at each limit beside their run without a limit.
 
+Kinematic planners (``hybrid-astar``, ``cprpn-hybrid``, ``rs-*``, ``cprpn-rs-*``) plan for a
+car (turning radius 0.5 m, footprint 0.5 x 0.3 m) on the kinematic bench's seeded large forests
+(``cprpn.bench.kinematic``'s ``large-N`` suite: 480² and 1920² by default, ``--kinematic-sizes``),
+start and goal poses at least a quarter of the side apart, maps not inflated.
+
 Masked planners (``*-masked``) are given the ground-truth corridor (free pixels within 12 px of
 the any-angle path) as their restriction; the others get no region. Each planner is warmed up on
 each map first (one-time loading and JIT are not a deadline's business).
 
-    .venv/bin/python benchmarks/bench_deadline.py [--sizes 480 3840] [--problems 4]
-        [--planners astar cprpn ...] [--json out/deadline.json]
+    .venv/bin/python benchmarks/bench_deadline.py [--sizes 480 3840] [--kinematic-sizes 480 1920]
+        [--problems 4] [--planners astar cprpn hybrid-astar ...] [--json out/deadline.json]
 """
 from __future__ import annotations
 
@@ -57,6 +62,25 @@ def problems(size: int, n: int, seed: int = 7) -> list[tuple[Problem, np.ndarray
     return out
 
 
+CAR = ("car", 0.5, (0.5, 0.3))  # model, turning radius (m), footprint L x W (m)
+
+
+def kinematic_problems(size: int, n: int) -> list[tuple[Problem, np.ndarray]]:
+    """``n`` seeded car queries on the kinematic bench's ``large-<size>`` forests, each with the
+    point robot's ground-truth corridor between its start and goal (for the masked planners)."""
+    from cprpn.bench.kinematic import _grid, make_queries
+    from cprpn.kinematics.robot import robot_from_options
+
+    robot = robot_from_options(*CAR)
+    out = []
+    for q in make_queries(f"large-{size}", n, robot):
+        grid = _grid(q)
+        ref = theta_star(grid.free, q.start[:2], q.goal[:2])
+        region = corridor_mask(grid.free, ref.path, halfwidth_px=12) if ref.found else np.ones(grid.free.shape, bool)
+        out.append((Problem(grid, q.start, q.goal, robot=robot), region))
+    return out
+
+
 def overrun_stats(over_s: list[float], limit: float) -> dict:
     o = np.asarray(over_s) * 1e3
     p95_ok = np.percentile(o, 95) <= max(10.0, 100 * limit)
@@ -67,7 +91,8 @@ def overrun_stats(over_s: list[float], limit: float) -> dict:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--sizes", type=int, nargs="+", default=[480, 3840])
+    ap.add_argument("--sizes", type=int, nargs="*", default=[480, 3840])
+    ap.add_argument("--kinematic-sizes", type=int, nargs="*", default=[480, 1920])
     ap.add_argument("--problems", type=int, default=4)
     ap.add_argument("--planners", nargs="+", default=planner_names())
     ap.add_argument("--limits", type=float, nargs="+", default=list(LIMITS))
@@ -75,9 +100,13 @@ def main() -> None:
     args = ap.parse_args()
     rows, quality = [], []
     planners = {name: get_planner(name) for name in args.planners}
-    for size in args.sizes:
-        probs = problems(size, args.problems)
-        for name, planner in planners.items():
+    runs = [(size, False) for size in args.sizes] + [(size, True) for size in args.kinematic_sizes]
+    for size, kinematic in runs:
+        chosen = {n: p for n, p in planners.items() if bool(getattr(p, "kinematic", False)) == kinematic}
+        if not chosen:
+            continue
+        probs = kinematic_problems(size, args.problems) if kinematic else problems(size, args.problems)
+        for name, planner in chosen.items():
             posed = [pr.with_region(gt, "restriction") if planner.region_role == "restriction" else pr
                      for pr, gt in probs]
             planner.solve(posed[0], time_limit(5.0))  # warm-up: loading, JIT, first forward

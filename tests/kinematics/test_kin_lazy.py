@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from cprpn.kinematics.collision import (
-    footprint_shape_px, free_run_lengths, grown_footprint_hits, kernel_run_table, lazy_valid,
-    pose_collides, pose_valid_maps,
+    footprint_shape_px, free_run_lengths, grown_footprint_hits, kernel_run_table, lazy_valid, memo_get,
+    new_memo, pose_collides, pose_valid_maps,
 )
 from cprpn.kinematics.curves import curve_length, curve_length_table
 from cprpn.kinematics.robot import Footprint, robot_from_options
@@ -33,17 +33,32 @@ def test_lazy_validity_equals_the_eager_maps(fp):
     eager = pose_valid_maps(free, fp, RES, n_bins)
     offsets, runs, kh = kernel_run_table(fp, RES, n_bins)
     runlen = free_run_lengths(free)
-    memo = np.zeros((*free.shape, n_bins), np.int8)
+    memo = new_memo(*free.shape, n_bins)
     lazy = np.empty_like(eager)
     for b in range(n_bins):
         for r in range(free.shape[0]):
             for c in range(free.shape[1]):
-                lazy[b, r, c] = lazy_valid(memo, runlen, offsets, runs, kh, r, c, b)
+                lazy[b, r, c] = lazy_valid(*memo, runlen, offsets, runs, kh, r, c, b)
     assert np.array_equal(lazy, eager)
     assert eager.any() and not eager.all()
     # remembered: a second pass reads the memo (same answers), and every cell was decided
-    assert (memo != 0).all()
-    assert lazy_valid(memo, runlen, offsets, runs, kh, 5, 5, 3) == eager[3, 5, 5]
+    assert all(memo_get(memo[0], memo[1], r, c, b) != 0 for b in range(n_bins)
+               for r in range(free.shape[0]) for c in range(free.shape[1]))
+    assert lazy_valid(*memo, runlen, offsets, runs, kh, 5, 5, 3) == eager[3, 5, 5]
+
+
+def test_a_full_memo_pool_stops_remembering_but_answers_the_same():
+    fp = Footprint.rectangle(0.5, 0.3, 0.1)
+    free = _map()
+    eager = pose_valid_maps(free, fp, RES, 16)
+    offsets, runs, kh = kernel_run_table(fp, RES, 16)
+    runlen = free_run_lengths(free)
+    index, pool, used = new_memo(*free.shape, 16)
+    pool = pool[:2]  # room for two tiles only
+    for r in range(free.shape[0]):
+        for c in range(free.shape[1]):
+            assert lazy_valid(index, pool, used, runlen, offsets, runs, kh, r, c, 5) == eager[5, r, c]
+    assert used[0] == 2 and np.count_nonzero(index) == 2
 
 
 def test_run_lengths_count_free_pixels_to_the_right():
@@ -87,7 +102,7 @@ def test_curve_table_holds_ompl_lengths_everywhere(model, tmp_path, monkeypatch)
     assert list(tmp_path.glob("curves/*.npy"))  # kept on disk
     from cprpn.kinematics import curves
 
-    curves._table.cache_clear()  # a new process: read back from the cache file
+    curves._TABLES.clear()  # a new process: read back from the cache file
     assert np.array_equal(curve_length_table(model, r, n_bins, e), t)
 
 

@@ -132,7 +132,8 @@ def test_cprpn_hybrid_plans_inside_the_network_corridor(tiny_ckpt):
     planner = get_planner("cprpn-hybrid", weights=tiny_ckpt, backend="inference_mode")
     seen = []  # the composition tells the planner how coarsely the network will look
     view_of = planner.planner.proposal_view
-    planner.planner.proposal_view = lambda problem, factor=None: seen.append(factor) or view_of(problem, factor)
+    planner.planner.proposal_view = lambda problem, factor=None, **kw: seen.append(factor) or view_of(problem, factor,
+                                                                                                        **kw)
     res = planner.solve(pr, time_limit(20.0))
     assert res.status == Status.OK, res.info
     assert seen and seen[0] == planner.predictor.view_factor(pr)

@@ -26,6 +26,7 @@ import numpy as np
 
 from cprpn.errors import ConfigError
 from cprpn.kinematics.robot import Footprint, step_px
+from cprpn.search.cancel import NO_FLAG, flag_set, raise_if_set
 
 TWO_PI = 2.0 * math.pi
 KERNEL_SLACK = 1e-6  # px added to every kernel test: float noise can only grow a kernel
@@ -223,14 +224,23 @@ def kernel_run_table(footprint: Footprint, resolution_m: float, n_bins: int, *, 
     return offsets, runs, kernels[0].shape[0] // 2
 
 
-@nb.njit(cache=True)
-def free_run_lengths(free: np.ndarray) -> np.ndarray:
+def free_run_lengths(free: np.ndarray, cancel: np.ndarray = NO_FLAG) -> np.ndarray:
     """int32 (H, W): how many free pixels start at (r, c) going right, 0 on an occupied pixel.
     A kernel run of length l fits at (r, c) exactly when this is >= l: one lookup per kernel row
-    answers what :func:`pose_valid_maps` computes with one erosion per row, for one cell only."""
+    answers what :func:`pose_valid_maps` computes with one erosion per row, for one cell only.
+    ``cancel``: a deadline's flag (:mod:`cprpn.search.cancel`), polled per row (O(map) work)."""
+    out = _run_lengths(np.ascontiguousarray(free, dtype=bool), cancel)
+    raise_if_set(cancel, "the footprint's run lengths")
+    return out
+
+
+@nb.njit(cache=True, nogil=True)
+def _run_lengths(free, cancel):
     h, w = free.shape
     out = np.zeros((h, w), np.int32)
     for r in range(h):
+        if flag_set(cancel):
+            break
         n = 0
         for c in range(w - 1, -1, -1):
             n = n + 1 if free[r, c] else 0
@@ -238,18 +248,66 @@ def free_run_lengths(free: np.ndarray) -> np.ndarray:
     return out
 
 
+MEMO_SHIFT = 3  # the lazy validity memo is kept in tiles of MEMO_TILE x MEMO_TILE pixels x bins
+MEMO_TILE, MEMO_MASK = 1 << MEMO_SHIFT, (1 << MEMO_SHIFT) - 1
+MEMO_START_TILES = 256  # tiles a new memo has room for (it grows with the search: grow_memo)
+
+
+def new_memo(height: int, width: int, n_bins: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """An empty lazy validity memo for an (H, W) map: (tile index (H/T, W/T) int32, 0: no tile,
+    else tile + 1; tile pool (P, T, T, n_bins) int8; [tiles used]). Why tiles: a search visits a
+    small share of the map, and a map-sized (H, W, n_bins) memo is 10 GB of address space at
+    12000² — memory must follow the cells the search touches, not the map."""
+    t = MEMO_TILE
+    index = np.zeros((-(-height // t), -(-width // t)), np.int32)
+    pool = np.zeros((min(MEMO_START_TILES, index.size), t, t, n_bins), np.int8)
+    return index, pool, np.zeros(1, np.int64)
+
+
+def grow_memo(memo: tuple[np.ndarray, np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``memo`` with twice the tile pool when more than half of it is used (else itself): the
+    search calls it between chunks; a full pool only stops remembering, never answers wrong."""
+    index, pool, used = memo
+    if used[0] * 2 <= pool.shape[0] or pool.shape[0] >= index.size:
+        return memo
+    bigger = np.zeros((min(2 * pool.shape[0], index.size), *pool.shape[1:]), np.int8)
+    bigger[:pool.shape[0]] = pool
+    return index, bigger, used
+
+
+def memo_bytes(memo: tuple[np.ndarray, np.ndarray, np.ndarray]) -> int:
+    """Bytes the memo's arrays hold (address space; pages are mapped when written)."""
+    return sum(int(a.nbytes) for a in memo)
+
+
+@nb.njit(cache=True, inline="always")
+def memo_get(index, pool, r, c, b):
+    """The memo's entry for (r, c, b): 0 unknown, 1 valid, 2 not."""
+    t = index[r >> MEMO_SHIFT, c >> MEMO_SHIFT]
+    if t == 0:
+        return 0
+    return pool[t - 1, r & MEMO_MASK, c & MEMO_MASK, b]
+
+
 @nb.njit(cache=True)
-def lazy_valid(memo: np.ndarray, runlen: np.ndarray, offsets: np.ndarray, runs: np.ndarray, kh: int,
-               r: int, c: int, b: int) -> bool:
-    """``pose_valid_maps(...)[b, r, c]`` computed on first use and remembered in ``memo``
-    ((H, W, n_bins) int8: 0 unknown, 1 valid, 2 not; pixel-major, so a search touches memory
-    only near the cells it visits). Why lazy: a search visits a small share of all (cell, bin)
-    states, and at 1920² the full maps are 265 MB computed in seconds."""
-    m = memo[r, c, b]
-    if m != 0:
-        return m == 1
+def lazy_valid(index: np.ndarray, pool: np.ndarray, used: np.ndarray, runlen: np.ndarray, offsets: np.ndarray,
+               runs: np.ndarray, kh: int, r: int, c: int, b: int) -> bool:
+    """``pose_valid_maps(...)[b, r, c]`` computed on first use and remembered in the tiled memo
+    (:func:`new_memo`; a tile is taken from the pool when its first cell is decided, nothing is
+    remembered once the pool is full). Why lazy: a search visits a small share of all (cell,
+    bin) states, and at 1920² the full maps are 265 MB computed in seconds."""
+    t = index[r >> MEMO_SHIFT, c >> MEMO_SHIFT]
+    if t != 0:
+        m = pool[t - 1, r & MEMO_MASK, c & MEMO_MASK, b]
+        if m != 0:
+            return m == 1
     ok = _kernel_fits(runlen, offsets, runs, kh, r, c, b)
-    memo[r, c, b] = 1 if ok else 2
+    if t == 0 and used[0] < pool.shape[0]:
+        used[0] += 1
+        t = used[0]
+        index[r >> MEMO_SHIFT, c >> MEMO_SHIFT] = t
+    if t != 0:
+        pool[t - 1, r & MEMO_MASK, c & MEMO_MASK, b] = 1 if ok else 2
     return ok
 
 
@@ -266,19 +324,23 @@ def _kernel_fits(runlen, offsets, runs, kh, r, c, b):
     return True
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def any_heading_valid(runlen: np.ndarray, offsets: np.ndarray, runs: np.ndarray, kh: int,
-                      inside: np.ndarray | None = None) -> np.ndarray:
+                      inside: np.ndarray | None, cancel: np.ndarray) -> np.ndarray:
     """Bool (H, W): ``pose_valid_maps(...).any(0)`` — pixels where the reference point fits at
     some heading bin — without the (n_bins, H, W) maps (a pixel stops at its first valid bin,
-    a bin at its first blocked run); with ``inside`` (bool (H, W)) only there, False elsewhere.
+    a bin at its first blocked run); with ``inside`` (bool (H, W); None: everywhere) only there,
+    False elsewhere.
     Why: the C-space's projection on the plane is the 2-D heuristic's map for a kinematic
     search (a much tighter bound than the inscribed disk, and still a lower bound, since the
-    search moves only through such pixels); a corridor's search needs it in the corridor only."""
+    search moves only through such pixels); a corridor's search needs it in the corridor only.
+    ``cancel``: polled per row; the caller raises when it stopped the projection."""
     height, width = runlen.shape
     n_bins = offsets.shape[0] - 1
     out = np.zeros((height, width), np.bool_)
     for r in range(height):
+        if flag_set(cancel):
+            break
         for c in range(width):
             if runlen[r, c] == 0:
                 continue
@@ -293,18 +355,67 @@ def any_heading_valid(runlen: np.ndarray, offsets: np.ndarray, runs: np.ndarray,
 
 def cspace_projection(free: np.ndarray, footprint: Footprint, resolution_m: float, n_bins: int,
                       keep=(), keep_radius_px: float = 0.0, runlen: np.ndarray | None = None,
-                      inside: np.ndarray | None = None) -> np.ndarray:
+                      inside: np.ndarray | None = None, cancel: np.ndarray = NO_FLAG) -> np.ndarray:
     """Bool (H, W): the pixels where the footprint's reference point fits at some heading bin
     (:func:`any_heading_valid` over ``n_bins`` bins; only ``inside`` when given), plus the free
     pixels within ``keep_radius_px`` of each (x, y) in ``keep`` (a start or goal that only an
     exact check admits). A kinematic planner's 2-D picture of where it can go: its heuristic's
-    map, and the map a point-robot network proposes a corridor on for it."""
+    map, and the map a point-robot network proposes a corridor on for it. ``cancel``: a
+    deadline's flag; Interrupted when it stopped the projection."""
     free = np.ascontiguousarray(free, dtype=bool)
-    runlen = free_run_lengths(free) if runlen is None else runlen
+    runlen = free_run_lengths(free, cancel) if runlen is None else runlen
     offsets, runs, kh = kernel_run_table(footprint, resolution_m, n_bins)
     mask = None if inside is None else np.ascontiguousarray(inside, dtype=bool)
-    out = any_heading_valid(runlen, offsets, runs, int(kh), mask)
+    out = any_heading_valid(runlen, offsets, runs, int(kh), mask, cancel)
+    raise_if_set(cancel, "the C-space projection")
     add_disks(out, free, keep, keep_radius_px)
+    return out
+
+
+@nb.njit(cache=True, nogil=True)
+def _blocks_free(free, k, cancel):
+    h, w = free.shape
+    hk, wk = -(-h // k), -(-w // k)
+    out = np.zeros((hk, wk), np.bool_)
+    for i in range(hk):
+        if flag_set(cancel):
+            break
+        for j in range(wk):
+            ok = (i + 1) * k <= h and (j + 1) * k <= w  # a block over the edge holds off-map pixels
+            r = i * k
+            while ok and r < (i + 1) * k:
+                for c in range(j * k, (j + 1) * k):
+                    if not free[r, c]:
+                        ok = False
+                        break
+                r += 1
+            out[i, j] = ok
+    return out
+
+
+@nb.njit(cache=True, nogil=True)
+def _expand_blocks(blocks, k, free, cancel):
+    h, w = free.shape
+    out = np.zeros((h, w), np.bool_)
+    for r in range(h):
+        if flag_set(cancel):
+            break
+        for c in range(w):
+            out[r, c] = blocks[r // k, c // k] and free[r, c]
+    return out
+
+
+def block_projection(free: np.ndarray, footprint: Footprint, resolution_m: float, n_bins: int, k: int,
+                     cancel: np.ndarray = NO_FLAG) -> np.ndarray:
+    """:func:`cspace_projection` on blocks of ``k`` x ``k`` pixels (a block free when all its
+    pixels are, off-map pixels occupied) drawn back on the map's pixels (∩ ``free``): a coarse
+    C-space picture at 1/k² of the cost. Every O(map) pass polls ``cancel``."""
+    free = np.ascontiguousarray(free, dtype=bool)
+    blocks = _blocks_free(free, int(k), cancel)
+    raise_if_set(cancel, "the C-space view's blocks")
+    proj = cspace_projection(blocks, footprint, resolution_m * k, n_bins, cancel=cancel)
+    out = _expand_blocks(proj, int(k), free, cancel)
+    raise_if_set(cancel, "the C-space view")
     return out
 
 

@@ -57,7 +57,8 @@ def curve_length(model: str, turning_radius_px: float, a, b) -> float:
 TABLE_VERSION = 1  # bump when the table's layout or meaning changes (names the cache file)
 
 
-def curve_length_table(model: str, turning_radius_px: float, n_bins: int, extent_px: int) -> np.ndarray:
+def curve_length_table(model: str, turning_radius_px: float, n_bins: int, extent_px: int,
+                       deadline=None) -> np.ndarray:
     """float32 (2E + 1, 2E + 1, n_bins), E = ``extent_px``: ``T[E + u, E + v, k]`` is the length
     of the shortest obstacle-free curve from pose (0, 0, 0) to (u, v, k·2π/n) in the robot's own
     frame (u ahead, v to the left, y up; pixels): the obstacle-free half of the Hybrid-A*
@@ -65,34 +66,66 @@ def curve_length_table(model: str, turning_radius_px: float, n_bins: int, extent
 
     Built once with OMPL and the model's symmetries — the mirror (u, −v, −φ) for both, and for
     a car the reversed drive (−u, v, −φ) — then kept on disk (:func:`cprpn.fsutil.cache_dir`,
-    written atomically) and in memory.
+    written atomically) and in memory. ``deadline`` (a :class:`cprpn.planning.stop.Deadline`)
+    is checked while a table is built; a build it interrupts is kept and the next call goes on
+    from there, so short limits still finish it over a few calls.
     """
     _check(model, turning_radius_px)
     if model == "holonomic" or int(n_bins) != n_bins or n_bins < 1 or int(extent_px) != extent_px or extent_px < 1:
         raise ConfigError(f"a curve-length table needs a car or dubins model, n_bins >= 1 and extent >= 1 px, "
                           f"got {model!r}, {n_bins!r}, {extent_px!r}")
-    return _table(model, round(float(turning_radius_px), 6), int(n_bins), int(extent_px))
+    key = (model, round(float(turning_radius_px), 6), int(n_bins), int(extent_px))
+    t = _TABLES.get(key)
+    if t is None:
+        t = _load(*key)
+        if t is None:
+            t = _build(key, deadline)
+        while len(_TABLES) >= _TABLES_KEPT:
+            _TABLES.pop(next(iter(_TABLES)))
+        _TABLES[key] = t
+    return t
 
 
-@lru_cache(maxsize=8)
-def _table(model: str, r: float, n_bins: int, e: int) -> np.ndarray:
-    from cprpn.fsutil import atomic_path, cache_dir
+_TABLES: dict[tuple, np.ndarray] = {}   # tables loaded or built in this process
+_TABLES_KEPT = 8
+_PARTIAL: dict[tuple, tuple[np.ndarray, int]] = {}  # builds a deadline interrupted: (table, next row)
 
-    path = cache_dir("curves") / f"{model}-r{r:g}-b{n_bins}-e{e}-v{TABLE_VERSION}.npy"
+
+def _table_path(model: str, r: float, n_bins: int, e: int):
+    from cprpn.fsutil import cache_dir
+
+    return cache_dir("curves") / f"{model}-r{r:g}-b{n_bins}-e{e}-v{TABLE_VERSION}.npy"
+
+
+def _load(model: str, r: float, n_bins: int, e: int) -> np.ndarray | None:
     try:
-        t = np.load(path)
-        if t.shape == (2 * e + 1, 2 * e + 1, n_bins) and t.dtype == np.float32:
-            t.flags.writeable = False
-            return t
+        t = np.load(_table_path(model, r, n_bins, e))
     except (OSError, ValueError):
-        pass
+        return None
+    if t.shape != (2 * e + 1, 2 * e + 1, n_bins) or t.dtype != np.float32:
+        return None
+    t.flags.writeable = False
+    return t
+
+
+def _build(key: tuple, deadline) -> np.ndarray:
+    """The table of ``key`` from OMPL, row by row of u, resuming an interrupted build; the
+    deadline is checked before each row (its DeadlineExceeded leaves the rows done in _PARTIAL)."""
+    from cprpn.fsutil import atomic_path
+
+    model, r, n_bins, e = key
+    car = model == "car"
+    t, u0 = _PARTIAL.pop(key, (None, None))
+    if t is None:
+        t, u0 = np.empty((2 * e + 1, 2 * e + 1, n_bins), np.float32), 0 if car else -e
     space = _space(model, r)
     a, b = space.allocState(), space.allocState()
     a.setXY(0.0, 0.0)
     a.setYaw(0.0)
-    t = np.empty((2 * e + 1, 2 * e + 1, n_bins), np.float32)
-    car = model == "car"
-    for u in range(0 if car else -e, e + 1):
+    for u in range(u0, e + 1):
+        if deadline is not None and deadline.expired():
+            _PARTIAL[key] = (t, u)
+            deadline.check("the curve-length table")
         for v in range(0, e + 1):
             for k in range(n_bins):
                 b.setXY(float(u), float(v))
@@ -102,7 +135,7 @@ def _table(model: str, r: float, n_bins: int, e: int) -> np.ndarray:
                 if car:
                     t[e - u, e + v, -k % n_bins] = t[e - u, e - v, k] = d
     try:
-        with atomic_path(path) as tmp:
+        with atomic_path(_table_path(*key)) as tmp:
             np.save(tmp, t)
     except OSError:
         pass  # a read-only cache only costs the next process the build

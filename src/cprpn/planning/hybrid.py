@@ -13,7 +13,14 @@ The search itself is :mod:`cprpn.search.hybrid_astar` (numba); this module poses
   heading — inside the corridor only when there is one);
 - analytic expansion towards the exact goal pose with a Reeds–Shepp / Dubins curve
   (:mod:`cprpn.kinematics.curves`, OMPL's state spaces) between chunks of expansions;
-- the deadline (checked between chunks; the kernel also polls the deadline's flag).
+- the deadline: every stage that scales with the map (run lengths, C-space projections, the
+  heuristic's distance field, the proposer's view, a corridor's growth, the curve table's build)
+  polls the deadline's flag or checks it between bands, and the search polls it in its kernel
+  and between chunks, so a short limit is met on any map size;
+- memory that follows the search: the node table, the node slots and the validity memo grow
+  with what the search touches (never map x headings); the crop-sized arrays (heuristic field,
+  run lengths) are estimated before they are allocated, and a search that would not fit in the
+  memory available is refused with ResourceLimitError (one line) instead of dying in numpy.
 
 With a corridor the search runs on the corridor grown by what the robot needs beyond a point
 (its turning radius and footprint), on the crop of the map that holds it, and climbs a ladder
@@ -32,17 +39,24 @@ import time
 
 import numpy as np
 
-from cprpn.errors import ConfigError
+from cprpn.errors import ConfigError, ResourceLimitError
 from cprpn.maps.grid import DEFAULT_RESOLUTION_M, inflate_mask
 from cprpn.planning.base import INVALID, NOT_FOUND, OK, REASON_KEY, TIMEOUT, PlannerBase, PlanResult
 from cprpn.planning.problem import Problem
-from cprpn.planning.stop import Progress, StopCondition, kernel_flag, remaining_s
+from cprpn.planning.stop import Progress, StopCondition, deadline_of, kernel_flag, remaining_s
 from cprpn.search.astar import astar, distance_field
-from cprpn.search.hybrid_astar import SAMPLE_PX, each_pose_ok, hybrid_core, poses_ok, trace
+from cprpn.search.hybrid_astar import (
+    _FULL, _DONE, SAMPLE_PX, _find, each_pose_ok, hybrid_core, poses_ok, rehash, trace,
+)
 
 DEFAULT_HEADINGS = 72
 CHUNK = 512            # expansions between deadline checks and analytic-expansion tries
-MAX_NODES = 4_000_000  # continuous poses kept (the node index itself is map-sized and lazy)
+MAX_NODES = 1 << 22    # continuous poses kept at most (the arrays start small and double)
+START_NODES = 1 << 14  # ... and at first
+NODE_BYTES = 130       # per node slot: pose, g, parent, direction, flags, 4 heap and 2 table entries
+CROP_BYTES_PER_PX = 20  # per pixel of a search's crop: heuristic field and its Dijkstra (~11),
+#                        run lengths (4), crop, corridor and projection masks (~4), memo index
+GROW_BAND = 512        # rows per band of a corridor's growth (the deadline is checked between bands)
 TABLE_RADII = 4        # the curve-length table spans +-4 turning radii (beyond: Euclidean)
 MAX_TABLE_PX = 96      # ... and at most this many pixels (a 193 x 193 x bins float32 table)
 RUNG_TIME_SHARE = 0.4  # a corridor rung may use this share of the time left, then the next rung plans
@@ -86,11 +100,12 @@ class HybridAStarPlanner(PlannerBase):
         self.goal_tolerance_px, self.goal_tolerance_rad = float(goal_tolerance_px), float(goal_tolerance_rad)
         self.corridor_grow = float(corridor_grow)
 
-    def proposal_view(self, problem: Problem, view_factor: float | None = None) -> Problem:
+    def proposal_view(self, problem: Problem, view_factor: float | None = None,
+                      stop: StopCondition | None = None) -> Problem:
         """The problem a point-robot proposer sees for this robot: the map where its reference
         point fits at some heading (a corridor through gaps only a point fits is no use), on
         blocks of :func:`view_block` pixels."""
-        return cspace_view(problem, view_block(problem, view_factor))
+        return cspace_view(problem, view_block(problem, view_factor), stop)
 
     def _solve(self, problem: Problem, stop: StopCondition | None) -> PlanResult:
         from cprpn.kinematics.collision import pose_collides
@@ -109,14 +124,14 @@ class HybridAStarPlanner(PlannerBase):
                 return self.failed(INVALID, f"{name} pose: the footprint overlaps an obstacle", t0)
         tm: dict[str, float] = {}
         t = time.perf_counter()
-        setup = _Setup(problem, robot, res, self.headings)
+        setup = _Setup(problem, robot, res, self.headings, stop)
         tm["setup"] = time.perf_counter() - t
         if problem.corridor is None:
             return self._search(setup, None, stop, tm, rung=None)
         grow = self.corridor_grow * (setup.r_px + setup.rho_px)
         ends = (setup.start[:2], setup.goal[:2])
-        rungs = [lambda: grow_region(problem.corridor, grow, ends),
-                 lambda: grow_region(problem.corridor, 3 * grow, ends) | _bridge(setup, grow),
+        rungs = [lambda: grow_region(problem.corridor, grow, ends, stop),
+                 lambda: grow_region(problem.corridor, 3 * grow, ends, stop) | _bridge(setup, grow, stop),
                  lambda: None]
         result = None
         for rung, region in enumerate(rungs):
@@ -131,7 +146,7 @@ class HybridAStarPlanner(PlannerBase):
         label = "" if rung is None else f"_rung{rung}"
         t = time.perf_counter()
         allowed = region() if callable(region) else region
-        col, h2d, box = setup.context(allowed)
+        col, h2d, box = setup.context(allowed, self.name, stop)
         tm["heuristic" + label] = time.perf_counter() - t
         # a corridor rung has a share of the time left: a corridor the car can only weave
         # through can cost more than the full map (seen: 5 s in a 78,000 px corridor of a 1920²
@@ -166,7 +181,7 @@ class _Setup:
     """What every search of one problem shares: the robot in pixels, the map's row runs, the
     footprint's kernel runs and its shape in pixels, the curve-length table."""
 
-    def __init__(self, problem: Problem, robot, res: float, n_bins: int) -> None:
+    def __init__(self, problem: Problem, robot, res: float, n_bins: int, stop: StopCondition | None = None) -> None:
         from cprpn.kinematics.collision import footprint_shape_px, kernel_run_table
         from cprpn.kinematics.curves import curve_length_table
 
@@ -179,7 +194,8 @@ class _Setup:
         self.shape = footprint_shape_px(robot.footprint, res)
         self.free = problem.free
         extent = int(min(MAX_TABLE_PX, math.ceil(TABLE_RADII * self.r_px)))
-        self.table = curve_length_table(robot.model, self.r_px, n_bins, extent) if extent >= 2 else NO_TABLE
+        self.table = curve_length_table(robot.model, self.r_px, n_bins, extent, deadline_of(stop)) \
+            if extent >= 2 else NO_TABLE
         self.near_px = near_ends_px(robot, res)
 
     def crop_of(self, allowed: np.ndarray | None) -> tuple[int, int, int, int]:
@@ -191,37 +207,80 @@ class _Setup:
         m = self.kh + 1
         return max(rows[0] - m, 0), min(rows[-1] + 1 + m, h), max(cols[0] - m, 0), min(cols[-1] + 1 + m, w)
 
-    def context(self, allowed: np.ndarray | None):
-        """(collision context, 2-D heuristic field, crop (r0, c0)) for a search in ``allowed``."""
-        from cprpn.kinematics.collision import free_run_lengths
+    def context(self, allowed: np.ndarray | None, name: str = "hybrid-astar", stop: StopCondition | None = None):
+        """(collision context, 2-D heuristic field, crop (r0, c0)) for a search in ``allowed``;
+        ResourceLimitError before anything crop-sized is allocated when it would not fit."""
+        from cprpn.kinematics.collision import free_run_lengths, new_memo
 
         r0, r1, c0, c1 = self.crop_of(allowed)
-        free = self.free[r0:r1, c0:c1]
+        check_search_memory(name, r1 - r0, c1 - c0)
+        _check(stop, "the search's crop")
+        flag = kernel_flag(stop)
+        free = np.ascontiguousarray(self.free[r0:r1, c0:c1])
         inside = np.ones(free.shape, bool) if allowed is None else np.ascontiguousarray(allowed[r0:r1, c0:c1])
         ends = np.array([self.start[0] - c0, self.start[1] - r0, self.goal[0] - c0, self.goal[1] - r0,
                          self.near_px, self.r_px])
-        free = np.ascontiguousarray(free)
-        runlen = free_run_lengths(free)
-        memo = np.zeros((*free.shape, self.n_bins), np.int8)  # lazily mapped: touched pages only
+        runlen = free_run_lengths(free, flag)
+        memo = new_memo(*free.shape, self.n_bins)  # grows with the search (HybridSearch)
         # off the crop counts as occupied (conservative; the crop's margin keeps every footprint
         # over an allowed cell inside it)
-        col = (memo, runlen, self.offsets, self.runs, int(self.kh), inside, free, self.shape, ends)
-        return col, self._heuristic(runlen, inside, (r0, c0)), (r0, c0)
+        col = (*memo, runlen, self.offsets, self.runs, int(self.kh), inside, free, self.shape, ends)
+        return col, self._heuristic(free, runlen, inside, (r0, c0), flag), (r0, c0)
 
-    def _heuristic(self, runlen: np.ndarray, inside: np.ndarray, origin: tuple[int, int]) -> np.ndarray:
+    def _heuristic(self, free: np.ndarray, runlen: np.ndarray, inside: np.ndarray, origin: tuple[int, int],
+                   flag: np.ndarray) -> np.ndarray:
         """Flat exact 8-connected distance to the goal through the pixels where the footprint
         fits at some heading bin (the search's own collision model, projected on the plane),
         inside ``inside``, plus disks about the start and the goal where the search checks
         exactly: a lower bound on the search's path (up to the octile metric's <= 8 % on
         oblique runs), far tighter than the map inflated by the inscribed radius, which lets a
-        long car through gaps it only fits sideways."""
+        long car through gaps it only fits sideways. Both O(crop) passes poll ``flag``."""
         from cprpn.kinematics.collision import cspace_projection
 
         ends = [(x - origin[1], y - origin[0]) for x, y in (self.start[:2], self.goal[:2])]
-        passable = cspace_projection(runlen > 0, self.robot.footprint, self.res, HEURISTIC_BINS, ends,
-                                     self.near_px, runlen, inside=inside) & inside
+        passable = cspace_projection(free, self.robot.footprint, self.res, HEURISTIC_BINS, ends,
+                                     self.near_px, runlen, inside=inside, cancel=flag) & inside
         goal = (self.goal[0] - origin[1], self.goal[1] - origin[0])
-        return np.ascontiguousarray(distance_field(passable, goal).reshape(-1))
+        return np.ascontiguousarray(distance_field(passable, goal, cancel=flag).reshape(-1))
+
+
+def _check(stop: StopCondition | None, stage: str) -> None:
+    """Raise DeadlineExceeded naming ``stage`` when ``stop``'s deadline has passed."""
+    d = deadline_of(stop)
+    if d is not None:
+        d.check(stage)
+
+
+def search_memory_bytes(height: int, width: int) -> int:
+    """Estimated bytes of one search on a ``height`` x ``width`` crop before its node arrays
+    grow: the crop-sized arrays (CROP_BYTES_PER_PX) and the first node arrays. Why no heading
+    term: the node table and the validity memo follow the search (MAX_NODES bounds the first)."""
+    return CROP_BYTES_PER_PX * height * width + NODE_BYTES * START_NODES
+
+
+def available_memory_bytes() -> float:
+    """Memory this process may still take: the kernel's MemAvailable (inf when unknown)."""
+    try:
+        with open("/proc/meminfo") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return float(line.split()[1]) * 1024
+    except OSError:
+        pass
+    return math.inf
+
+
+def check_search_memory(name: str, height: int, width: int) -> int:
+    """The estimate for a search on a ``height`` x ``width`` crop; ResourceLimitError (one line)
+    when it exceeds the memory available, before anything crop-sized is allocated."""
+    need = search_memory_bytes(height, width)
+    limit = available_memory_bytes()
+    if need > limit:
+        raise ResourceLimitError(
+            f"{name} on a {height} x {width} px map needs about {need / 2 ** 30:.1f} GiB for its heuristic "
+            f"and collision maps, above the {limit / 2 ** 30:.1f} GiB of memory available; use a smaller or "
+            f"coarser map")
+    return need
 
 
 def near_ends_px(robot, res: float) -> float:
@@ -243,39 +302,35 @@ def view_block(problem: Problem, view_factor: float | None = None) -> int:
     return max(1, max(problem.shape) // VIEW_CSPACE_SIDE)
 
 
-def cspace_view(problem: Problem, block: int | None = None) -> Problem:
+def cspace_view(problem: Problem, block: int | None = None, stop: StopCondition | None = None) -> Problem:
     """``problem`` for a point robot on its robot's C-space projection (HEURISTIC_BINS bins;
     start and goal kept, with the disks about them the search checks exactly): what a kinematic
     planner gives a point-robot proposer (``ProposeThenPlan``), projected on blocks of ``block``
     x ``block`` pixels (a block free when all its pixels are; None: :func:`view_block`'s side
-    rule) and drawn back on the map's pixels."""
-    from cprpn.kinematics.collision import add_disks, cspace_projection
+    rule) and drawn back on the map's pixels. Every O(map) pass polls ``stop``'s deadline."""
+    from cprpn.kinematics.collision import add_disks, block_projection, cspace_projection
 
     robot, res = problem.robot, problem.resolution or DEFAULT_RESOLUTION_M
     free = problem.free
-    h, w = free.shape
     k = view_block(problem) if block is None else int(block)
     if k < 1:
         raise ConfigError(f"block must be an integer >= 1, got {block!r}")
     near = near_ends_px(robot, res)
+    flag = kernel_flag(stop)
     if k == 1:
-        proj = cspace_projection(free, robot.footprint, res, HEURISTIC_BINS)
+        proj = cspace_projection(free, robot.footprint, res, HEURISTIC_BINS, cancel=flag)
     else:
-        hk, wk = -(-h // k), -(-w // k)
-        padded = np.zeros((hk * k, wk * k), bool)
-        padded[:h, :w] = free
-        blocks = padded.reshape(hk, k, wk, k).all(axis=(1, 3))
-        proj = cspace_projection(blocks, robot.footprint, res * k, HEURISTIC_BINS)
-        proj = np.repeat(np.repeat(proj, k, 0), k, 1)[:h, :w] & free
+        proj = block_projection(free, robot.footprint, res, HEURISTIC_BINS, k, cancel=flag)
     add_disks(proj, free, (problem.start, problem.goal), near)
     return Problem(proj, problem.start, problem.goal, resolution=problem.resolution)
 
 
-def grow_region(corridor: np.ndarray, grow_px: float, points=()) -> np.ndarray:
-    """The corridor grown by ``grow_px`` (computed on the corridor's crop), with disks of that
-    radius about ``points`` (the start and the goal): where a kinematic robot's reference point
-    may go when a point robot's corridor is given. Why grow: the point corridor hugs obstacles
-    a footprint cannot, and a turn of radius R swings out by up to R."""
+def grow_region(corridor: np.ndarray, grow_px: float, points=(), stop: StopCondition | None = None) -> np.ndarray:
+    """The corridor grown by ``grow_px`` (computed on the corridor's crop, in bands of GROW_BAND
+    rows with ``stop``'s deadline checked between them), with disks of that radius about
+    ``points`` (the start and the goal): where a kinematic robot's reference point may go when
+    a point robot's corridor is given. Why grow: the point corridor hugs obstacles a footprint
+    cannot, and a turn of radius R swings out by up to R."""
     h, w = corridor.shape
     g = int(math.ceil(grow_px)) + 1
     mask = np.array(corridor, dtype=bool)
@@ -284,31 +339,44 @@ def grow_region(corridor: np.ndarray, grow_px: float, points=()) -> np.ndarray:
     rows, cols = np.flatnonzero(mask.any(1)), np.flatnonzero(mask.any(0))
     r0, r1, c0, c1 = max(rows[0] - g, 0), min(rows[-1] + 1 + g, h), max(cols[0] - g, 0), min(cols[-1] + 1 + g, w)
     out = np.zeros_like(mask)
-    out[r0:r1, c0:c1] = inflate_mask(mask[r0:r1, c0:c1], grow_px)
+    crop = mask[r0:r1, c0:c1]
+    if crop.all():  # a whole-map region (a composition without a proposal): nothing to grow
+        out[r0:r1, c0:c1] = True
+        return out
+    for b0 in range(0, r1 - r0, GROW_BAND):  # a band sees every source within g rows of it: exact
+        _check(stop, "the corridor's growth")
+        b1 = min(b0 + GROW_BAND, r1 - r0)
+        lo, hi = max(b0 - g, 0), min(b1 + g, r1 - r0)
+        out[r0 + b0:r0 + b1, c0:c1] = inflate_mask(crop[lo:hi], grow_px)[b0 - lo:b1 - lo]
     return out
 
 
-def _bridge(setup: _Setup, grow_px: float) -> np.ndarray:
+def _bridge(setup: _Setup, grow_px: float, stop: StopCondition | None = None) -> np.ndarray:
     """The 2-D shortest path (8-connected A*) on the robot's C-space view of the full map
     (:func:`cspace_view`: no gap only a point fits) grown by ``grow_px``: connects a corridor
     that misses the way (empty when no such path exists)."""
-    free = cspace_view(setup.problem).free
-    found = astar(free, tuple(setup.start[:2]), tuple(setup.goal[:2]))
+    free = cspace_view(setup.problem, stop=stop).free
+    d = deadline_of(stop)
+    found = astar(free, tuple(setup.start[:2]), tuple(setup.goal[:2]),
+                  should_stop=None if d is None else d.expired)
+    _check(stop, "the corridor's bridge")
     mask = np.zeros(free.shape, bool)
     if found.found:
         p = found.path.astype(int)
         mask[p[:, 1], p[:, 0]] = True
-        mask = grow_region(mask, grow_px)
+        mask = grow_region(mask, grow_px, (), stop)
     return mask
 
 
 class HybridSearch:
     """One resumable Hybrid-A* search: chunks of kernel expansions, analytic expansion between.
-    Coordinates inside are the crop's (``box`` = its (r0, c0) on the map)."""
+    Coordinates inside are the crop's (``box`` = its (r0, c0) on the map). Its node arrays start
+    at START_NODES slots and double when the kernel runs short (up to MAX_NODES), and the
+    validity memo's tile pool doubles when half used: memory follows the search."""
 
     def __init__(self, col, h2d, setup: _Setup, planner: HybridAStarPlanner, stop: StopCondition | None,
                  box: tuple[int, int], until: float = math.inf) -> None:
-        h, w = col[5].shape
+        h, w = col[7].shape
         n_bins = setup.n_bins
         self.col, self.h2d, self.setup, self.box = col, h2d, setup, box
         self.model, self.r_px = setup.robot.model, setup.r_px
@@ -322,13 +390,14 @@ class HybridSearch:
                                 planner.reverse_penalty, planner.change_penalty, planner.steer_penalty,
                                 planner.heuristic_weight, planner.goal_tolerance_px,
                                 planner.goal_tolerance_rad], np.float64)
-        cap = min(MAX_NODES, n_bins * h * w)
-        self.slot_of = np.zeros(n_bins * h * w, np.int32)  # lazily mapped: touched pages only
+        self.max_nodes = min(MAX_NODES, n_bins * h * w)
+        cap = min(START_NODES, self.max_nodes)
         self.nx, self.ny, self.nth, self.ng = (np.empty(cap) for _ in range(4))
         self.nparent = np.empty(cap, np.int64)
         self.ndir = np.empty(cap, np.int8)
         self.nclosed = np.empty(cap, np.uint8)
         self.hk, self.hv = np.empty(4 * cap), np.empty(4 * cap, np.int64)
+        self.keys, self.vals = _node_table(cap)
         self.state = np.array([0, 0, 0, -1, -1, 0], np.int64)
         self.stop, self.flag = stop, kernel_flag(stop)
         self.progress = Progress()
@@ -343,9 +412,37 @@ class HybridSearch:
         self.nparent[0], self.ndir[0], self.nclosed[0] = 0, 1, 0
         node = (int(math.floor(y + 0.5)) * w + int(math.floor(x + 0.5))) * n_bins + \
             int(math.floor(th / (2 * math.pi / n_bins) + 0.5)) % n_bins
-        self.slot_of[node] = 1
+        e = _find(self.keys, node)
+        self.keys[e], self.vals[e] = node + 1, 0
         self.hk[0], self.hv[0] = 0.0, 0
         self.state[:] = [1, 1, 1, -1, -1, 0]
+
+    def nbytes(self) -> int:
+        """Bytes held by the search's own arrays (node slots, heap, node table, memo pool)."""
+        arrays = (self.nx, self.ny, self.nth, self.ng, self.nparent, self.ndir, self.nclosed, self.hk, self.hv,
+                  self.keys, self.vals, self.col[0], self.col[1])
+        return sum(int(a.nbytes) for a in arrays)
+
+    def _grow(self) -> bool:
+        """Double the node slots, the heap and the node table (False at MAX_NODES)."""
+        cap = self.nx.shape[0]
+        if cap >= self.max_nodes:
+            return False
+        new = min(2 * cap, self.max_nodes)
+        for name in ("nx", "ny", "nth", "ng", "nparent", "ndir", "nclosed"):
+            setattr(self, name, _grown(getattr(self, name), new))
+        self.hk, self.hv = _grown(self.hk, 4 * new), _grown(self.hv, 4 * new)
+        keys, vals = _node_table(new)
+        rehash(self.keys, self.vals, keys, vals)
+        self.keys, self.vals = keys, vals
+        return True
+
+    def _grow_memo(self) -> None:
+        from cprpn.kinematics.collision import grow_memo
+
+        memo = grow_memo(self.col[:3])
+        if memo[1] is not self.col[1]:
+            self.col = (*memo, *self.col[3:])
 
     def run(self) -> tuple[np.ndarray | None, str]:
         """(poses on the map, how the goal was reached) or (None, "stopped" | "exhausted" |
@@ -361,24 +458,27 @@ class HybridSearch:
             return curve, "analytic"
         while True:
             self.expanded += int(hybrid_core(self.col, self.h2d, self.setup.table, self.goal, self.params,
-                                             self.slot_of, self.nx, self.ny, self.nth, self.ng, self.nparent,
+                                             self.keys, self.vals, self.nx, self.ny, self.nth, self.ng, self.nparent,
                                              self.ndir, self.nclosed, self.hk, self.hv, self.state, self.chunk,
                                              self.flag))
             if self.state[3] >= 0:
                 return self._trace(int(self.state[3])), "search"
-            last = int(self.state[4])
-            if last >= 0:
-                pose = np.array([self.nx[last], self.ny[last], self.nth[last]])
-                curve = self._analytic(pose)
-                if curve is not None:
-                    head = self._trace(last)
-                    return np.concatenate([head, curve[1:]]), "analytic"
-                # try more often close to the goal (Dolgov: "every N expansions", N shrinking)
-                self.chunk = int(np.clip(math.hypot(*(pose[:2] - self.goal[:2])) / self.r_px * 16, 16, CHUNK))
-            if self.state[1] == 3:
-                return None, "full"
-            if self.state[1] == 2:
-                return None, "exhausted"
+            if self.state[1] == _FULL:
+                if not self._grow():
+                    return None, "full"
+            else:
+                last = int(self.state[4])
+                if last >= 0:
+                    pose = np.array([self.nx[last], self.ny[last], self.nth[last]])
+                    curve = self._analytic(pose)
+                    if curve is not None:
+                        head = self._trace(last)
+                        return np.concatenate([head, curve[1:]]), "analytic"
+                    # try more often close to the goal (Dolgov: "every N expansions", N shrinking)
+                    self.chunk = int(np.clip(math.hypot(*(pose[:2] - self.goal[:2])) / self.r_px * 16, 16, CHUNK))
+                if self.state[1] == _DONE:
+                    return None, "exhausted"
+            self._grow_memo()
             if time.perf_counter() >= self.until:
                 return None, "rung time"
             self.progress.iterations += 1
@@ -403,3 +503,15 @@ class HybridSearch:
         if len(curve) == 0 or not poses_ok(self.col, np.ascontiguousarray(curve[:, :3])):
             return None
         return curve
+
+
+def _node_table(cap: int) -> tuple[np.ndarray, np.ndarray]:
+    """An empty node table for ``cap`` slots: a power of two at least twice as many entries."""
+    n = 1 << (2 * cap - 1).bit_length()
+    return np.zeros(n, np.int64), np.zeros(n, np.int32)
+
+
+def _grown(a: np.ndarray, n: int) -> np.ndarray:
+    out = np.empty(n, a.dtype)
+    out[:a.shape[0]] = a
+    return out

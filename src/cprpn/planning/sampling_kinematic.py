@@ -56,11 +56,12 @@ class KinematicOMPLPlanner(PlannerBase):
         self.name = "rs-" + algorithm + ("-masked" if masked else "")
         self.region_role = "restriction" if masked else None
 
-    def proposal_view(self, problem: Problem, view_factor: float | None = None) -> Problem:
+    def proposal_view(self, problem: Problem, view_factor: float | None = None,
+                      stop: StopCondition | None = None) -> Problem:
         """As Hybrid-A*'s: the robot's C-space projection (:func:`cprpn.planning.hybrid.cspace_view`)."""
         from cprpn.planning.hybrid import cspace_view, view_block
 
-        return cspace_view(problem, view_block(problem, view_factor))
+        return cspace_view(problem, view_block(problem, view_factor), stop)
 
     def default_stop(self) -> StopCondition:
         return time_limit(DEFAULT_BUDGET_S)
@@ -90,7 +91,7 @@ class KinematicOMPLPlanner(PlannerBase):
             from cprpn.planning.hybrid import grow_region
 
             allowed = free & grow_region(problem.restriction, self.corridor_grow * (r_px + shape[4]),
-                                         (start[:2], goal[:2]))
+                                         (start[:2], goal[:2]), stop)
         # between two checked states a footprint point moves at most step + rho * step / R
         margin = 0.5 * CHECK_STEP_PX * (1.0 + shape[4] / r_px) + 0.01
         h, w = free.shape

@@ -6,6 +6,8 @@ cutting). Every move of this graph passes :func:`cprpn.search.geometry.line_of_s
 """
 from __future__ import annotations
 
+import math
+
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -15,6 +17,7 @@ import numpy as np
 
 from cprpn.errors import ConfigError
 from cprpn.maps.grid import check_point, point_cell
+from cprpn.search.cancel import NO_FLAG, POLL_MASK, flag_set, raise_if_set
 from cprpn.search.geometry import as_free_mask
 
 SQRT2 = float(np.sqrt(2.0))
@@ -298,6 +301,17 @@ def run_search(step: Callable[[int], int], state: np.ndarray,
             return total, True
 
 
+def check_heuristic_weight(value, name: str = "heuristic_weight") -> float:
+    """A heuristic weight: a finite number >= 1 (length <= weight x optimum), else ConfigError
+    naming ``name``; the one check behind ``--heuristic-weight``, HTTP and the planners."""
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise ConfigError(f"{name} must be a number >= 1, got {value!r}")
+    w = float(value)
+    if not (math.isfinite(w) and w >= 1.0):
+        raise ConfigError(f"{name} must be a number >= 1, got {w:g}")
+    return w
+
+
 def astar(free: np.ndarray, start, goal, *, heuristic_weight: float = 1.0,
           should_stop: Callable[[], bool] | None = None, max_expansions: int | None = None) -> SearchResult:
     """Shortest 8-connected grid path (Moving AI rules) from the start pixel to the goal pixel.
@@ -310,8 +324,7 @@ def astar(free: np.ndarray, start, goal, *, heuristic_weight: float = 1.0,
     then has found=False and stopped=True.
     """
     f = as_free_mask(free)
-    if not np.isfinite(heuristic_weight) or heuristic_weight < 1.0:
-        raise ConfigError(f"heuristic_weight must be a number >= 1, got {heuristic_weight!r}")
+    check_heuristic_weight(heuristic_weight)
     s = _cell_index(f, start, "start")
     g = _cell_index(f, goal, "goal")
     dist, parent, hf, hg, hn, pos, ns, nd, stamp, gen = workspace().take(f.size)
@@ -328,16 +341,20 @@ def astar(free: np.ndarray, start, goal, *, heuristic_weight: float = 1.0,
     return SearchResult(True, _trace(parent, s, g, f.shape[1]), float(dist[g]), expanded)
 
 
-def distance_field(free: np.ndarray, source) -> np.ndarray:
+def distance_field(free: np.ndarray, source, cancel: np.ndarray = NO_FLAG) -> np.ndarray:
     """(H, W) float64 exact 8-connected (no corner cutting) distance from the source pixel to
-    every pixel; inf where blocked or unreachable. Raises InvalidPointError("source", ...)."""
+    every pixel; inf where blocked or unreachable. Raises InvalidPointError("source", ...).
+    ``cancel``: a deadline's flag (:mod:`cprpn.search.cancel`), polled while the field grows;
+    Interrupted when it stopped it."""
     f = as_free_mask(free)
     s = _cell_index(f, source, "source")
-    return _dial_field(f, s).reshape(f.shape)
+    out = _dial_field(f, s, cancel).reshape(f.shape)
+    raise_if_set(cancel, "the distance field")
+    return out
 
 
-@nb.njit(cache=True)
-def _dial_field(free, src):
+@nb.njit(cache=True, nogil=True)
+def _dial_field(free, src, cancel):
     """Dijkstra with Dial's buckets of width 1 (the smallest step cost): a label in bucket
     [b, b+1) can only be lowered by a node at least one step closer, i.e. from an earlier bucket,
     so a bucket's nodes are final in any order and no heap is needed. Steps cost 1 or sqrt(2) < 2,
@@ -346,7 +363,11 @@ def _dial_field(free, src):
     h, w = free.shape
     n = h * w
     fr = free.ravel()
-    dist = np.full(n, np.inf)
+    dist = np.empty(n)
+    for i in range(0, n, 1 << 16):  # filled in slices, polled: a large map's field is abandoned at once
+        if flag_set(cancel):
+            return dist
+        dist[i:min(i + (1 << 16), n)] = np.inf
     done = np.zeros(n, np.bool_)
     cap = max(64, n // 8)
     cur, nxt, nxt2 = np.empty(cap, np.int32), np.empty(cap, np.int32), np.empty(cap, np.int32)
@@ -357,6 +378,8 @@ def _dial_field(free, src):
     while n_cur + n_nxt + n_nxt2 > 0:
         j = 0
         while j < n_cur:
+            if (j & POLL_MASK) == 0 and flag_set(cancel):
+                return dist
             u = cur[j]
             j += 1
             if done[u]:  # a stale entry: u was lowered into an earlier bucket

@@ -17,11 +17,13 @@ import math
 import numba as nb
 import numpy as np
 
-from cprpn.kinematics.collision import grown_footprint_hits, lazy_valid
+from cprpn.kinematics.collision import grown_footprint_hits, lazy_valid, memo_get
 from cprpn.search.lazyheap import heap_pop, heap_push
 
 SAMPLE_PX = 0.5   # collision samples along a primitive, at most this far apart
 _NEW, _RUNNING, _DONE, _FULL = 0, 1, 2, 3   # state[1]: phase of a resumable search
+ROOM = 8  # free node slots and heap entries an expansion needs (6 successors at most)
+_EMPTY = 0  # a node table key: node + 1, 0 for an empty entry
 TWO_PI = 2.0 * math.pi
 
 
@@ -50,9 +52,10 @@ def _arc_step(x, y, th, d, steer, ds, R):
 
 
 # The collision context ``col`` every check below reads, one tuple so the kernels stay readable:
-# (memo, runlen, offsets, runs, kh, allowed, free, shape, ends)
-#   memo, runlen, offsets, runs, kh: the lazy per-(cell, bin) validity of
-#       cprpn.kinematics.collision (lazy_valid), the same answers as pose_valid_maps;
+# (index, pool, used, runlen, offsets, runs, kh, allowed, free, shape, ends)
+#   index, pool, used (the tiled memo of new_memo), runlen, offsets, runs, kh: the lazy
+#       per-(cell, bin) validity of cprpn.kinematics.collision (lazy_valid), the same answers as
+#       pose_valid_maps;
 #   allowed: bool (H, W), where the reference point may go (the grown corridor, or all True);
 #   free, shape: the map and the footprint (footprint_shape_px) for the exact check;
 #   ends: [start x, y, goal x, y, near_px, R_px]: within near_px of the start or the goal a step
@@ -61,21 +64,21 @@ EXACT_PIECE = 0.2  # px: a step checked exactly is cut into pieces of at most th
 
 
 @nb.njit(cache=True, inline="always")
-def _cell_ok(memo, runlen, offsets, runs, kh, allowed, r, c, b):
+def _cell_ok(index, pool, used, runlen, offsets, runs, kh, allowed, r, c, b):
     """Whether the reference point may sit in pixel (r, c) with heading bin b: inside
     ``allowed`` and valid for the footprint (the memo, else :func:`lazy_valid`). The hot checks
     take the context's arrays one by one: reading them out of the ``col`` tuple in a loop costs
     an atomic reference count per read, more than the lookup itself."""
     if r < 0 or r >= allowed.shape[0] or c < 0 or c >= allowed.shape[1] or not allowed[r, c]:
         return False
-    m = memo[r, c, b]
+    m = memo_get(index, pool, r, c, b)
     if m != 0:
         return m == 1
-    return lazy_valid(memo, runlen, offsets, runs, kh, r, c, b)
+    return lazy_valid(index, pool, used, runlen, offsets, runs, kh, r, c, b)
 
 
 @nb.njit(cache=True, inline="always")
-def _cells_ok(memo, runlen, offsets, runs, kh, allowed, x0, y0, t0, x1, y1, t1):
+def _cells_ok(index, pool, used, runlen, offsets, runs, kh, allowed, x0, y0, t0, x1, y1, t1):
     """The conservative certificate of a sub-step of at most half a pixel from (x0, y0, t0) to
     (x1, y1, t1): every pixel of the 2 x 2 block spanned by its ends is valid for both ends'
     heading bins (the reference point's segment touches no other pixel, and the heading stays
@@ -86,9 +89,9 @@ def _cells_ok(memo, runlen, offsets, runs, kh, allowed, x0, y0, t0, x1, y1, t1):
     ba, bb = _bin(t0, n_bins), _bin(t1, n_bins)
     for r in (ra, rb):
         for c in (ca, cb):
-            if not _cell_ok(memo, runlen, offsets, runs, kh, allowed, r, c, ba):
+            if not _cell_ok(index, pool, used, runlen, offsets, runs, kh, allowed, r, c, ba):
                 return False
-            if bb != ba and not _cell_ok(memo, runlen, offsets, runs, kh, allowed, r, c, bb):
+            if bb != ba and not _cell_ok(index, pool, used, runlen, offsets, runs, kh, allowed, r, c, bb):
                 return False
     return True
 
@@ -106,7 +109,7 @@ def _exact_step_ok(col, x0, y0, t0, x1, y1, t1):
     certified by the footprint at its middle grown by half its travel (a point of the body moves
     at most |reference travel| + rho x |turn|; the turn is bounded by the arc over R, which also
     covers a junction of two arcs inside the step)."""
-    allowed, free, shape, ends = col[5], col[6], col[7], col[8]
+    allowed, free, shape, ends = col[7], col[8], col[9], col[10]
     for x, y in ((x0, y0), (x1, y1)):
         r, c = int(math.floor(y + 0.5)), int(math.floor(x + 0.5))
         if r < 0 or r >= allowed.shape[0] or c < 0 or c >= allowed.shape[1] or not allowed[r, c]:
@@ -125,18 +128,18 @@ def _exact_step_ok(col, x0, y0, t0, x1, y1, t1):
 
 @nb.njit(cache=True)
 def _pose_ok(col, x, y, th):
-    memo, runlen, offsets, runs, kh, allowed = col[0], col[1], col[2], col[3], col[4], col[5]
-    if _cell_ok(memo, runlen, offsets, runs, kh, allowed, int(math.floor(y + 0.5)), int(math.floor(x + 0.5)),
-                _bin(th, offsets.shape[0] - 1)):
+    offsets = col[4]
+    if _cell_ok(col[0], col[1], col[2], col[3], offsets, col[5], col[6], col[7], int(math.floor(y + 0.5)),
+                int(math.floor(x + 0.5)), _bin(th, offsets.shape[0] - 1)):
         return True
-    return _near_ends(col[8], x, y) and _exact_step_ok(col, x, y, th, x, y, th)
+    return _near_ends(col[10], x, y) and _exact_step_ok(col, x, y, th, x, y, th)
 
 
 @nb.njit(cache=True)
 def _step_ok(col, x0, y0, t0, x1, y1, t1):
     """A sub-step certified by :func:`_cells_ok`, or next to the start or the goal by the exact
     check."""
-    if _cells_ok(col[0], col[1], col[2], col[3], col[4], col[5], x0, y0, t0, x1, y1, t1):
+    if _cells_ok(col[0], col[1], col[2], col[3], col[4], col[5], col[6], col[7], x0, y0, t0, x1, y1, t1):
         return True
     return _step_near_ends(col, x0, y0, t0, x1, y1, t1)
 
@@ -145,7 +148,7 @@ def _step_ok(col, x0, y0, t0, x1, y1, t1):
 def _step_near_ends(col, x0, y0, t0, x1, y1, t1):
     """A step the conservative maps reject: checked exactly when it is next to the start or the
     goal, rejected elsewhere (out of line: the rare path)."""
-    ends = col[8]
+    ends = col[10]
     if not (_near_ends(ends, x0, y0) or _near_ends(ends, x1, y1)):
         return False
     return _exact_step_ok(col, x0, y0, t0, x1, y1, t1)
@@ -199,18 +202,55 @@ def _curve_h(table, x, y, th, gx, gy, gth):
     return best
 
 
+@nb.njit(cache=True, inline="always")
+def _home(node, mask):
+    """First entry of ``node`` in a node table of mask + 1 entries: runs of 64 consecutive
+    nodes (a pixel's heading bins) stay together, as in a map-sized index (they share cache
+    lines), and the runs are spread by Fibonacci hashing (the high bits of run x 2^64/φ)."""
+    h = np.uint64(node >> 6) * np.uint64(0x9E3779B97F4A7C15)
+    return ((np.int64(h >> np.uint64(32)) << 6) | (node & 63)) & mask
+
+
+@nb.njit(cache=True, inline="always")
+def _find(keys, node):
+    """Index of ``node``'s entry in the open-addressing table ``keys`` (node + 1; 0 empty):
+    where it is, or the empty entry where it would go."""
+    mask = keys.shape[0] - 1
+    i = _home(node, mask)
+    while keys[i] != _EMPTY and keys[i] != node + 1:
+        i = (i + 1) & mask
+    return i
+
+
 @nb.njit(cache=True)
-def hybrid_core(col, h2d, table, goal, params, slot_of, nx, ny, nth, ng, nparent, ndir, nclosed,
+def rehash(keys, vals, new_keys, new_vals):
+    """Move every entry of the node table (keys, vals) into the larger empty (new_keys, new_vals)."""
+    for i in range(keys.shape[0]):
+        if keys[i] != _EMPTY:
+            j = _find(new_keys, keys[i] - 1)
+            new_keys[j] = keys[i]
+            new_vals[j] = vals[i]
+
+
+@nb.njit(cache=True, nogil=True)
+def hybrid_core(col, h2d, table, goal, params, keys, vals, nx, ny, nth, ng, nparent, ndir, nclosed,
                 hk, hv, state, budget, cancel):
     """Run at most ``budget`` expansions; returns their number. ``state`` = [heap size, phase,
     nodes used, goal slot (-1), last expanded slot, expansions in all].
 
     ``params`` = [R_px, arc_px, n_bins, reverse (0/1), reverse_penalty, change_penalty,
-    steer_penalty, heuristic_weight, goal_tol_px, goal_tol_rad]. ``slot_of`` (H*W*n_bins, int32)
-    holds slot + 1 of each (pixel, bin) node (0: unseen; np.zeros: pages are mapped on first
-    write). Slots keep the continuous pose, g, parent slot, direction and closed flag.
-    ``col``: the collision context (above); ``table``: the curve-length table (1 x 1 x 1: none)."""
-    memo, runlen, offsets, runs, kh, allowed, ends = col[0], col[1], col[2], col[3], col[4], col[5], col[8]
+    steer_penalty, heuristic_weight, goal_tol_px, goal_tol_rad]. A node is a (pixel, bin) cell,
+    numbered (row * W + col) * n_bins + bin; the node table (``keys``: node + 1, 0 empty;
+    ``vals``: its slot; a power-of-two size at least twice the slots) maps the nodes seen to
+    slots, which keep the continuous pose, g, parent slot, direction and closed flag. Memory
+    follows the search: when fewer than ROOM slots or heap entries are left the kernel stops
+    before the next expansion with phase _FULL, and the caller grows the arrays (or gives up).
+    ``col``: the collision context (above); ``table``: the curve-length table (1 x 1 x 1: none);
+    ``cancel``: a deadline's flag, looked at every 256 expansions (a plain read, as an atomic
+    load measured 15 % slower here: the caller's budget of CHUNK expansions bounds the time
+    between its own deadline checks anyway)."""
+    index, pool, used_tiles, runlen, offsets, runs, kh = col[0], col[1], col[2], col[3], col[4], col[5], col[6]
+    allowed, ends = col[7], col[10]
     h, w = allowed.shape
     R, L = params[0], params[1]
     nb_ = int(params[2])
@@ -224,8 +264,12 @@ def hybrid_core(col, h2d, table, goal, params, slot_of, nx, ny, nth, ng, nparent
     n_sub = int(math.ceil(L / SAMPLE_PX))
     ds = L / n_sub
     expanded = 0
+    state[1] = _RUNNING
     while size > 0 and expanded < budget:
-        if (expanded & 255) == 0 and cancel[0]:
+        if (expanded & 255) == 0 and cancel[0]:  # (chunks bound the time between the caller's checks)
+            break
+        if used + ROOM > cap or size + ROOM > hk.shape[0]:
+            state[1] = _FULL
             break
         s = hv[0]
         size = heap_pop(hk, hv, size)
@@ -249,7 +293,8 @@ def hybrid_core(col, h2d, table, goal, params, slot_of, nx, ny, nth, ng, nparent
                 for k in range(n_sub):
                     px, py, pt = cx, cy, ct
                     cx, cy, ct = _arc_step(cx, cy, ct, d, steer, ds, R)
-                    if _cells_ok(memo, runlen, offsets, runs, kh, allowed, px, py, pt, cx, cy, ct):
+                    if _cells_ok(index, pool, used_tiles, runlen, offsets, runs, kh, allowed, px, py, pt,
+                                 cx, cy, ct):
                         continue
                     if not ((_near_ends(ends, px, py) or _near_ends(ends, cx, cy))
                             and _exact_step_ok(col, px, py, pt, cx, cy, ct)):
@@ -267,32 +312,22 @@ def hybrid_core(col, h2d, table, goal, params, slot_of, nx, ny, nth, ng, nparent
                 if s != 0 and ndir[s] != d:
                     cost += chg_pen
                 g2 = ng[s] + cost
-                idx = slot_of[node] - 1
-                if idx >= 0:
+                e = _find(keys, node)
+                if keys[e] != _EMPTY:
+                    idx = vals[e]
                     if nclosed[idx] or g2 >= ng[idx]:
                         continue
                 else:
-                    if used >= cap:
-                        state[1] = _FULL
-                        state[0] = size
-                        state[2] = used
-                        state[5] += expanded
-                        return expanded
                     idx = used
                     used += 1
-                    slot_of[node] = idx + 1
+                    keys[e] = node + 1
+                    vals[e] = idx
                     nclosed[idx] = 0
                 nx[idx], ny[idx], nth[idx] = cx, cy, ct
                 ng[idx] = g2
                 nparent[idx] = s
                 ndir[idx] = d
                 hh = max(math.hypot(cx - gx, cy - gy), h2d[r2 * w + c2], _curve_h(table, cx, cy, ct, gx, gy, gth))
-                if size >= hk.shape[0]:
-                    state[1] = _FULL
-                    state[0] = size
-                    state[2] = used
-                    state[5] += expanded
-                    return expanded
                 size = heap_push(hk, hv, size, g2 + wgt * hh, idx)
     if size == 0 and state[1] != _DONE:
         state[1] = _DONE
