@@ -15,6 +15,10 @@ measured, not assumed. Fault runs, on a 2-process service:
     python benchmarks/fleet_load.py --robots 40 --rate 1 --duration 60 --configs 1x1 2x1 2x1b
     python benchmarks/fleet_load.py --robots 40 --rate 1 --duration 60 --fault kill restart corrupt
     python benchmarks/fleet_load.py --closed 8 --duration 30 --configs 1x1 2x1   # throughput at saturation
+    python benchmarks/fleet_load.py --configs 2x1 --planner astar --map movingai-dev-TheFrozenSea
+
+``--map`` is any shared map's service id (``GET /v1/maps``; default ros-tb3_sandbox), ``--planner``
+any planner (default cprpn).
 
 A configuration ``PxW`` is --processes P --workers W; a trailing ``b`` adds --batch-window 5,
 ``pN`` --max-pending N; a leading ``r`` serves on Ray Serve instead (``cprpn serve --ray
@@ -42,6 +46,7 @@ import httpx2
 import numpy as np
 
 MAP_ID = "ros-tb3_sandbox"
+PLANNER = "cprpn"
 RADIUS_M = 0.1
 
 
@@ -97,15 +102,22 @@ class Service:
             return self.proc.wait()
 
 
-def queries(n: int, seed: int = 0) -> list[tuple[list[int], list[int]]]:
-    """``n`` seeded (start, goal) pixel pairs on the inflated shared map, connected, far apart."""
+def shared_free(map_id: str = MAP_ID) -> np.ndarray:
+    """The free mask of shared map ``map_id`` (its service id) inflated by RADIUS_M, as served."""
     from cprpn.bench.suites import default_maps_dir
     from cprpn.maps.io import load_map
+    from cprpn.serve.store import shared_map_path
+
+    return load_map(shared_map_path(default_maps_dir(), map_id)).inflate(RADIUS_M).free
+
+
+def queries(n: int, seed: int = 0, map_id: str = MAP_ID) -> list[tuple[list[int], list[int]]]:
+    """``n`` seeded (start, goal) pixel pairs on the inflated shared map, connected, far apart."""
     from cprpn.search.connectivity import free_components
 
-    grid = load_map(default_maps_dir() / "ros" / "tb3_sandbox.yaml").inflate(RADIUS_M)
-    labels = free_components(grid.free)[0]
-    cells = np.argwhere(grid.free)
+    free = shared_free(map_id)
+    labels = free_components(free)[0]
+    cells = np.argwhere(free)
     rng = np.random.default_rng(seed)
     out = []
     while len(out) < n:
@@ -115,6 +127,12 @@ def queries(n: int, seed: int = 0) -> list[tuple[list[int], list[int]]]:
     return out
 
 
+def plan_body(start, goal, map_id: str = MAP_ID, planner: str = PLANNER) -> dict:
+    """The /v1/plan request every benchmark client sends (no layers: a robot needs the path)."""
+    return {"map_id": map_id, "start": start, "goal": goal, "planner": planner, "robot_radius_m": RADIUS_M,
+            "layers": False}
+
+
 def path_ok(free: np.ndarray, report: dict, start, goal) -> bool:
     from cprpn.planning.validate import validate_path
 
@@ -122,7 +140,8 @@ def path_ok(free: np.ndarray, report: dict, start, goal) -> bool:
     return report.get("status") == "ok" and len(path) >= 2 and validate_path(free, path, tuple(start), tuple(goal)).ok
 
 
-def closed_loop(url: str, clients: int, duration_s: float, qs) -> dict:
+def closed_loop(url: str, clients: int, duration_s: float, qs, map_id: str = MAP_ID,
+                planner: str = PLANNER) -> dict:
     """``clients`` threads sending requests back to back for ``duration_s``: throughput at
     saturation (the issue's processes-scaling measure), with latency and the client's CPU."""
     lat, codes, lock = [], {}, threading.Lock()
@@ -130,8 +149,7 @@ def closed_loop(url: str, clients: int, duration_s: float, qs) -> dict:
 
     def client(k: int) -> None:
         start, goal = qs[k % len(qs)]
-        body = {"map_id": MAP_ID, "start": start, "goal": goal, "planner": "cprpn", "robot_radius_m": RADIUS_M,
-                "layers": False}
+        body = plan_body(start, goal, map_id, planner)
         with httpx2.Client(base_url=url, timeout=30) as c:
             while time.monotonic() < t_end:
                 t0 = time.monotonic()
@@ -161,7 +179,8 @@ def closed_loop(url: str, clients: int, duration_s: float, qs) -> dict:
             "client_cpu_share": ((cpu1.user - cpu0.user) + (cpu1.system - cpu0.system)) / wall}
 
 
-def fleet(url: str, robots: int, rate: float, duration_s: float, qs, free, on_half=None) -> dict:
+def fleet(url: str, robots: int, rate: float, duration_s: float, qs, free, on_half=None,
+          map_id: str = MAP_ID, planner: str = PLANNER) -> dict:
     """Run the fleet; ``on_half()`` is called once, half way (the fault). Returns the tallies."""
     lat, codes, wrong, lock = [], {}, [0], threading.Lock()
     retried = [0]
@@ -171,8 +190,7 @@ def fleet(url: str, robots: int, rate: float, duration_s: float, qs, free, on_ha
 
     def robot(k: int) -> None:
         start, goal = qs[k % len(qs)]
-        body = {"map_id": MAP_ID, "start": start, "goal": goal, "planner": "cprpn", "robot_radius_m": RADIUS_M,
-                "layers": False}
+        body = plan_body(start, goal, map_id, planner)
         with httpx2.Client(base_url=url, timeout=30) as c:
             n = 0
             while True:
@@ -259,15 +277,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--fault", nargs="*", default=[], choices=["kill", "restart", "corrupt"])
     ap.add_argument("--closed", type=int, default=0, metavar="K",
                     help="instead of the fleet: K clients sending back to back (throughput at saturation)")
+    ap.add_argument("--map", default=MAP_ID, help=f"shared map id the robots plan on (default {MAP_ID})")
+    ap.add_argument("--planner", default=PLANNER, help=f"planner every request names (default {PLANNER})")
     ap.add_argument("--out", default=None, help="append one JSON line per run here")
     a = ap.parse_args(argv)
     if a.robots > 200 or a.duration > 600 or a.rate > 20:
         ap.error("bounded: at most 200 robots, 20 plans/s each, 600 s")
-    from cprpn.bench.suites import default_maps_dir
-    from cprpn.maps.io import load_map
-
-    free = load_map(default_maps_dir() / "ros" / "tb3_sandbox.yaml").inflate(RADIUS_M).free
-    qs = queries(16)
+    free = shared_free(a.map)
+    qs = queries(16, map_id=a.map)
     runs = [(c, None) for c in a.configs] + [(a.fault_config, f) for f in a.fault]
     print("| run | requests | answered | req/s | p50 ms | p99 ms | errors | 503 | wrong | retried | "
           "recovery s | client CPU | replicas |")
@@ -279,7 +296,7 @@ def main(argv: list[str] | None = None) -> int:
             holder = {"svc": svc}
             try:
                 svc.wait_up()
-                httpx2.post(f"{svc.url}/v1/plan", json={"map_id": MAP_ID, "start": qs[0][0], "goal": qs[0][1]},
+                httpx2.post(f"{svc.url}/v1/plan", json=plan_body(*qs[0], a.map, a.planner),
                             timeout=60)  # warm every path once
                 on_half = None
                 if fault == "kill":
@@ -300,14 +317,16 @@ def main(argv: list[str] | None = None) -> int:
                     def on_half():
                         assert httpx2.get(f"{svc.url}/v1/maps/{up}", timeout=10).status_code == 200
                         assert httpx2.get(f"{svc.url}/v1/maps/u-{'0' * 64}", timeout=10).status_code == 404
-                res = closed_loop(svc.url, a.closed, a.duration, qs) if a.closed else \
-                    fleet(svc.url, a.robots, a.rate, a.duration, qs, free, on_half)
+                res = closed_loop(svc.url, a.closed, a.duration, qs, a.map, a.planner) if a.closed else \
+                    fleet(svc.url, a.robots, a.rate, a.duration, qs, free, on_half, a.map, a.planner)
                 res["replicas_seen"] = len(holder["svc"].pids())
                 if fault == "restart":  # the upload survived the restart (the store)
                     assert httpx2.get(f"{svc.url}/v1/maps/{up}", timeout=10).status_code == 200
             finally:
                 holder["svc"].stop()
         name = config + (f" + {fault}" if fault else "") + (f" ({a.closed} clients, closed loop)" if a.closed else "")
+        if a.map != MAP_ID or a.planner != PLANNER:
+            name += f" ({a.planner}, {a.map})"
         rec = res.get("recovery_s")
         print(f"| {name} | {res['requests']} | {100 * res['answered_share']:.1f} % | {res['throughput_rps']:.1f} | "
               f"{res['p50_ms'] or float('nan'):.0f} | {res['p99_ms'] or float('nan'):.0f} | {res['errors']} | "
@@ -317,7 +336,7 @@ def main(argv: list[str] | None = None) -> int:
         if a.out:
             with open(a.out, "a") as fh:
                 fh.write(json.dumps({"run": name, "robots": a.robots, "rate": a.rate, "duration_s": a.duration,
-                                     **res}) + "\n")
+                                     "map": a.map, "planner": a.planner, **res}) + "\n")
     return 0
 
 

@@ -231,7 +231,7 @@ def test_plan_reports_the_solve_apart_from_loading(small_map, tmp_path, capsys):
     out = tmp_path / "p.json"
     assert _plan(small_map, "--planner", "astar", "--out", str(out)) == 0
     line = capsys.readouterr().out
-    m = re.search(r"time ([\d.]+) ms \(\+ (\d+) ms one-time loading\)", line)
+    m = re.search(r"time ([\d.]+) ms \(\+ (\d+) ms start-up\)", line)
     assert m, line
     rep = json.loads(out.read_text())
     assert float(m.group(1)) == pytest.approx(1e3 * rep["timings_s"]["total"], abs=0.06)

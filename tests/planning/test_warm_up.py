@@ -62,3 +62,14 @@ def test_the_warm_up_runs_each_kind_of_query_once():
     n = planner.calls
     planner.solve(_problem())
     assert planner.calls == n + 1
+
+
+def test_the_warm_up_leaves_the_proposal_cost_model_alone(tiny_ckpt):
+    """A cold first forward is no measure of a proposal's cost: after the warm-up the learned
+    planner's cost model is what it was, so a 100 ms deadline still gets the network."""
+    from cprpn.planning.registry import get_planner
+
+    planner = get_planner("cprpn", weights=tiny_ckpt)
+    before = planner.proposer.cost.scale
+    planner.warm_up(None, None, 0.05)
+    assert planner.proposer.cost.scale == before

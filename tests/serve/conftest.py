@@ -95,3 +95,41 @@ def stop_process(proc, sig, timeout_s: float) -> tuple[int, float]:
     except subprocess.TimeoutExpired:
         proc.kill()
         raise
+
+
+def start_serve(tmp_path: Path, *args: str, env: dict | None = None):
+    """``cprpn serve --port P *args`` as a process on a free loopback port, its output in
+    ``tmp_path / "serve.log"``: (process, URL, log path). The test stops it."""
+    import subprocess
+    import sys
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    log = tmp_path / "serve.log"
+    with open(log, "w") as out:
+        proc = subprocess.Popen([sys.executable, "-m", "cprpn.cli", "serve", "--port", str(port), *args],
+                                stdout=out, stderr=subprocess.STDOUT, env=env)
+    return proc, f"http://127.0.0.1:{port}", log
+
+
+def wait_up(proc, url: str, log: Path, timeout_s: float) -> None:
+    """Wait until the started service answers ``/healthz``; fails with its log if it exits or
+    takes longer than ``timeout_s``."""
+    deadline = time.monotonic() + timeout_s
+    while not service_up(url):
+        assert proc.poll() is None and time.monotonic() < deadline, log.read_text()
+        time.sleep(0.2)
+
+
+def wall_maps(tmp_path: Path, width: int, height: int) -> Path:
+    """A maps folder holding one Moving AI map ``movingai-wall``: ``width`` x ``height`` cells
+    with a vertical wall down the middle, open for the top and bottom tenth (a detour)."""
+    rows = ["." * width] * height
+    wall = "." * (width // 2) + "@" + "." * (width - width // 2 - 1)
+    rows[height // 10: height - height // 10] = [wall] * (height - 2 * (height // 10))
+    folder = tmp_path / "maps"
+    (folder / "movingai").mkdir(parents=True)
+    (folder / "movingai" / "wall.map").write_text(
+        f"type octile\nheight {height}\nwidth {width}\nmap\n" + "\n".join(rows) + "\n")
+    return folder

@@ -4,13 +4,10 @@ starts on loopback, answers, and stops promptly on SIGINT (130, as the README sa
 import os
 import signal
 import socket
-import subprocess
-import sys
-import time
 
 import pytest
 
-from .conftest import stop_process
+from .conftest import start_serve, stop_process, wait_up
 
 from cprpn.cli import main
 
@@ -51,33 +48,20 @@ def test_port_in_use_is_one_line(capsys):
 
 @pytest.mark.parametrize("sig, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
 def test_cprpn_serve_starts_answers_and_stops(tmp_path, sig, code):
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
-    log = tmp_path / "serve.log"
-    with open(log, "w") as out:
-        proc = subprocess.Popen([sys.executable, "-m", "cprpn.cli", "serve", "--port", str(port),
-                                 "--no-maps", "--workers", "1"], stdout=out,
-                                stderr=subprocess.STDOUT, env={**os.environ, "CPRPN_STORE": str(tmp_path / "store")})
+    proc, url, log = start_serve(tmp_path, "--no-maps", "--workers", "1",
+                                 env={**os.environ, "CPRPN_STORE": str(tmp_path / "store")})
     try:
-        deadline = time.monotonic() + 90
-        while True:
-            assert proc.poll() is None, log.read_text()
-            try:
-                r = httpx2.get(f"http://127.0.0.1:{port}/healthz", timeout=2)
-                break
-            except httpx2.HTTPError:
-                assert time.monotonic() < deadline, log.read_text()
-                time.sleep(0.2)
+        wait_up(proc, url, log, 90)
+        r = httpx2.get(f"{url}/healthz", timeout=2)
         assert r.status_code == 200 and r.json()["workers"] == 1 and r.json()["maps"] == 0
-        assert httpx2.get(f"http://127.0.0.1:{port}/", timeout=5).status_code == 200
+        assert httpx2.get(f"{url}/", timeout=5).status_code == 200
     finally:
         rc, took = stop_process(proc, sig, 30)
     text = log.read_text()
     assert rc == code, text
     assert took < 10, text
     assert "Traceback" not in text and f"stopped ({signal.Signals(sig).name})" in text, text
-    assert f"http://127.0.0.1:{port}/" in text
+    assert f"{url}/" in text
 
 
 def test_ray_replica_counts_become_serve_deployment_options():
@@ -92,3 +76,13 @@ def test_ray_replica_counts_become_serve_deployment_options():
     assert "num_replicas" not in auto and auto["ray_actor_options"] == {"num_cpus": 0.5}
     assert auto["autoscaling_config"] == {"min_replicas": 1, "max_replicas": 4, "initial_replicas": 1,
                                           "target_ongoing_requests": 3}
+
+
+def test_a_store_that_is_not_a_writable_folder_is_one_line(tmp_path, capsys):
+    """--store naming a file, or a folder under a file: one line naming the option, exit 1."""
+    a_file = tmp_path / "maps.txt"
+    a_file.write_text("not a folder")
+    for store, why in ((a_file, "it is a file"), (a_file / "sub", "Not a directory")):
+        assert main(["serve", "--no-maps", "--store", str(store)]) == 1
+        err = capsys.readouterr().err.strip().splitlines()
+        assert err == [f"cprpn serve: error: --store must be a writable folder: {store} ({why})"], err

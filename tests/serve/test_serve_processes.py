@@ -4,15 +4,12 @@ SIGTERM stops the supervisor and every replica (exit 143)."""
 import io
 import os
 import signal
-import socket
-import subprocess
-import sys
 import time
 
 import numpy as np
 import pytest
 
-from .conftest import service_up, stop_process
+from .conftest import start_serve, stop_process, wait_up
 from PIL import Image
 
 httpx2 = pytest.importorskip("httpx2")
@@ -38,17 +35,10 @@ def _wait(cond, timeout_s: float, what: str, log) -> None:
 
 
 def test_two_replicas_share_the_port_and_the_store_and_are_kept_alive(tmp_path):
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
-    url = f"http://127.0.0.1:{port}"
-    log = tmp_path / "serve.log"
-    env = {**os.environ, "CPRPN_STORE": str(tmp_path / "store")}
-    with open(log, "w") as out:
-        proc = subprocess.Popen([sys.executable, "-m", "cprpn.cli", "serve", "--port", str(port), "--no-maps",
-                                 "--workers", "1", "--processes", "2"], stdout=out, stderr=subprocess.STDOUT, env=env)
+    proc, url, log = start_serve(tmp_path, "--no-maps", "--workers", "1", "--processes", "2",
+                                 env={**os.environ, "CPRPN_STORE": str(tmp_path / "store")})
     try:
-        _wait(lambda: service_up(url), 120, "the service did not come up", log)
+        wait_up(proc, url, log, 120)
         pids = set()
         _wait(lambda: len(pids.update(_pids(url)) or pids) >= 2, 120, "one replica only", log)
         assert proc.pid not in pids

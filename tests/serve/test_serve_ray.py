@@ -7,16 +7,13 @@ import concurrent.futures
 import io
 import os
 import signal
-import socket
-import subprocess
-import sys
 import time
 
 import numpy as np
 import pytest
 from PIL import Image
 
-from .conftest import service_up, stop_process
+from .conftest import start_serve, stop_process, wait_up
 
 httpx2 = pytest.importorskip("httpx2")
 pytest.importorskip("fastapi")
@@ -69,23 +66,12 @@ def _png(a: np.ndarray) -> bytes:
 
 @pytest.mark.skipif(not os.path.exists("/proc/net/tcp"), reason="reads listening sockets from /proc")
 def test_ray_deployment_serves_replicas_on_loopback_and_stops(tmp_path):
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
-    url = f"http://127.0.0.1:{port}"
     before = listening()
-    log = tmp_path / "serve.log"
-    env = {**os.environ, "CPRPN_STORE": str(tmp_path / "store")}
-    with open(log, "w") as out:
-        proc = subprocess.Popen([sys.executable, "-m", "cprpn.cli", "serve", "--ray", "--port", str(port),
-                                 "--no-maps", "--replicas", "2", "--replica-cpus", "0.5", "--workers", "4",
-                                 "--batch-window", "300", "--max-batch", "4"],
-                                stdout=out, stderr=subprocess.STDOUT, env=env)
+    proc, url, log = start_serve(tmp_path, "--ray", "--no-maps", "--replicas", "2", "--replica-cpus", "0.5",
+                                 "--workers", "4", "--batch-window", "300", "--max-batch", "4",
+                                 env={**os.environ, "CPRPN_STORE": str(tmp_path / "store")})
     try:
-        deadline = time.monotonic() + 240
-        while not service_up(url):
-            assert proc.poll() is None and time.monotonic() < deadline, log.read_text()
-            time.sleep(0.5)
+        wait_up(proc, url, log, 240)
         # two replicas behind the one port
         pids = set()
         for _ in range(60):

@@ -1,9 +1,10 @@
 """``cprpn plan``: plan one path on a map file and write it as JSON (and a picture).
 
-The line it prints separates the solve's own time from one-time loading: the planner is built
-and solves a tiny warm-up problem first (numba kernels loaded from their cache or compiled,
+The line it prints separates the solve's own time from this process's start-up: the planner is
+built and solves a tiny warm-up problem first (numba kernels loaded from their cache or compiled,
 weights read, the inference runtime and OMPL set up), so "time" is what the same query costs a
-planner that is already loaded (a service, a robot) and "loading" is what this process paid once.
+planner that is already running (a service, a robot) and "start-up" is what this process paid once
+(imports, compiled kernels and, for the learned planners, the network).
 """
 from __future__ import annotations
 
@@ -33,8 +34,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.description = (
         "Load a map (ROS .yaml, .png/.pgm, .npy, Moving AI .map), inflate it by the robot "
         "radius, plan with the chosen planner and print a one-line summary: the solve's time and, "
-        "apart, the one-time loading of the planner; optionally write the path (pixels and "
-        "metres, metrics, validation) as JSON and a PNG. Exit status: 0 path found, 1 bad input, "
+        "apart, this process's start-up (imports, compiled kernels, network); optionally write the "
+        "path (pixels and metres, metrics, validation) as JSON and a PNG. Exit status: 0 path found, 1 bad input, "
         "3 no path (none exists, none inside the planner's restriction, or none found before the "
         "stop condition fired).")
     p.add_argument("--map", required=True, help="map file")
@@ -237,9 +238,9 @@ def weight_option(args: argparse.Namespace, name: str) -> dict:
         return {}
     if name not in WEIGHTED_PLANNERS:
         raise ConfigError(f"--heuristic-weight applies to --planner {', '.join(WEIGHTED_PLANNERS)} only")
-    if not (math.isfinite(w) and w >= 1.0):
-        raise ConfigError(f"--heuristic-weight must be a number >= 1, got {w:g}")
-    return {"heuristic_weight": w}
+    from cprpn.search.astar import check_heuristic_weight
+
+    return {"heuristic_weight": check_heuristic_weight(w, "--heuristic-weight")}
 
 
 def in_metres(e: InvalidPointError, given: tuple[float, float], grid) -> ConfigError:
@@ -311,7 +312,7 @@ def run(args: argparse.Namespace) -> int:
 def _write_report(out: Path, grid, result, start, goal, reference, map_path, radius: float,
                   load_s: float, robot=None) -> None:
     """The JSON of ``--out``: planning.api.plan_report plus the reference, the map, the radius
-    and the one-time loading (``load_s``; ``timings_s`` is the solve's own)."""
+    and the process's start-up (``load_s``; ``timings_s`` is the solve's own)."""
     from cprpn.fsutil import atomic_write_json
     from cprpn.planning.api import plan_report
     from cprpn.planning.base import strict_json
@@ -351,7 +352,7 @@ def _picture(png: Path, grid, problem, result, region, name: str, shown) -> None
 
 
 def summary(result, resolution: float, reference=None, load_s: float | None = None) -> str:
-    """One line: status, length in px and m, the solve's time (and apart, the one-time loading),
+    """One line: status, length in px and m, the solve's time (and apart, the process's start-up),
     rung, planner (and the ratio when known)."""
     t = result.timings.get("total", float("nan")) * 1e3
     if result.success:
@@ -361,6 +362,6 @@ def summary(result, resolution: float, reference=None, load_s: float | None = No
             length += f", {result.length_px / reference.length_px:.3f} x {what}"
     else:
         length = f"no path ({result.info.get('reason', result.info.get('error', ''))})".replace(" ()", "")
-    loading = f" (+ {load_s * 1e3:.0f} ms one-time loading)" if load_s is not None else ""
+    loading = f" (+ {load_s * 1e3:.0f} ms start-up)" if load_s is not None else ""
     rung = f"  rung {result.rung}" if result.rung is not None else ""
     return f"{result.status}  {length}  time {t:.1f} ms{loading}{rung}  planner {result.planner}"

@@ -20,6 +20,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         DEFAULT_REQUEST_TIMEOUT_S,
         default_workers,
     )
+    from cprpn.serve.supervisor import MAX_PROCESSES
 
     p = sub.add_parser(
         "serve", help="run the HTTP planning service with its browser viewer",
@@ -58,9 +59,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--max-batch", type=int, default=8, metavar="N", help="largest batch (default 8)")
     p.add_argument("--processes", type=int, default=1, metavar="N",
                    help="service processes sharing the port and the store, kept alive by a supervisor "
-                        "that passes SIGINT/SIGTERM on (default 1: this process serves)")
+                        "that passes SIGINT/SIGTERM on (default 1: this process serves; at most "
+                        f"{MAX_PROCESSES}; more than the cores, here {default_workers()}, is warned about)")
     p.add_argument("--socket-fd", type=int, default=None, metavar="FD",
                    help="serve on this inherited listening socket (how --processes starts its replicas)")
+    p.add_argument("--supervisor-pid", type=int, default=None, metavar="PID",
+                   help="stop when process PID ends, however it ends (how --processes ties its "
+                        "replicas to the supervisor)")
     from cprpn.serve.ray_serve import DEFAULT_REPLICA_CPUS, DEFAULT_TARGET_ONGOING
 
     ray = p.add_argument_group("Ray Serve (the [ray] extra; docs/services.md)")
@@ -79,8 +84,10 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def store_options(args: argparse.Namespace) -> dict:
-    """create_app's store_dir / store_bytes from --store / --store-bytes / --no-store."""
-    from cprpn.serve.mapdir import DEFAULT_STORE_BYTES, default_store_dir
+    """create_app's store_dir / store_bytes from --store / --store-bytes / --no-store; the folder
+    is created and checked here, before any replica or network starts (one line when it cannot
+    be: a file, a parent that is a file, no permission)."""
+    from cprpn.serve.mapdir import DEFAULT_STORE_BYTES, default_store_dir, writable_folder
 
     if args.no_store:
         if args.store is not None:
@@ -89,10 +96,33 @@ def store_options(args: argparse.Namespace) -> dict:
     size = DEFAULT_STORE_BYTES if args.store_bytes is None else args.store_bytes
     if size < 1:
         raise ConfigError(f"--store-bytes must be a positive number of bytes, got {size}")
-    return {"store_dir": args.store if args.store is not None else default_store_dir(), "store_bytes": size}
+    folder = args.store if args.store is not None else default_store_dir()
+    try:
+        writable_folder(folder)
+    except OSError as e:
+        raise ConfigError(f"--store must be a writable folder: {folder} ({e.strerror or e})") from None
+    return {"store_dir": folder, "store_bytes": size}
+
+
+def check_processes(n: int) -> None:
+    """--processes is 1..MAX_PROCESSES (ConfigError); more than the cores plans no faster (the
+    work is CPU-bound) and costs a network's memory each: a warning on stderr."""
+    from cprpn.serve.limits import default_workers
+    from cprpn.serve.supervisor import MAX_PROCESSES
+
+    if not 1 <= n <= MAX_PROCESSES:
+        raise ConfigError(f"--processes must be in 1..{MAX_PROCESSES}, got {n}")
+    cores = default_workers()
+    if n > cores:
+        print(f"cprpn serve: warning: --processes {n} is more than the {cores} cores this process may "
+              f"use: replicas beyond one per core add memory, not throughput", file=sys.stderr, flush=True)
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.supervisor_pid is not None:  # a replica: first of all, stop when the supervisor ends
+        from cprpn.serve.supervisor import follow_supervisor
+
+        follow_supervisor(args.supervisor_pid)
     try:
         import uvicorn
 
@@ -100,7 +130,8 @@ def run(args: argparse.Namespace) -> int:
     except ImportError as e:
         raise ConfigError(f"cprpn serve needs the [serve] extra ({e.name} is missing): "
                           f"pip install 'cprpn[serve]'") from None
-    from cprpn.serve.signals import STOP_GRACE_S, Interrupted, StopSignals, leave_if_busy, wait_until
+    from cprpn.serve.signals import (STOP_GRACE_S, Interrupted, StopSignals, exit_now, leave_if_busy,
+                                     wait_until)
 
     if not 0 < args.port < 65536:
         raise ConfigError(f"--port must be in 1..65535, got {args.port}")
@@ -113,8 +144,7 @@ def run(args: argparse.Namespace) -> int:
     if not (args.batch_window >= 0) or args.max_batch < 1:
         raise ConfigError(f"--batch-window must be >= 0 ms and --max-batch >= 1, got {args.batch_window:g}, "
                           f"{args.max_batch}")
-    if args.processes < 1:
-        raise ConfigError(f"--processes must be a positive integer, got {args.processes}")
+    check_processes(args.processes)
     if args.ray:
         if args.processes > 1 or args.socket_fd is not None:
             raise ConfigError("--ray runs replicas itself (--replicas): not with --processes or --socket-fd")
@@ -140,6 +170,8 @@ def run(args: argparse.Namespace) -> int:
             app = create_app(limits, maps_dir=None if args.no_maps else args.maps_dir, warm=True, **store,
                              batch_window_s=args.batch_window / 1e3, max_batch=args.max_batch)
             svc = app.state.service
+            if stop.signum is not None:  # a stop during start-up that a library's handler swallowed
+                raise Interrupted(stop.signum)
             print(f"cprpn serve: http://{_url_host(args.host)}:{args.port}/  ({limits.workers} "
                   f"workers, {len(svc.store.list())} maps, default planner {svc.default_planner})",
                   flush=True)
@@ -159,6 +191,7 @@ def run(args: argparse.Namespace) -> int:
         if svc is not None:
             leave_if_busy(lambda t: wait_until(lambda: svc.gate.in_use == 0, t), stop.exit_code,
                           lambda text: print(f"cprpn serve: {text}", file=sys.stderr))
+        exit_now(stop.exit_code)
     return stop.exit_code
 
 

@@ -100,6 +100,17 @@ class ProposeThenPlan(PlannerBase):
     def default_stop(self) -> StopCondition | None:
         return self.planner.default_stop()
 
+    def warm_up(self, robot=None, role: str | None = None, resolution: float | None = None) -> float:
+        """:meth:`PlannerBase.warm_up`, leaving the proposer's cost model as it was: a cold
+        first forward (kernels loading, the runtime's first call) is no measure of what a
+        proposal costs, and would make the next deadlines plan without one."""
+        cost = getattr(self.proposer, "cost", None)
+        scale = getattr(cost, "scale", None)
+        seconds = super().warm_up(robot, role, resolution)
+        if scale is not None:
+            cost.scale = scale
+        return seconds
+
     def warmup_side(self, resolution: float | None) -> int:
         """The smallest doubling of the base side whose view the proposer runs its network on
         (so the warm-up loads the forward and the region stages too), capped."""

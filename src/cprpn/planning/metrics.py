@@ -10,16 +10,16 @@ so the 45° steps of a grid path count and the tiny bends smoothing leaves do no
 segments are ignored.
 
 The length ratio needs a reference: :func:`reference_length` gives the exact any-angle optimum
-(a visibility graph over the convex obstacle corners inside Theta*'s ellipse, searched per query:
-a few ms on a dense 480 px forest) when that ellipse holds at most
-``visibility.REFERENCE_MAX_CORNERS`` corners, else Lazy Theta* and says so: Theta* is not the
-optimum (on random-32-32-20 it is 15.0 px where the optimum is 14.216), so a ratio against it
-must not be called one.
+(A* over the convex obstacle corners inside Theta*'s ellipse, each corner's edges found by a
+local visibility scan), or, past the search's budget, Lazy Theta* named an upper bound with the
+optimum's bracket: Theta* is not the optimum (on random-32-32-20 it is 15.0 px where the optimum
+is 14.216; on 1-px mazes a third longer), so a ratio against it must not be called one.
 """
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass
+import threading
+import zlib
+from collections import OrderedDict
 
 import numpy as np
 
@@ -28,46 +28,16 @@ from cprpn.search.geometry import polyline_length
 CLEARANCE_STEP_PX = 0.25
 
 
-@dataclass(frozen=True)
-class Reference:
-    """A reference length for the ratio: ``method`` is "visibility-graph" (exact) or
-    "theta-star" (Lazy Theta*, near-optimal); ``length_px`` is inf when no path exists."""
-
-    length_px: float
-    method: str
-    corners: int
-
-    @property
-    def exact(self) -> bool:
-        return self.method == "visibility-graph"
-
-    @property
-    def found(self) -> bool:
-        return math.isfinite(self.length_px)
-
-    @property
-    def label(self) -> str:
-        """What to call it in a printout."""
-        if self.exact:
-            return "exact any-angle optimum (visibility graph)"
-        return (f"Lazy Theta* (near-optimal any-angle; the exact visibility graph of "
-                f"{self.corners} corners is too large)")
-
-    def to_dict(self) -> dict:
-        return {"length_px": self.length_px if self.found else None, "method": self.method,
-                "exact": self.exact}
-
-
-def reference_length(free: np.ndarray, start, goal, *, max_corners: int | None = None) -> Reference:
-    """The any-angle reference between the start and goal pixels of the ``free`` mask: the exact
-    optimum (a visibility graph over the convex corners inside Theta*'s ellipse,
-    :func:`cprpn.search.visibility.anyangle_reference`) when that ellipse holds at most
-    ``max_corners`` corners (None: REFERENCE_MAX_CORNERS), else Lazy Theta*, labelled so."""
+def reference_length(free: np.ndarray, start, goal, *, max_corners: int | None = None):
+    """The any-angle reference between the start and goal pixels of the ``free`` mask, a
+    :class:`cprpn.search.visibility.AnyAngleReference`: the exact optimum (A* over the convex
+    obstacle corners inside Theta*'s ellipse) unless the search runs past its budget or the
+    ellipse holds more than ``max_corners`` corners (None: REFERENCE_MAX_CORNERS); then Lazy
+    Theta*, labelled an upper bound with the optimum's bracket."""
     from cprpn.search.visibility import REFERENCE_MAX_CORNERS, anyangle_reference
 
-    r = anyangle_reference(free, start, goal,
-                           max_corners=REFERENCE_MAX_CORNERS if max_corners is None else max_corners)
-    return Reference(r.length if r.result.found else math.inf, r.kind, r.corners)
+    return anyangle_reference(free, start, goal,
+                              max_corners=REFERENCE_MAX_CORNERS if max_corners is None else max_corners)
 
 
 def path_metrics(free: np.ndarray, path, *, reference_length: float | None = None,
@@ -100,23 +70,57 @@ def path_metrics(free: np.ndarray, path, *, reference_length: float | None = Non
 def min_clearance(free: np.ndarray, path) -> float:
     """Smallest distance (px) from the finely sampled path to an obstacle pixel centre; inf when
     the map has no obstacles."""
+    free = np.asarray(free, dtype=bool)
+    p = np.asarray(path, dtype=float).reshape(-1, 2)
+    tree = _obstacle_edges(free)
+    if tree is None:
+        return float("inf")
+    if len(p) == 0:
+        return float("nan")
+    at_vertex, _ = tree.query(p)
+    best = float(at_vertex.min())
+    # distance is 1-Lipschitz, so no point of segment (a, b) is nearer than (d(a) + d(b) - |ab|) / 2:
+    # only the segments that could beat the vertices are sampled
+    seg = np.diff(p, axis=0)
+    near = (at_vertex[:-1] + at_vertex[1:] - np.hypot(seg[:, 0], seg[:, 1])) / 2 < best + 1e-9
+    if near.any():
+        dist, _ = tree.query(_sample(p, CLEARANCE_STEP_PX, near))
+        best = min(best, float(dist.min()))
+    return best
+
+
+_EDGE_TREES: OrderedDict = OrderedDict()  # (shape, crc32 of the packed mask) -> (packed mask, tree)
+_EDGE_TREES_KEPT = 8
+_EDGE_TREES_LOCK = threading.Lock()
+
+
+def _obstacle_edges(free: np.ndarray):
+    """A KD-tree of the obstacles' boundary pixel centres (x, y) of ``free`` (None: no obstacle),
+    kept for the last few masks and matched by content: building it reads the whole map (30 ms
+    at 1 Mpx), a service plans many queries on one map."""
     from scipy.ndimage import binary_erosion  # here: scipy (~0.3 s of start-up) only for reports
     from scipy.spatial import cKDTree
 
-    free = np.asarray(free, dtype=bool)
+    bits = np.packbits(free, axis=None)
+    key = (free.shape, zlib.crc32(bits))
+    with _EDGE_TREES_LOCK:
+        hit = _EDGE_TREES.get(key)
+        if hit is not None and np.array_equal(hit[0], bits):
+            _EDGE_TREES.move_to_end(key)
+            return hit[1]
     occ = ~free
-    if not occ.any():
-        return float("inf")
-    p = np.asarray(path, dtype=float).reshape(-1, 2)
-    if len(p) == 0:
-        return float("nan")
-    # the nearest obstacle centre to any free point is always an obstacle pixel with a
-    # non-obstacle 4-neighbour, so only the obstacles' boundary pixels are needed
-    edge = occ & ~binary_erosion(occ, border_value=1)
-    rows, cols = np.nonzero(edge)
-    tree = cKDTree(np.stack([cols, rows], axis=1).astype(float))
-    dist, _ = tree.query(_sample(p, CLEARANCE_STEP_PX))
-    return float(dist.min())
+    tree = None
+    if occ.any():
+        # the nearest obstacle centre to any free point is always an obstacle pixel with a
+        # non-obstacle 4-neighbour, so only the obstacles' boundary pixels are needed
+        edge = occ & ~binary_erosion(occ, border_value=1)
+        rows, cols = np.nonzero(edge)
+        tree = cKDTree(np.stack([cols, rows], axis=1).astype(float))
+    with _EDGE_TREES_LOCK:
+        _EDGE_TREES[key] = (bits, tree)
+        while len(_EDGE_TREES) > _EDGE_TREES_KEPT:
+            _EDGE_TREES.popitem(last=False)
+    return tree
 
 
 def turning(path, threshold_deg: float = 10.0) -> tuple[int, float]:
@@ -134,13 +138,16 @@ def turning(path, threshold_deg: float = 10.0) -> tuple[int, float]:
     return int((deg > threshold_deg).sum()), float(deg.max())
 
 
-def _sample(p: np.ndarray, step: float) -> np.ndarray:
-    """Points along the polyline at most ``step`` px apart, vertices included."""
+def _sample(p: np.ndarray, step: float, segments: np.ndarray | None = None) -> np.ndarray:
+    """Points along the polyline at most ``step`` px apart, vertices included (with a bool mask
+    ``segments``: the points of those segments only, the first vertex left out)."""
     if len(p) < 2:
         return p
-    out = [p[:1]]
-    for a, b in zip(p[:-1], p[1:]):
-        n = max(int(np.ceil(np.hypot(*(b - a)) / step)), 1)
-        t = np.arange(1, n + 1)[:, None] / n
-        out.append(a + t * (b - a))
-    return np.concatenate(out)
+    seg = np.diff(p, axis=0)
+    n = np.maximum(np.ceil(np.hypot(seg[:, 0], seg[:, 1]) / step).astype(np.int64), 1)
+    if segments is not None:
+        n = np.where(segments, n, 0)
+    which = np.repeat(np.arange(len(seg)), n)  # segment of each sample
+    t = (np.arange(len(which)) - np.repeat(np.cumsum(n) - n, n) + 1) / np.repeat(n, n)
+    points = p[which] + t[:, None] * seg[which]
+    return points if segments is not None else np.concatenate([p[:1], points])

@@ -9,15 +9,22 @@ not a coordinate), 400 for a bad or truncated file, 404 for an unknown map, 413 
 The planners' answers are the JSON ``cprpn plan --out`` writes. The field checks are the CLI's
 own functions (``check_robot_radius``, ``check_threshold``, ``check_threshold_range``), so a
 value is refused with the same bound and words everywhere.
+
+The request path is kept to a few milliseconds beyond the planner (``benchmarks/http_overhead.py``):
+maps are inflated once per radius, the report is made JSON-ready once, and one request of each
+warm planner runs through the whole app before the server listens, so the first client does not
+pay for compilation and imports.
 """
 from __future__ import annotations
 
 import asyncio
 import base64
 import io
+import json
 import logging
 import os
 import threading
+from collections import OrderedDict
 from concurrent.futures import Future, ThreadPoolExecutor
 from contextlib import asynccontextmanager
 from importlib.resources import files as package_files
@@ -35,18 +42,25 @@ from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, StrictBool, 
 from pydantic_core import PydanticCustomError
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
+try:  # optional: encodes a plan's JSON ten times faster (json_bytes)
+    import orjson
+except ImportError:
+    orjson = None
+
 from cprpn.planning.base import strict_json  # the one JSON rule, as `cprpn plan --out`
 from cprpn.errors import ConfigError, CprpnError, InvalidPointError, MapFormatError
 from cprpn.kinematics.robot import DEFAULT_FOOTPRINT_M, DEFAULT_TURNING_RADIUS_M
-from cprpn.maps.grid import ROBOT_RADIUS_M, check_robot_radius
+from cprpn.maps.grid import ROBOT_RADIUS_M, OccupancyGrid, check_robot_radius
 from cprpn.maps.io import map_picture
 from cprpn.planning.api import default_planner, metre_points, plan_report
 from cprpn.planning.problem import Problem
 from cprpn.planning.region_rule import THRESHOLD_RANGE_TEXT, check_threshold, check_threshold_range
-from cprpn.planning.registry import CPRPN_PLANNERS, get_planner, is_kinematic, planner_names
+from cprpn.planning.registry import (CPRPN_PLANNERS, WEIGHTED_PLANNERS, get_planner, is_kinematic,
+                                     planner_names, takes_region_rule)
 from cprpn.planning.service import PlannerCache
 from cprpn.planning.smooth import DENSE_STEP_PX, densify
 from cprpn.planning.stop import time_limit
+from cprpn.search.astar import check_heuristic_weight
 from cprpn.serve.limits import MAX_ROBOT_RADIUS_M, LimitExceeded, Limits
 from cprpn.planning.batching import DEFAULT_MAX_BATCH
 from cprpn.serve.mapdir import DEFAULT_STORE_BYTES, MapDirectory
@@ -57,6 +71,8 @@ log = logging.getLogger(__name__)
 API_VERSION = "1"
 WEB_DIR = Path(str(package_files("cprpn") / "web"))
 THRESHOLD_PLANNERS = CPRPN_PLANNERS  # threshold(_range) apply to these (the registry says which)
+PLANNER_VARIANTS_KEPT = 16  # planners built for a request's threshold / heuristic weight, reused
+WARM_PLANNERS = ("astar",)  # warmed at start-up besides the default planner: the exact reference
 
 
 def _cprpn_check(check, name: str, what: str | None = None):
@@ -88,6 +104,7 @@ RobotRadius = Annotated[float, _cprpn_check(check_robot_radius, "robot_radius_m"
 Threshold = Annotated[float, _cprpn_check(check_threshold, "threshold",
                                           f"a number in {THRESHOLD_RANGE_TEXT}")]
 ThresholdRange = Annotated[tuple[float, float], _cprpn_check(_check_range, "threshold_range")]
+HeuristicWeight = Annotated[float, _cprpn_check(check_heuristic_weight, "heuristic_weight")]
 Point = tuple[StrictFloat, StrictFloat]  # JSON numbers: 3 and 3.0 are, true and "3" are not
 Pose = Annotated[list[StrictFloat], Field(min_length=2, max_length=3)]  # (x, y) or (x, y, θ)
 
@@ -122,6 +139,10 @@ class PlanRequest(BaseModel):
     threshold_range: ThresholdRange | None = Field(None, description=(
         "[lo, hi], 0 < lo <= hi < 1: the connecting threshold for planner cprpn, as `cprpn plan "
         "--threshold-range`"))
+    heuristic_weight: HeuristicWeight | None = Field(None, description=(
+        "weighted search for planner " + ", ".join(WEIGHTED_PLANNERS) + ", as `cprpn plan "
+        "--heuristic-weight`: W >= 1 trades length for speed (length <= W x the planner's optimum; "
+        "default 1)"))
     robot: Literal["holonomic", "car", "dubins"] = Field("holonomic", description=(
         "motion model: holonomic (a point on the map inflated by robot_radius_m), car (Reeds–Shepp) "
         "or dubins (forward only); car and dubins plan poses with planner hybrid-astar or "
@@ -182,6 +203,8 @@ class PlanningService:
         self._executor: ThreadPoolExecutor | None = None
         self._executor_lock = threading.Lock()
         self.gate = _Gate(limits.pending)
+        self._variants: OrderedDict[tuple, object] = OrderedDict()
+        self._variants_lock = threading.Lock()
 
     def executor(self) -> ThreadPoolExecutor:
         """The worker pool, made on first use (and again after a lifespan shutdown: test
@@ -235,6 +258,9 @@ class PlanningService:
                                           f"{' or '.join(THRESHOLD_PLANNERS)} only, not {name}")
         if req.threshold is not None and req.threshold_range is not None:
             raise _field_error("threshold_range", "give threshold or threshold_range, not both")
+        if req.heuristic_weight is not None and name not in WEIGHTED_PLANNERS:
+            raise _field_error("heuristic_weight", f"heuristic_weight applies to planner "
+                                                   f"{', '.join(WEIGHTED_PLANNERS)} only, not {name}")
         self.robot_of(req)  # the robot fields agree (422 before any work)
 
     def robot_of(self, req: PlanRequest):
@@ -272,19 +298,41 @@ class PlanningService:
         return req.planner or (self.default_kinematic_planner if req.robot != "holonomic" else self.default_planner)
 
     def planner_for(self, req: PlanRequest):
-        """The cached planner, or for a threshold one sharing the cached planner's network (a
-        planner per threshold value would load the network once per value a client sends)."""
+        """The cached planner, or for a threshold or heuristic weight one built with it (sharing
+        the cached planner's network: a planner per value would load the network once per value
+        a client sends), kept for the next PLANNER_VARIANTS_KEPT such requests so that repeated
+        values do not warm a new planner up each time."""
         name = self.planner_name(req)
         planner = self.planners.get(name)
-        if req.threshold is None and req.threshold_range is None:
+        options = {k: v for k, v in (("threshold", req.threshold), ("threshold_range", req.threshold_range),
+                                     ("heuristic_weight", req.heuristic_weight)) if v is not None}
+        if not options:
             return planner
-        return get_planner(name, predictor=planner.predictor, threshold=req.threshold,
-                           threshold_range=req.threshold_range)
+        key = (name, tuple(sorted(options.items())))
+        with self._variants_lock:
+            variant = self._variants.get(key)
+            if variant is not None:
+                self._variants.move_to_end(key)
+                return variant
+        if takes_region_rule(name):
+            options["predictor"] = planner.predictor
+        variant = get_planner(name, **options)
+        with self._variants_lock:
+            self._variants[key] = variant
+            while len(self._variants) > PLANNER_VARIANTS_KEPT:
+                self._variants.popitem(last=False)
+        return variant
 
     def plan_job(self, req: PlanRequest) -> dict:
         robot = self.robot_of(req)
         # a car or dubins robot carries its footprint: the map is not inflated again
         grid = self.store.inflated(req.map_id, 0.0 if robot is not None else req.robot_radius_m)
+        return self.plan_on(grid, req, robot)
+
+    def plan_on(self, grid, req: PlanRequest, robot=None) -> dict:
+        """The answer to ``req`` on ``grid`` (inflated as the request says): JSON-ready, as
+        ``plan_report`` makes it plus the service's fields (each JSON-ready as added: the
+        report is not walked twice)."""
         start, goal = req.start, req.goal
         if req.units == "m":
             start, goal = metre_points(grid, start, goal)
@@ -296,14 +344,19 @@ class PlanningService:
             raise _field_error("start", result.info.get("reason") or "the planner refused this query")
         ends = (problem.start_pose, problem.goal_pose) if robot is not None else (problem.start, problem.goal)
         report = plan_report(grid, result, *ends, robot=robot)
-        report.update(map_id=req.map_id, robot_radius_m=req.robot_radius_m, units=req.units)
+        report.update(map_id=req.map_id, robot_radius_m=float(req.robot_radius_m), units=req.units)
         if req.dense:
             dense = densify(result.path, DENSE_STEP_PX) if result.success else np.zeros((0, 2))
-            report.update(path_dense_px=dense.tolist(),
-                          path_dense_m=grid.pixel_to_world(dense).tolist() if len(dense) else [])
+            report.update(path_dense_px=strict_json(dense),
+                          path_dense_m=strict_json(grid.pixel_to_world(dense)) if len(dense) else [])
         report.update(_layers(result.proposal, grid.free) if req.layers else
                       {"region": None, "probability": None})
-        return strict_json(report)
+        return report
+
+    def plan_body(self, req: PlanRequest) -> bytes:
+        """:meth:`plan_job`'s answer as JSON, encoded here on the worker thread: never on the
+        event loop, which stays free for other requests."""
+        return json_bytes(self.plan_job(req))
 
     def upload_job(self, files: list[tuple[str, bytes]]) -> dict:
         return self.store.add_upload(files).info()
@@ -312,9 +365,27 @@ class PlanningService:
         return _png(map_picture(self.store.get(map_id).grid))
 
     def warm(self) -> None:
-        """Build the default planner now (the learned one loads its network) so the first
-        request does not pay for it."""
-        self.planners.get(self.default_planner)
+        """Build the default planner (the learned one loads its network) and WARM_PLANNERS now,
+        and answer one small request with each (kernels compile or load, the report's and the
+        pictures' imports load), so that the first client's request costs what any other does."""
+        free = np.ones((24, 24), dtype=bool)
+        free[4:20, 11:13] = False  # a wall: every stage of a planner runs
+        grid = OccupancyGrid(~free, 0.05, (0.0, 0.0), {})
+        for name in dict.fromkeys((self.default_planner, *WARM_PLANNERS)):
+            try:
+                self.plan_on(grid, PlanRequest(map_id="warm-up", start=[3.0, 12.0], goal=[20.0, 12.0],
+                                               planner=name, layers=True, dense=True))
+            except CprpnError as e:  # serve anyway: its first request pays, and says what is wrong
+                log.warning("warm-up of planner %s failed: %s", name, e)
+
+
+def json_bytes(obj) -> bytes:
+    """``obj`` (JSON-ready: :func:`strict_json`) as compact JSON, by orjson when it is installed:
+    a 700-point plan is 25 kB of floats, 2 ms for the standard encoder, 0.2 ms for orjson (the
+    same numbers when parsed)."""
+    if orjson is not None:
+        return orjson.dumps(obj)
+    return json.dumps(obj, ensure_ascii=False, allow_nan=False, separators=(",", ":")).encode()
 
 
 def _png(a: np.ndarray) -> bytes:
@@ -477,8 +548,10 @@ def create_app(limits: Limits | None = None, maps_dir: str | Path | None = "shar
     async def planners() -> dict:
         return {"planners": planner_names(), "default": svc.default_planner,
                 "defaults": {"robot_radius_m": ROBOT_RADIUS_M, "time_limit": None, "units": "px",
-                             "threshold": None, "threshold_range": None, "dense": False},
+                             "threshold": None, "threshold_range": None, "heuristic_weight": None,
+                             "dense": False},
                 "threshold_planners": list(THRESHOLD_PLANNERS),
+                "weighted_planners": list(WEIGHTED_PLANNERS),
                 "kinematic_planners": [n for n in planner_names() if is_kinematic(n)],
                 "default_kinematic": svc.default_kinematic_planner,
                 "robot_defaults": {"turning_radius_m": DEFAULT_TURNING_RADIUS_M,
@@ -529,10 +602,10 @@ def create_app(limits: Limits | None = None, maps_dir: str | Path | None = "shar
                           "has none), and with dense: true path_dense_px / path_dense_m (points "
                           "at most one cell apart). No path is 200 with status no_path (or "
                           "not_found, timeout); a bad field is 422.")
-    async def plan(req: PlanRequest) -> JSONResponse:
+    async def plan(req: PlanRequest) -> Response:
         svc.check_request(req)  # 422
         svc.store.get(req.map_id)  # 404 before queueing
-        return JSONResponse(await svc.offload(svc.plan_job, req))
+        return Response(await svc.offload(svc.plan_body, req), media_type="application/json")
 
     return app
 

@@ -12,6 +12,7 @@ file modification time (touched on every read), to a size cap in bytes.
 """
 from __future__ import annotations
 
+import errno
 import hashlib
 import json
 import logging
@@ -51,12 +52,24 @@ def default_store_dir() -> Path:
     return Path(base) / "cprpn" / "maps"
 
 
+def writable_folder(root: str | os.PathLike) -> Path:
+    """``root`` as a folder this process can write in, created (with its parents) when missing;
+    OSError whose ``strerror`` says why not in a few words (a file is there, a parent is a file,
+    no permission, a read-only file system)."""
+    path = Path(root)
+    if path.exists() and not path.is_dir():
+        raise NotADirectoryError(errno.ENOTDIR, "it is a file", str(path))
+    path.mkdir(parents=True, exist_ok=True)
+    if not os.access(path, os.W_OK | os.X_OK):
+        raise PermissionError(errno.EACCES, "not writable", str(path))
+    return path
+
+
 class MapDirectory:
     """The uploads of every process that opens ``root``: put, get (verified), delete, LRU."""
 
     def __init__(self, root: str | os.PathLike, max_bytes: int = DEFAULT_STORE_BYTES) -> None:
-        self.root = Path(root)
-        self.root.mkdir(parents=True, exist_ok=True)
+        self.root = writable_folder(root)
         self.max_bytes = int(max_bytes)
 
     def path(self, mid: str) -> Path:

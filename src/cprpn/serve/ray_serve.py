@@ -26,6 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from cprpn.errors import ConfigError
+from cprpn.serve.signals import STOP_GRACE_S
 
 APP_NAME = "cprpn"               # the Serve application (and deployment) name
 LOOPBACK = "127.0.0.1"
@@ -61,7 +62,11 @@ class ReplicaSet:
         wait stays bounded as with ``--processes``."""
         lo, hi = self.replicas
         opts: dict = {"name": APP_NAME, "ray_actor_options": {"num_cpus": self.cpus},
-                      "max_ongoing_requests": max_ongoing, "max_queued_requests": max_ongoing * hi}
+                      "max_ongoing_requests": max_ongoing, "max_queued_requests": max_ongoing * hi,
+                      # a stop abandons requests after STOP_GRACE_S, as with --processes (Ray's
+                      # defaults, 20 s and a 2 s poll, kept a stop waiting half a minute)
+                      "graceful_shutdown_timeout_s": STOP_GRACE_S,
+                      "graceful_shutdown_wait_loop_s": min(STOP_GRACE_S, 0.25)}
         if lo == hi:
             opts["num_replicas"] = lo
         else:
@@ -129,7 +134,11 @@ class PlanningReplica:
         from cprpn.serve.app import create_app
 
         loop = asyncio.get_running_loop()
-        return create_app(**self.app_options, warm=True, batcher=partial(ServeBatcher, loop=loop))
+        build = partial(create_app, **self.app_options, warm=True,
+                        batcher=partial(ServeBatcher, loop=loop))
+        # built on a thread: the warm-up's forwards go through ServeBatcher, which waits on
+        # this loop (building on the loop itself deadlocked with a batch window)
+        return await loop.run_in_executor(None, build)
 
 
 def build_application(app_options: dict, replica_set: ReplicaSet):
@@ -185,9 +194,10 @@ def deploy(app_options: dict, replica_set: ReplicaSet) -> None:
 
 
 def shutdown(own_cluster: bool = True) -> None:
-    """Leave the cluster: on a local cluster started by :func:`start` stop Serve (and the cluster
-    stops with the driver); on a joined one delete only this application, leaving Serve and
-    whatever else runs there to its operator."""
+    """Leave the cluster: a local cluster started by :func:`start` is stopped with everything in
+    it (its raylet ends every worker: Serve's own graceful shutdown waited on its controller for
+    30 s and more, the actors running meanwhile); on a joined one delete only this application,
+    leaving Serve and whatever else runs there to its operator."""
     try:
         import ray
         from ray import serve
@@ -195,9 +205,7 @@ def shutdown(own_cluster: bool = True) -> None:
         return
     if ray.is_initialized():
         try:
-            if own_cluster:
-                serve.shutdown()
-            else:
+            if not own_cluster:
                 serve.delete(APP_NAME)
         finally:
             ray.shutdown()

@@ -9,6 +9,7 @@ Nothing here imports a server or ROS.
 """
 from __future__ import annotations
 
+import logging
 import os
 import signal
 import sys
@@ -85,6 +86,14 @@ def leave_if_busy(idle: Callable[[float], bool], exit_code: int, say: Callable[[
     if idle(grace_s):
         return
     say(f"work still running after {grace_s:g} s: abandoned")
+    exit_now(exit_code)
+
+
+def exit_now(exit_code: int) -> None:
+    """End the process with ``exit_code`` now, output flushed, without the interpreter's teardown
+    (with torch and numba loaded it takes 0.7 s alone and seconds on a busy machine: a stopped
+    service, or a replica whose supervisor died, would linger that long)."""
+    logging.shutdown()
     sys.stdout.flush()
     sys.stderr.flush()
     os._exit(exit_code)

@@ -133,7 +133,7 @@ class MapStore:
             return []
         added = []
         for path in _shared_map_files(Path(maps_dir)):
-            map_id = f"{path.parent.name}-{path.stem}"
+            map_id = shared_map_id(path)
             try:
                 grid = load_map(path)
                 self._check_pixels(grid.width * grid.height, path.name)
@@ -251,6 +251,20 @@ def _yaml_image_name(data: bytes, name: str) -> str:
     if image.lower() in ("map.yaml",):
         raise MapFormatError(f"{name}: 'image' names the YAML itself")
     return image
+
+
+def shared_map_id(path: Path) -> str:
+    """The id a shared map file is served under: its folder and stem (``ros-tb3_sandbox``)."""
+    return f"{path.parent.name}-{path.stem}"
+
+
+def shared_map_path(maps_dir: Path, map_id: str) -> Path:
+    """The file shared map ``map_id`` is loaded from (benchmarks load the map the service plans
+    on); KeyError when ``maps_dir`` has none."""
+    for path in _shared_map_files(Path(maps_dir)):
+        if shared_map_id(path) == map_id:
+            return path
+    raise KeyError(f"no shared map {map_id!r} in {maps_dir}")
 
 
 def _shared_map_files(root: Path) -> list[Path]:

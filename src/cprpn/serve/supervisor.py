@@ -5,15 +5,19 @@ one interpreter; N processes use N cores. The supervisor binds the socket once a
 every replica (each runs ``cprpn serve --socket-fd FD``; the kernel hands each new connection to
 one of the processes waiting in accept), restarts a replica that dies, and passes SIGINT/SIGTERM
 on to all of them. Replicas share uploaded maps through the store folder (:mod:`cprpn.serve.mapdir`).
+A replica follows its supervisor (:func:`follow_supervisor`): when the supervisor dies, even by
+SIGKILL, every replica gets SIGTERM and stops, so none is left serving under PID 1.
 Nothing here imports a server.
 """
 from __future__ import annotations
 
+import ctypes
 import os
 import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 
 from cprpn.serve.signals import STOP_GRACE_S, StopSignals
@@ -23,11 +27,41 @@ RESTART_BACKOFF_S = 1.0   # a replica that died is restarted after this long ...
 FAST_DEATHS = 5           # ... and the supervisor gives up after this many deaths in a row ...
 FAST_DEATH_S = 10.0       # ... of replicas that lived less than this (a broken start-up, not a crash)
 STOP_WAIT_S = STOP_GRACE_S + 10.0  # replicas still alive this long after the stop signal are killed
+MAX_PROCESSES = 64        # --processes above this is refused: each replica holds a network (~0.3 GB)
+PARENT_POLL_S = 0.5       # where the kernel cannot signal a replica on its parent's death: poll
+_PR_SET_PDEATHSIG = 1     # prctl(2)
 
 
 def replica_command(child_args: list[str], fd: int) -> list[str]:
-    """The command line of one replica: this interpreter running ``cprpn serve`` on ``fd``."""
-    return [sys.executable, "-m", "cprpn.cli", "serve", *child_args, "--socket-fd", str(fd)]
+    """The command line of one replica: this interpreter running ``cprpn serve`` on ``fd``, tied
+    to this process (``--supervisor-pid``)."""
+    return [sys.executable, "-m", "cprpn.cli", "serve", *child_args, "--socket-fd", str(fd),
+            "--supervisor-pid", str(os.getpid())]
+
+
+def follow_supervisor(pid: int) -> None:
+    """Make this replica get SIGTERM (and so stop, as on any SIGTERM) when its supervisor ``pid``
+    dies, however it dies: on Linux the kernel sends it (``PR_SET_PDEATHSIG``); elsewhere a
+    daemon thread polls the parent every PARENT_POLL_S. A supervisor already gone: SIGTERM now."""
+    def gone() -> bool:
+        return os.getppid() != pid
+
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        armed = libc.prctl(_PR_SET_PDEATHSIG, int(signal.SIGTERM), 0, 0, 0) == 0
+    except (OSError, AttributeError):  # not Linux
+        armed = False
+    if armed:
+        if gone():  # it died before the death signal was armed
+            os.kill(os.getpid(), signal.SIGTERM)
+        return
+
+    def watch() -> None:
+        while not gone():
+            time.sleep(PARENT_POLL_S)
+        os.kill(os.getpid(), signal.SIGTERM)
+
+    threading.Thread(target=watch, name="cprpn-supervisor-watch", daemon=True).start()
 
 
 def supervise(sock: socket.socket, n: int, child_args: list[str], say=print) -> int:
@@ -45,6 +79,8 @@ def supervise(sock: socket.socket, n: int, child_args: list[str], say=print) -> 
         while stop.signum is None:
             now = time.monotonic()
             for i in range(n):
+                if stop.signum is not None:  # a stop while (re)starting replicas: at once
+                    break
                 p = procs[i]
                 if p is not None and p.poll() is not None:
                     lived = now - born[i]
