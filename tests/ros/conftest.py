@@ -6,6 +6,9 @@ on other domains are not disturbed. Without the [ros] extra the tests skip; in C
 missing rclpy is an error instead, so CI cannot pass without running them.
 """
 import os
+from pathlib import Path
+
+import pytest
 
 # a domain of the tests' own (not the shell's ROS_DOMAIN_ID, which may be a robot's);
 # CPRPN_TEST_ROS_DOMAIN_ID picks another one when several people test on one machine
@@ -20,3 +23,18 @@ if os.environ.get("CI", "").lower() == "true":
     except ImportError as e:
         raise RuntimeError(f"CI must run the ROS tests, but {e.name} is missing: install the "
                            f"[ros] extra (see the README's test line)") from e
+
+
+@pytest.fixture(scope="session")
+def nav2_interfaces():
+    """Build (once; cached) and activate the Nav2 action and tf2 interfaces; the node
+    processes the tests start find them through CPRPN_ROS_INTERFACES."""
+    pytest.importorskip("rclpy")
+    from cprpn.ros import interfaces
+
+    # cached under out/ (gitignored), by the definitions' digest: built once per checkout
+    cache = Path(__file__).resolve().parents[2] / "out" / "ros-interfaces" / interfaces.digest()
+    prefix = interfaces.build(cache, log=lambda line: None)
+    os.environ[interfaces.ENV_DIR] = str(prefix)
+    interfaces.activate(prefix)
+    return prefix

@@ -37,7 +37,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "apart, this process's start-up (imports, compiled kernels, network); optionally write the "
         "path (pixels and metres, metrics, validation) as JSON and a PNG. Exit status: 0 path found, 1 bad input, "
         "3 no path (none exists, none inside the planner's restriction, or none found before the "
-        "stop condition fired).")
+        "stop condition fired). With --costmap it plans on a Nav2 costmap's lethal and inscribed "
+        "cells (cost-aware with --cost-penalty) and also prints the path's cost-weighted length "
+        "and its clearance.")
     p.add_argument("--map", required=True, help="map file")
     p.add_argument("--start", required=True,
                    help="X,Y (pixels, or metres with --units m); negative values work as written; "
@@ -70,6 +72,20 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="weighted search for astar, hybrid-astar and cprpn-hybrid: W >= 1 trades length for "
                         "speed (length <= W x the planner's optimum; default 1). For a car, 1.05 measured "
                         "1.4-1.65x faster for paths 0.3-0.6 %% longer (docs/kinematic.md)")
+    c = p.add_argument_group(
+        "costmap", "Plan on a Nav2 global costmap of the map (docs/nav2.md): its lethal (100), "
+        "inscribed (99) and unknown (-1) cells are blocked, and so are the map's obstacles; the "
+        "map is not inflated (the inscribed cells are the robot's radius) unless --robot-radius-m "
+        "is given. The summary adds the path's cost-weighted length and its clearance (distance "
+        "to the nearest lethal cell, min and median), also with --cost-penalty 0.")
+    c.add_argument("--costmap", metavar="FILE",
+                   help="costmap of the same size as the map: .npy of Nav2 values -1..100 (row 0 the "
+                        "top, as the map), or the .yaml/.pgm of map_saver_cli --mode raw")
+    c.add_argument("--cost-penalty", type=float, metavar="W",
+                   help="weigh cell cost as Smac's cost_penalty: a move costs its length x (1 + W x "
+                        "mean cell cost / 98); W > 0 for astar and auto (the whole map) and cprpn, "
+                        "cprpn-rrtstar (inside their corridor, proposed on the blocked cells); "
+                        "default 0: plan on the blocked cells alone")
     p.add_argument("--units", choices=["px", "m"], default="px",
                    help="units of --start/--goal: pixels (x = column, y = row) or map metres")
     p.add_argument("--weights", help="CP-RPN checkpoint for --planner cprpn (default: the shipped weights)")
@@ -243,6 +259,28 @@ def weight_option(args: argparse.Namespace, name: str) -> dict:
     return {"heuristic_weight": check_heuristic_weight(w, "--heuristic-weight")}
 
 
+def costmap_options(args: argparse.Namespace, name: str, kinematic: bool) -> float | None:
+    """The cost penalty (0 by default) when --costmap is given, else None; ConfigError for
+    --cost-penalty without --costmap, a bad penalty (the rule: search.costmap.check_cost_penalty)
+    or an option that the cost-aware search would not honour."""
+    w = args.cost_penalty
+    if args.costmap is None:
+        if w is not None:
+            raise ConfigError("--cost-penalty weighs the cells of a costmap: give --costmap FILE")
+        return None
+    from cprpn.search.costmap import check_cost_penalty
+
+    penalty = check_cost_penalty(0.0 if w is None else w, name, kinematic=kinematic, name="--cost-penalty")
+    if penalty > 0:
+        clash = [o for o, given in (("--region", args.region), ("--smooth", args.smooth),
+                                    ("--heuristic-weight", args.heuristic_weight is not None))
+                 if given]
+        if clash:
+            raise ConfigError(f"--cost-penalty plans its own cost-weighted search: "
+                              f"{', '.join(clash)} would not apply")
+    return penalty
+
+
 def in_metres(e: InvalidPointError, given: tuple[float, float], grid) -> ConfigError:
     """An InvalidPointError about a point given in metres, said in metres (with the pixel and
     the map's extent), so the user recognises the numbers they typed."""
@@ -268,8 +306,20 @@ def run(args: argparse.Namespace) -> int:
     goal_in = parse_xy(args.goal, "goal", robot is not None)
     name = args.planner or default_planner(kinematic=robot is not None)
     kwargs = {**network_options(args, name), **weight_option(args, name)}
+    penalty = costmap_options(args, name, robot is not None)
     t_map = time.perf_counter()
-    grid = load_map(args.map).inflate(radius)
+    grid = load_map(args.map)
+    costmap = None
+    if penalty is not None:
+        from cprpn.maps.grid import OccupancyGrid
+        from cprpn.search.costmap import read_costmap
+
+        costmap = read_costmap(args.costmap, grid)
+        if args.robot_radius_m is None:
+            radius = 0.0  # the costmap's inscribed cells already hold the robot's radius
+        grid = OccupancyGrid(grid.occupied | costmap.blocked(), grid.resolution, grid.origin,
+                             dict(grid.meta, costmap=str(args.costmap)))
+    grid = grid.inflate(radius)
     start, goal = metre_points(grid, start_in, goal_in) if args.units == "m" else (start_in, goal_in)
     try:
         problem = Problem(grid, start, goal, robot=robot)  # validates start and goal before any work
@@ -290,8 +340,17 @@ def run(args: argparse.Namespace) -> int:
     problem = planner.given(problem, region)  # in the field it reads; ConfigError if it takes none
     planner.warm_up(robot if problem.kinematic else None,
                     planner.region_role if region is not None else None, grid.resolution)
+    if penalty:
+        from cprpn.search.costmap import warm_up_cost_search
+
+        warm_up_cost_search()
     load_s = time.perf_counter() - started - map_s  # parsing, imports, planner, warm-up
-    result = planner.solve(problem, stop)
+    if penalty:
+        from cprpn.search.costmap import cost_aware_plan
+
+        result = cost_aware_plan(planner, problem, costmap.cell_cost(), penalty, stop)
+    else:
+        result = planner.solve(problem, stop)
     shown = result.proposal if png is not None else None  # the corridor, for the picture
     if str(result.status) == "invalid_input":  # a query the planner refuses is bad input
         raise ConfigError(result.info.get("reason") or f"planner {name!r} refused this query")
@@ -301,18 +360,28 @@ def run(args: argparse.Namespace) -> int:
         raw = result.length_px
         result.path = smooth(grid.free, result.path)
         result.info["unsmoothed_length_px"] = raw
+    costs = None
+    if costmap is not None and result.success:
+        from cprpn.search.costmap import path_report
+
+        costs = path_report(costmap, result.path, penalty)
     if out is not None:
-        _write_report(out, grid, result, start, goal, reference, args.map, radius, load_s, robot)
+        on_costmap = None if costmap is None else {"file": str(args.costmap), "cost_penalty": penalty,
+                                                   **(costs or {})}
+        _write_report(out, grid, result, start, goal, reference, args.map, radius, load_s, robot,
+                      on_costmap)
     if png is not None:
         _picture(png, grid, problem, result, region, name, shown)
-    print(summary(result, grid.resolution, reference, load_s))
+    line = summary(result, grid.resolution, reference, load_s)
+    print(line + cost_summary(costs) if costs is not None else line)
     return EXIT_OK if result.success else EXIT_NO_PATH
 
 
 def _write_report(out: Path, grid, result, start, goal, reference, map_path, radius: float,
-                  load_s: float, robot=None) -> None:
-    """The JSON of ``--out``: planning.api.plan_report plus the reference, the map, the radius
-    and the process's start-up (``load_s``; ``timings_s`` is the solve's own)."""
+                  load_s: float, robot=None, costmap: dict | None = None) -> None:
+    """The JSON of ``--out``: planning.api.plan_report plus the reference, the map, the radius,
+    the process's start-up (``load_s``; ``timings_s`` is the solve's own) and, with --costmap,
+    ``costmap`` (the file, the penalty, the path's cost-weighted length and clearance)."""
     from cprpn.fsutil import atomic_write_json
     from cprpn.planning.api import plan_report
     from cprpn.planning.base import strict_json
@@ -324,7 +393,18 @@ def _write_report(out: Path, grid, result, start, goal, reference, map_path, rad
     report["map"] = str(map_path)
     report["robot_radius_m"] = radius
     report["load_s"] = load_s
+    if costmap is not None:
+        report["costmap"] = strict_json(costmap)
     atomic_write_json(out, report)
+
+
+def cost_summary(costs: dict) -> str:
+    """The summary's costmap part: cost-weighted length (and the cell cost it adds) and the
+    clearance, min and median, in px and m."""
+    return (f"  cost-weighted length {costs['cost_length_px']:.1f} px (penalty {costs['cost_penalty']:g}, "
+            f"cell cost {costs['cell_cost_px']:.1f} px)  clearance min {costs['clearance_min_px']:.1f} / "
+            f"median {costs['clearance_median_px']:.1f} px ({costs['clearance_min_m']:.2f} / "
+            f"{costs['clearance_median_m']:.2f} m)")
 
 
 def _picture(png: Path, grid, problem, result, region, name: str, shown) -> None:

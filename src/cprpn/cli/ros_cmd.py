@@ -40,9 +40,76 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--turning-radius", type=float, help="parameter turning_radius in metres (car, dubins)")
     p.add_argument("--footprint", metavar="L,W[,OFFSET]",
                    help="parameter footprint: an oriented rectangle in metres (car, dubins)")
+    p.add_argument("--nav2", action="store_true",
+                   help="run a Nav2 planner server instead: lifecycle node planner_server serving "
+                        "the compute_path_to_pose and compute_path_through_poses actions (needs "
+                        "`cprpn ros-interfaces build` once; docs/nav2.md)")
+    p.add_argument("--params-file", metavar="YAML",
+                   help="with --nav2: a Nav2-style parameters file (planner_server: ros__parameters: "
+                        "planner_plugins, <id>.plugin, ...)")
     p.add_argument("--ros-args", dest="ros_args", nargs=argparse.REMAINDER, default=None,
                    help="arguments for ROS (e.g. --ros-args -r __ns:=/robot1)")
     p.set_defaults(func=run)
+
+    i = sub.add_parser(
+        "ros-interfaces", help="build the ROS interfaces `cprpn ros --nav2` needs (nav2_msgs, tf2_msgs)",
+        description="Generate Nav2 Kilted's ComputePathToPose and ComputePathThroughPoses actions "
+                    "and tf2_msgs/TFMessage from cprpn's own definitions with the ROS 2 interface "
+                    "generators of the [ros] extra (cmake and a C/C++ compiler needed; about 30-90 s "
+                    "once). The result goes to $CPRPN_ROS_INTERFACES, else "
+                    "~/.cache/cprpn/ros-interfaces/<digest of the definitions>, where "
+                    "`cprpn ros --nav2` finds it.")
+    i.add_argument("action", choices=["build", "path"],
+                   help="build: generate (kept when already built); path: print the folder and "
+                        "whether it is built")
+    i.add_argument("--prefix", help="install folder (default: see above)")
+    i.add_argument("--force", action="store_true", help="rebuild even when already built")
+    i.add_argument("--jobs", type=int, help="parallel compile jobs (default: all cores)")
+    i.set_defaults(func=run_interfaces)
+
+
+def run_interfaces(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    try:
+        from cprpn.ros import interfaces
+    except ImportError as e:
+        raise ConfigError(f"cprpn ros-interfaces needs the [ros] extra ({e.name} is missing): "
+                          f"pip install 'cprpn[ros]'") from None
+    prefix = Path(args.prefix) if args.prefix else interfaces.default_prefix()
+    if args.action == "path":
+        print(f"{prefix} ({'built' if interfaces.is_built(prefix) else 'not built'})")
+        return 0
+    if args.jobs is not None and args.jobs < 1:
+        raise ConfigError(f"--jobs must be >= 1, got {args.jobs}")
+    interfaces.build(prefix, jobs=args.jobs, force=args.force)
+    return 0
+
+
+def _run_nav2(args: argparse.Namespace) -> int:
+    given = [f"--{n.replace('_', '-')}" for n in ("robot_radius", "planner", "threshold", "time_limit",
+                                                   "robot", "turning_radius", "footprint")
+             if getattr(args, n) is not None]
+    if given:
+        raise ConfigError(f"--nav2 takes its planners from --params-file, not {', '.join(given)} "
+                          f"(docs/nav2.md)")
+    ros_args = list(args.ros_args or [])
+    if args.params_file is not None:
+        from pathlib import Path
+
+        if not Path(args.params_file).is_file():
+            raise ConfigError(f"--params-file {args.params_file}: no such file")
+        ros_args = ["--params-file", args.params_file, *ros_args]
+    try:
+        from cprpn.ros import interfaces
+
+        interfaces.activate()
+        from cprpn.ros.nav2 import Nav2PlannerServer
+        from cprpn.ros.node import spin
+    except ImportError as e:
+        raise ConfigError(f"cprpn ros --nav2 needs the [ros] extra and the built interfaces ({e.name} "
+                          f"is missing): pip install 'cprpn[ros]' && cprpn ros-interfaces build") from None
+    return spin(["--ros-args", *ros_args] if ros_args else None, node_class=Nav2PlannerServer)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -51,6 +118,11 @@ def run(args: argparse.Namespace) -> int:
     from cprpn.planning.registry import planner_names
 
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", DEFAULT_DISCOVERY_RANGE)
+    if args.nav2:
+        return _run_nav2(args)
+    if args.params_file is not None:
+        raise ConfigError("--params-file applies to --nav2 (the GetPlan node takes options or "
+                          "--ros-args -p name:=value)")
     overrides = {}
     if args.robot_radius is not None:
         overrides["robot_radius"] = check_robot_radius(args.robot_radius, "--robot-radius")

@@ -14,7 +14,7 @@ import array
 import math
 
 import numpy as np
-from geometry_msgs.msg import Pose, PoseStamped, Quaternion
+from geometry_msgs.msg import PoseStamped, Quaternion
 from nav_msgs.msg import OccupancyGrid as OccupancyGridMsg
 from nav_msgs.msg import Path as PathMsg
 
@@ -52,9 +52,10 @@ def float32_decimal(value: float) -> float:
     return float(str(np.float32(value)))
 
 
-def grid_from_msg(msg: OccupancyGridMsg, *, unknown_occupied: bool = True) -> OccupancyGrid:
-    """An OccupancyGrid from a /map message; MapFormatError says why a message is refused
-    (rotated origin, data of the wrong size, values outside [-1, 100], bad resolution)."""
+def cells_from_msg(msg: OccupancyGridMsg) -> tuple[np.ndarray, float, tuple[float, float]]:
+    """(values (H, W) int8 in cprpn row order, resolution, origin) of an OccupancyGrid message
+    (a map or a costmap); MapFormatError for a rotated origin, data of the wrong size or an
+    empty map."""
     info = msg.info
     w, h = int(info.width), int(info.height)
     q = info.origin.orientation
@@ -67,10 +68,17 @@ def grid_from_msg(msg: OccupancyGridMsg, *, unknown_occupied: bool = True) -> Oc
     if data.size != w * h:
         raise MapFormatError(f"map data has {data.size} cells, info says {w}x{h} = {w * h}")
     values = np.flipud(data.reshape(h, w))  # ROS row 0 is the bottom row
+    p = info.origin.position
+    return values, float32_decimal(info.resolution), (float(p.x), float(p.y))
+
+
+def grid_from_msg(msg: OccupancyGridMsg, *, unknown_occupied: bool = True) -> OccupancyGrid:
+    """An OccupancyGrid from a /map message; MapFormatError says why a message is refused
+    (rotated origin, data of the wrong size, values outside [-1, 100], bad resolution)."""
+    values, resolution, origin = cells_from_msg(msg)
     known, unknown = ros_occupancy(values, where="/map")
     occupied = apply_unknown_policy(known, unknown, unknown_occupied)
-    p = info.origin.position
-    return OccupancyGrid(occupied, float32_decimal(info.resolution), (float(p.x), float(p.y)),
+    return OccupancyGrid(occupied, resolution, origin,
                          {"format": "ros-msg", "unknown": unknown, "yaw": 0.0,
                           "frame_id": msg.header.frame_id})
 
@@ -119,10 +127,7 @@ def path_msg(path_px: np.ndarray, grid: OccupancyGrid, frame_id: str, stamp=None
     given, else the heading of the last segment. Empty path -> no poses."""
     pts = np.asarray(path_px, dtype=float).reshape(-1, 2)
     xy = grid.pixel_to_world(pts) if len(pts) else np.zeros((0, 2))
-    turns = [quaternion_from_yaw(float(yaw)) for yaw in headings(xy)]
-    if turns and goal_orientation is not None:
-        turns[-1] = goal_orientation
-    return _path(xy, turns, frame_id, stamp)
+    return _path(xy, headings(xy), frame_id, stamp, goal_orientation)
 
 
 def pose_path_msg(poses_px: np.ndarray, grid: OccupancyGrid, frame_id: str, stamp=None) -> PathMsg:
@@ -132,23 +137,33 @@ def pose_path_msg(poses_px: np.ndarray, grid: OccupancyGrid, frame_id: str, stam
     controller reads the cusps from the orientations."""
     p = np.asarray(poses_px, dtype=float).reshape(-1, 4)
     xy = grid.pixel_to_world(p[:, :2]) if len(p) else np.zeros((0, 2))
-    return _path(xy, [quaternion_from_yaw(float(yaw)) for yaw in p[:, 2]], frame_id, stamp)
+    return _path(xy, p[:, 2], frame_id, stamp)
 
 
-def _path(xy: np.ndarray, orientations: list, frame_id: str, stamp) -> PathMsg:
-    """A Path with one pose per (x, y) metre point and orientation, all in the header's frame."""
+def _path(xy: np.ndarray, yaw: np.ndarray, frame_id: str, stamp,
+          last: Quaternion | None = None) -> PathMsg:
+    """A Path with one pose per (x, y) metre point facing ``yaw`` (the last one ``last`` when
+    given), all sharing the header. Fields are set in place on each pose's own sub-messages:
+    building a dense path is the node's main cost after planning (measured: about half the time
+    of creating a Pose and a Quaternion per point)."""
     msg = PathMsg()
     msg.header.frame_id = frame_id
     if stamp is not None:
         msg.header.stamp = stamp
+    header = msg.header
+    half = np.asarray(yaw, dtype=float) / 2.0
+    rows = np.column_stack([xy, np.sin(half), np.cos(half)]).tolist()
     out = []
-    for (x, y), q in zip(xy, orientations):
+    for x, y, qz, qw in rows:
         ps = PoseStamped()
-        ps.header = msg.header
-        ps.pose = Pose()
-        ps.pose.position.x, ps.pose.position.y = float(x), float(y)
-        ps.pose.orientation = q
+        ps.header = header
+        pose = ps.pose
+        pos, q = pose.position, pose.orientation
+        pos.x, pos.y = x, y
+        q.z, q.w = qz, qw
         out.append(ps)
+    if out and last is not None:
+        out[-1].pose.orientation = last
     msg.poses = out
     return msg
 

@@ -39,8 +39,6 @@ from __future__ import annotations
 import math
 import threading
 import traceback
-from collections.abc import Iterator
-from contextlib import contextmanager
 from dataclasses import dataclass
 
 import numpy as np
@@ -65,7 +63,7 @@ from cprpn.planning.service import PlannerCache
 from cprpn.planning.smooth import DENSE_STEP_PX, densify
 from cprpn.planning.stop import time_limit
 from cprpn.ros.convert import corridor_msg, grid_from_msg, path_msg, pose_path_msg, yaw_of
-from cprpn.serve.signals import Interrupted, StopSignals, leave_if_busy
+from cprpn.serve.signals import BusyCount, Interrupted, StopSignals, leave_if_busy
 
 NODE_NAME = "cprpn_planner"
 DEFAULT_FRAME = "map"
@@ -122,8 +120,7 @@ class PlannerNode(Node):
         self._map: _MapState | None = None
         self._last_query: tuple[PoseStamped, PoseStamped] | None = None
         self.last_reason: str | None = None  # why the last plan was empty (None: it was not)
-        self._busy = 0                         # callbacks running (see wait_idle)
-        self._idle = threading.Condition()
+        self._busy = BusyCount()               # callbacks running (see wait_idle)
         self._planner()  # build (load the network) now, not on the first request
 
         self.plan_pub = self.create_publisher(PathMsg, "~/plan", LATCHED)
@@ -139,21 +136,9 @@ class PlannerNode(Node):
         self.get_logger().info(f"ready: planner {p['planner']}, robot_radius {p['robot_radius']:g} m, "
                                f"waiting for /map")
 
-    @contextmanager
-    def _working(self) -> Iterator[None]:
-        with self._idle:
-            self._busy += 1
-        try:
-            yield
-        finally:
-            with self._idle:
-                self._busy -= 1
-                self._idle.notify_all()
-
     def wait_idle(self, timeout_s: float) -> bool:
         """True once no callback runs (False if one still does after ``timeout_s``)."""
-        with self._idle:
-            return self._idle.wait_for(lambda: self._busy == 0, timeout_s)
+        return self._busy.wait_idle(timeout_s)
 
     # ------------------------------------------------------------------ parameters
     def _params(self) -> dict:
@@ -176,7 +161,7 @@ class PlannerNode(Node):
 
     # ------------------------------------------------------------------ map
     def _on_map(self, msg: OccupancyGridMsg) -> None:
-        with self._working():
+        with self._busy.running():
             self._take_map(msg)
 
     def _take_map(self, msg: OccupancyGridMsg) -> None:
@@ -213,7 +198,7 @@ class PlannerNode(Node):
 
     # ------------------------------------------------------------------ planning
     def _on_make_plan(self, request: GetPlan.Request, response: GetPlan.Response) -> GetPlan.Response:
-        with self._working():
+        with self._busy.running():
             return self._answer(request, response)
 
     def _answer(self, request: GetPlan.Request, response: GetPlan.Response) -> GetPlan.Response:
@@ -354,10 +339,11 @@ def _number(name: str, value, what: str) -> float:
     return float(value)
 
 
-def spin(args: list[str] | None = None, **node_kwargs) -> int:
+def spin(args: list[str] | None = None, node_class: type | None = None, **node_kwargs) -> int:
     """Run the node until SIGINT/SIGTERM or an external shutdown; returns the exit status
     (0, or 130 / 143 after SIGINT / SIGTERM). Two executor threads: a map may arrive while
-    planning. ConfigError for a bad parameter or bad ``--ros-args``.
+    planning. ConfigError for a bad parameter or bad ``--ros-args``. ``node_class`` (default
+    :class:`PlannerNode`; the Nav2 server passes its own) needs ``log_ready`` and ``wait_idle``.
 
     rclpy's own signal handlers are not installed: they shut the context down and the executor
     then waits for a running plan however long it takes (a SIGTERM mid-plan kept the node for
@@ -374,8 +360,8 @@ def spin(args: list[str] | None = None, **node_kwargs) -> int:
                 rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
             except _rclpy.RCLError as e:
                 raise ConfigError(f"--ros-args: {_rcl_reason(e)}") from None
-            node = PlannerNode(**node_kwargs)
-            executor = MultiThreadedExecutor(num_threads=2)
+            node = (node_class or PlannerNode)(**node_kwargs)
+            executor = MultiThreadedExecutor(num_threads=getattr(node, "executor_threads", 2))
             executor.add_node(node)
             stop.serving()  # from now on the loop below looks at stop.signum
             if stop.signum is None:

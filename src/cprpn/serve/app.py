@@ -33,7 +33,7 @@ from collections.abc import Callable
 from typing import Annotated, Literal
 
 import numpy as np
-from fastapi import FastAPI, File, HTTPException, Request, UploadFile
+from fastapi import FastAPI, File, Form, HTTPException, Request, UploadFile
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import FileResponse, JSONResponse, Response
 from fastapi.staticfiles import StaticFiles
@@ -61,10 +61,11 @@ from cprpn.planning.service import PlannerCache
 from cprpn.planning.smooth import DENSE_STEP_PX, densify
 from cprpn.planning.stop import time_limit
 from cprpn.search.astar import check_heuristic_weight
+from cprpn.search.costmap import check_cost_penalty, cost_aware_plan, path_report, warm_up_cost_search
 from cprpn.serve.limits import MAX_ROBOT_RADIUS_M, LimitExceeded, Limits
 from cprpn.planning.batching import DEFAULT_MAX_BATCH
 from cprpn.serve.mapdir import DEFAULT_STORE_BYTES, MapDirectory
-from cprpn.serve.store import MapStore, ReadOnlyMap, UnknownMap
+from cprpn.serve.store import MapStore, ReadOnlyMap, StoredCostmap, UnknownCostmap, UnknownMap
 
 log = logging.getLogger(__name__)
 
@@ -105,6 +106,7 @@ Threshold = Annotated[float, _cprpn_check(check_threshold, "threshold",
                                           f"a number in {THRESHOLD_RANGE_TEXT}")]
 ThresholdRange = Annotated[tuple[float, float], _cprpn_check(_check_range, "threshold_range")]
 HeuristicWeight = Annotated[float, _cprpn_check(check_heuristic_weight, "heuristic_weight")]
+CostPenalty = Annotated[float, _cprpn_check(lambda v, name: check_cost_penalty(v, name=name), "cost_penalty")]
 Point = tuple[StrictFloat, StrictFloat]  # JSON numbers: 3 and 3.0 are, true and "3" are not
 Pose = Annotated[list[StrictFloat], Field(min_length=2, max_length=3)]  # (x, y) or (x, y, θ)
 
@@ -153,6 +155,15 @@ class PlanRequest(BaseModel):
         "[length, width] or [length, width, offset] in metres: an oriented rectangle for a car or "
         "dubins robot (offset: how far its centre lies ahead of the pose); without one the robot is "
         "a disk of robot_radius_m and the map is not inflated"))
+    costmap_id: StrictStr | None = Field(None, min_length=1, max_length=200, description=(
+        "plan on a Nav2 costmap of map_id (an id from POST /v1/costmaps), as `cprpn plan --costmap`: "
+        "its lethal, inscribed and unknown cells are blocked, and the map is not inflated unless "
+        "robot_radius_m is given; the answer's costmap field holds the path's cost-weighted "
+        "length and clearance"))
+    cost_penalty: CostPenalty | None = Field(None, description=(
+        "with costmap_id: weigh cell cost as Smac's cost_penalty, as `cprpn plan --cost-penalty` "
+        "(a move costs its length x (1 + W x mean cell cost / 98); W > 0 for planner astar, auto, "
+        "cprpn, cprpn-rrtstar; default 0: plan on the blocked cells alone)"))
     layers: StrictBool = Field(True, description="include the region and probability as PNG images")
     dense: StrictBool = Field(False, description=(
         "also return the path with points at most one map cell apart (path_dense_px, "
@@ -261,7 +272,29 @@ class PlanningService:
         if req.heuristic_weight is not None and name not in WEIGHTED_PLANNERS:
             raise _field_error("heuristic_weight", f"heuristic_weight applies to planner "
                                                    f"{', '.join(WEIGHTED_PLANNERS)} only, not {name}")
+        if req.cost_penalty is not None:
+            if req.costmap_id is None:
+                raise _field_error("cost_penalty", "cost_penalty weighs the cells of a costmap: give "
+                                                   "costmap_id (POST /v1/costmaps)")
+            try:
+                check_cost_penalty(req.cost_penalty, name, kinematic=req.robot != "holonomic")
+            except ConfigError as e:
+                raise _field_error("cost_penalty", str(e)) from None
+            if req.cost_penalty > 0 and req.heuristic_weight is not None:
+                raise _field_error("heuristic_weight", "cost_penalty plans its own cost-weighted "
+                                                       "search: heuristic_weight would not apply")
         self.robot_of(req)  # the robot fields agree (422 before any work)
+
+    def costmap_of(self, req: PlanRequest) -> StoredCostmap | None:
+        """The request's costmap (None without costmap_id): UnknownCostmap (404) when there is
+        none with that id, 422 when it was uploaded for another map."""
+        if req.costmap_id is None:
+            return None
+        c = self.store.get_costmap(req.costmap_id)
+        if c.map_id != req.map_id:
+            raise _field_error("costmap_id", f"costmap {req.costmap_id} was uploaded for map "
+                                             f"{c.map_id}, not {req.map_id}")
+        return c
 
     def robot_of(self, req: PlanRequest):
         """The request's robot (None: a point robot), its fields checked together: 422 naming the
@@ -325,26 +358,47 @@ class PlanningService:
 
     def plan_job(self, req: PlanRequest) -> dict:
         robot = self.robot_of(req)
+        costmap = self.costmap_of(req)
+        if costmap is not None:
+            # the inscribed cells are the robot's radius: inflated only by a radius given; a car
+            # checks its footprint against the lethal cells (the inscribed ones would inflate it twice)
+            given = "robot_radius_m" in req.model_fields_set
+            radius = req.robot_radius_m if given and robot is None else 0.0
+            grid = self.store.costmap_grid(costmap.id, robot is None, radius)
+            return self.plan_on(grid, req, robot, costmap, radius)
         # a car or dubins robot carries its footprint: the map is not inflated again
         grid = self.store.inflated(req.map_id, 0.0 if robot is not None else req.robot_radius_m)
         return self.plan_on(grid, req, robot)
 
-    def plan_on(self, grid, req: PlanRequest, robot=None) -> dict:
+    def plan_on(self, grid, req: PlanRequest, robot=None, costmap: StoredCostmap | None = None,
+                radius_m: float | None = None) -> dict:
         """The answer to ``req`` on ``grid`` (inflated as the request says): JSON-ready, as
         ``plan_report`` makes it plus the service's fields (each JSON-ready as added: the
-        report is not walked twice)."""
+        report is not walked twice). With ``costmap``: cost-aware when ``req.cost_penalty`` > 0
+        (:func:`cprpn.search.costmap.cost_aware_plan`), and the answer's ``costmap`` holds the
+        path's cost-weighted length and clearance (:func:`cprpn.search.costmap.path_report`);
+        ``radius_m``: the inflation used, when not the request's."""
         start, goal = req.start, req.goal
         if req.units == "m":
             start, goal = metre_points(grid, start, goal)
         problem = Problem(grid, start, goal, robot=robot)  # InvalidPointError -> 422
         planner = self.planner_for(req)
         stop = time_limit(req.time_limit) if req.time_limit is not None else None
-        result = planner.solve(problem, stop)
+        penalty = req.cost_penalty or 0.0
+        if costmap is not None and penalty > 0:
+            result = cost_aware_plan(planner, problem, costmap.cost, penalty, stop)
+        else:
+            result = planner.solve(problem, stop)
         if robot is not None and str(result.status) == "invalid_input":  # e.g. a colliding pose
             raise _field_error("start", result.info.get("reason") or "the planner refused this query")
         ends = (problem.start_pose, problem.goal_pose) if robot is not None else (problem.start, problem.goal)
         report = plan_report(grid, result, *ends, robot=robot)
-        report.update(map_id=req.map_id, robot_radius_m=float(req.robot_radius_m), units=req.units)
+        radius = float(req.robot_radius_m if radius_m is None else radius_m)
+        report.update(map_id=req.map_id, robot_radius_m=radius, units=req.units)
+        if costmap is not None:
+            costs = path_report(costmap.costmap, result.path, penalty, costmap.distance, costmap.cost) \
+                if result.success else {"cost_penalty": penalty}
+            report["costmap"] = strict_json({"id": costmap.id, **costs})
         if req.dense:
             dense = densify(result.path, DENSE_STEP_PX) if result.success else np.zeros((0, 2))
             report.update(path_dense_px=strict_json(dense),
@@ -360,6 +414,9 @@ class PlanningService:
 
     def upload_job(self, files: list[tuple[str, bytes]]) -> dict:
         return self.store.add_upload(files).info()
+
+    def costmap_job(self, map_id: str, files: list[tuple[str, bytes]]) -> dict:
+        return self.store.add_costmap(map_id, files).info()
 
     def image_job(self, map_id: str) -> bytes:
         return _png(map_picture(self.store.get(map_id).grid))
@@ -377,6 +434,7 @@ class PlanningService:
                                                planner=name, layers=True, dense=True))
             except CprpnError as e:  # serve anyway: its first request pays, and says what is wrong
                 log.warning("warm-up of planner %s failed: %s", name, e)
+        warm_up_cost_search()  # the cost-aware search's kernel (cost_penalty)
 
 
 def json_bytes(obj) -> bytes:
@@ -576,6 +634,20 @@ def create_app(limits: Limits | None = None, maps_dir: str | Path | None = "shar
         data = [(f.filename or "", await f.read()) for f in files]
         return await svc.offload(svc.upload_job, data)
 
+    @app.post("/v1/costmaps", status_code=201, summary="upload a Nav2 costmap for a map",
+              description="For cost-aware planning (POST /v1/plan's costmap_id, cost_penalty): the "
+                          "map's id as form field 'map_id' and, as multipart 'files', one .npy of "
+                          "Nav2 costmap values -1..100 (100 lethal, 99 inscribed, 1-98 cost, 0 "
+                          "free, -1 unknown; the map's size, row 0 the top) or what "
+                          "`map_saver_cli --mode raw` writes (.yaml plus its image). The id is "
+                          "the content's address; 400 for a bad file, 404 for an unknown map.")
+    async def upload_costmap(map_id: Annotated[str, Form(description="the map it is a costmap of")],
+                             files: Annotated[list[UploadFile], File(description="the costmap file(s)")]
+                             ) -> dict:
+        svc.store.get(map_id)  # 404 before queueing
+        data = [(f.filename or "", await f.read()) for f in files]
+        return await svc.offload(svc.costmap_job, map_id, data)
+
     @app.get("/v1/maps/{map_id}", summary="one map's size, resolution and origin")
     async def map_info(map_id: str) -> dict:
         return svc.store.get(map_id).info()
@@ -604,7 +676,7 @@ def create_app(limits: Limits | None = None, maps_dir: str | Path | None = "shar
                           "not_found, timeout); a bad field is 422.")
     async def plan(req: PlanRequest) -> Response:
         svc.check_request(req)  # 422
-        svc.store.get(req.map_id)  # 404 before queueing
+        svc.store.get(req.map_id)  # 404 before queueing (a costmap's 404 / 422: on the worker)
         return Response(await svc.offload(svc.plan_body, req), media_type="application/json")
 
     return app
@@ -629,6 +701,10 @@ def _install_error_handlers(app: FastAPI, limits: Limits) -> None:
     @app.exception_handler(UnknownMap)
     async def unknown_map(request: Request, exc: UnknownMap) -> JSONResponse:
         return _error(404, f"no map with id {exc.args[0]!r} (see GET /v1/maps)")
+
+    @app.exception_handler(UnknownCostmap)
+    async def unknown_costmap(request: Request, exc: UnknownCostmap) -> JSONResponse:
+        return _error(404, f"no costmap with id {exc.args[0]!r} (upload one: POST /v1/costmaps)")
 
     @app.exception_handler(ReadOnlyMap)
     async def read_only(request: Request, exc: ReadOnlyMap) -> JSONResponse:

@@ -7,8 +7,10 @@ again: a file whose content does not match its name is reported and skipped, nev
 
 Layout: ``ROOT/<id>.npz`` (occupancy packed 8 pixels per byte, resolution, origin, display
 name, the loader's metadata as JSON), written atomically (temporary file + rename), so a crash
-or a second writer never leaves a half file under a map's name. Least-recently-used eviction by
-file modification time (touched on every read), to a size cap in bytes.
+or a second writer never leaves a half file under a map's name. Costmaps uploaded for a map
+(``POST /v1/costmaps``) live beside them as ``ROOT/c-<sha256>.npz`` (the map's id and the Nav2
+cell values), addressed and verified the same way. Least-recently-used eviction by file
+modification time (touched on every read), maps and costmaps together, to a size cap in bytes.
 """
 from __future__ import annotations
 
@@ -27,6 +29,7 @@ from cprpn.maps.grid import OccupancyGrid
 log = logging.getLogger(__name__)
 
 UPLOAD_ID_PREFIX = "u-"
+COSTMAP_ID_PREFIX = "c-"
 SUFFIX = ".npz"
 DEFAULT_STORE_BYTES = 2 * 1024 ** 3  # 2 GiB of packed maps (a 4000 x 4000 map: 2 MB)
 
@@ -41,6 +44,16 @@ def map_id(grid: OccupancyGrid) -> str:
     h.update(repr(round(float(grid.resolution), 9)).encode())
     h.update(np.asarray([float(v) for v in grid.origin], np.float64).tobytes())
     return UPLOAD_ID_PREFIX + h.hexdigest()
+
+
+def costmap_id(map_id: str, values: np.ndarray) -> str:
+    """The content address of a costmap for map ``map_id``: ``c-`` + sha256 of the map's id, the
+    values' shape and the values (int8)."""
+    v = np.ascontiguousarray(values, dtype=np.int8)
+    h = hashlib.sha256(map_id.encode() + b"\0")
+    h.update(np.asarray(v.shape, np.int64).tobytes())
+    h.update(v.tobytes())
+    return COSTMAP_ID_PREFIX + h.hexdigest()
 
 
 def default_store_dir() -> Path:
@@ -117,6 +130,40 @@ class MapDirectory:
                 pass
         return out
 
+    def put_costmap(self, map_id: str, values: np.ndarray, name: str) -> str:
+        """Store costmap ``values`` for map ``map_id`` under its content address (touched when
+        already there); returns the id."""
+        cid = costmap_id(map_id, values)
+        path = self.path(cid)
+        if path.is_file() and self.get_costmap(cid) is not None:
+            return cid
+        with atomic_path(path) as tmp:
+            with open(tmp, "wb") as fh:
+                np.savez(fh, values=np.ascontiguousarray(values, dtype=np.int8), map_id=np.str_(map_id),
+                         name=np.str_(name))
+        self._evict(keep=cid)
+        return cid
+
+    def get_costmap(self, cid: str) -> tuple[str, np.ndarray, str] | None:
+        """(map id, values, display name), or None when there is no such file or it is corrupt
+        (logged)."""
+        if not _is_id(cid, COSTMAP_ID_PREFIX):
+            return None
+        path = self.path(cid)
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                out = str(z["map_id"]), np.asarray(z["values"], dtype=np.int8), str(z["name"])
+            os.utime(path)
+        except FileNotFoundError:
+            return None
+        except Exception as e:  # noqa: BLE001 (any unreadable file is corrupt: report, skip)
+            log.warning("map store: %s is corrupt and skipped (%s: %s)", path, type(e).__name__, e)
+            return None
+        if costmap_id(out[0], out[1]) != cid:
+            log.warning("map store: %s does not hash to its name: corrupt, skipped", path)
+            return None
+        return out
+
     def delete(self, mid: str) -> bool:
         """Remove the map's file; False when there was none."""
         if not _is_id(mid):
@@ -150,7 +197,8 @@ class MapDirectory:
         return grid, name
 
     def _evict(self, keep: str) -> None:
-        files = [self.path(i) for i in self.ids()]
+        costmaps = [p for p in self.root.glob(f"{COSTMAP_ID_PREFIX}*{SUFFIX}") if _is_id(p.stem, COSTMAP_ID_PREFIX)]
+        files = sorted([self.path(i) for i in self.ids()] + costmaps, key=_mtime)
         total = sum(_size(p) for p in files)
         for p in files:
             if total <= self.max_bytes:
@@ -162,9 +210,9 @@ class MapDirectory:
             log.info("map store: evicted %s (least recently used, over %d bytes)", p.stem, self.max_bytes)
 
 
-def _is_id(text: str) -> bool:
-    digest = text[len(UPLOAD_ID_PREFIX):]
-    return text.startswith(UPLOAD_ID_PREFIX) and len(digest) == 64 and all(c in "0123456789abcdef" for c in digest)
+def _is_id(text: str, prefix: str = UPLOAD_ID_PREFIX) -> bool:
+    digest = text[len(prefix):]
+    return text.startswith(prefix) and len(digest) == 64 and all(c in "0123456789abcdef" for c in digest)
 
 
 def _jsonable(v) -> bool:

@@ -13,8 +13,10 @@ import logging
 import os
 import signal
 import sys
+import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 STOP_GRACE_S = 1.0  # how long work still running at a stop may take before it is abandoned
@@ -107,3 +109,28 @@ def wait_until(cond: Callable[[], bool], timeout_s: float, period_s: float = 0.0
             return False
         time.sleep(period_s)
     return True
+
+
+class BusyCount:
+    """How many callbacks are running, for a stop that waits for them (:func:`leave_if_busy`):
+    ``with busy.running():`` around each, ``busy.wait_idle(timeout_s)`` when stopping."""
+
+    def __init__(self) -> None:
+        self._n = 0
+        self._idle = threading.Condition()
+
+    @contextmanager
+    def running(self) -> Iterator[None]:
+        with self._idle:
+            self._n += 1
+        try:
+            yield
+        finally:
+            with self._idle:
+                self._n -= 1
+                self._idle.notify_all()
+
+    def wait_idle(self, timeout_s: float) -> bool:
+        """True once no callback runs (False if one still does after ``timeout_s``)."""
+        with self._idle:
+            return self._idle.wait_for(lambda: self._n == 0, timeout_s)

@@ -8,6 +8,11 @@ its content address (:func:`cprpn.serve.mapdir.map_id`); with a :class:`MapDirec
 are also written to disk, so a restarted service, or another process on the same directory,
 serves them, and a map deleted through any process is gone from every process (a cached upload
 is served only while its file exists).
+
+Costmaps (Nav2's cell values, for cost-aware planning) are uploaded for a stored map and kept
+the same way: content-addressed (:func:`cprpn.serve.mapdir.costmap_id`), in memory and in the
+directory; the grids planning on them needs (blocked cells, per robot radius) are cached like
+the inflated maps, and their cell costs and lethal-cell distances are computed once.
 """
 from __future__ import annotations
 
@@ -19,6 +24,7 @@ from collections import OrderedDict
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
 import yaml
 from PIL import Image
 
@@ -26,7 +32,8 @@ from cprpn.errors import MapFormatError
 from cprpn.maps.grid import OccupancyGrid
 from cprpn.maps.io import IMAGE_EXTENSIONS, YAML_EXTENSIONS, load_map
 from cprpn.serve.limits import LimitExceeded, Limits
-from cprpn.serve.mapdir import MapDirectory, map_id
+from cprpn.search.costmap import Costmap, read_costmap
+from cprpn.serve.mapdir import MapDirectory, costmap_id, map_id
 
 log = logging.getLogger(__name__)
 
@@ -47,8 +54,31 @@ class StoredMap:
                 "format": g.meta.get("format")}
 
 
+@dataclass(frozen=True)
+class StoredCostmap:
+    """A costmap uploaded for map ``map_id`` (its values with the map's geometry), and the two
+    whole-map fields a cost-aware plan reads: the cell costs and the lethal-cell distances."""
+
+    id: str
+    map_id: str
+    name: str
+    costmap: Costmap
+    cost: np.ndarray
+    distance: np.ndarray
+
+    def info(self) -> dict:
+        v = self.costmap.values
+        return {"id": self.id, "map_id": self.map_id, "name": self.name, "width": int(v.shape[1]),
+                "height": int(v.shape[0]), "lethal_px": int((v == 100).sum()),
+                "inscribed_px": int((v == 99).sum()), "unknown_px": int((v == -1).sum())}
+
+
 class UnknownMap(KeyError):
     """No map with this id (answered with 404)."""
+
+
+class UnknownCostmap(KeyError):
+    """No costmap with this id (answered with 404)."""
 
 
 class ReadOnlyMap(Exception):
@@ -64,6 +94,8 @@ class MapStore:
         self.directory = directory
         self._maps: OrderedDict[str, StoredMap] = OrderedDict()
         self._inflated: OrderedDict[tuple[str, float], OccupancyGrid] = OrderedDict()
+        self._costmaps: OrderedDict[str, StoredCostmap] = OrderedDict()
+        self._costmap_grids: OrderedDict[tuple[str, bool, float], OccupancyGrid] = OrderedDict()
         self._lock = threading.Lock()
 
     # ------------------------------------------------------------------ reading
@@ -125,6 +157,79 @@ class MapStore:
                 self._inflated.popitem(last=False)
         return g
 
+    # ------------------------------------------------------------------ costmaps
+    def add_costmap(self, map_id: str, files: list[tuple[str, bytes]]) -> StoredCostmap:
+        """Store a costmap for map ``map_id``: one ``.npy`` of Nav2 values -1..100 (row 0 the
+        top, the map's size), or ``map_saver_cli --mode raw``'s ``.yaml`` plus its image.
+        UnknownMap, MapFormatError (a bad file, another size) or LimitExceeded."""
+        grid = self.get(map_id).grid
+        if not files:
+            raise MapFormatError("no file uploaded (send the costmap as 'files')")
+        named = [(_safe_name(name), data) for name, data in files]
+        with tempfile.TemporaryDirectory(prefix="cprpn-costmap-") as tmp:
+            pair = self._yaml_pair(named, tmp, "costmap", "a raw costmap")
+            if pair is not None:
+                main, display = pair
+            else:
+                if len(named) != 1 or Path(named[0][0]).suffix.lower() != ".npy":
+                    raise MapFormatError("upload one costmap .npy, or a map_saver_cli --mode raw "
+                                         f".yaml plus its image; got {len(named)} file(s)")
+                display, data = named[0]
+                main = Path(tmp) / "costmap.npy"
+                main.write_bytes(data)
+            try:
+                cm = read_costmap(main, grid)
+            except MapFormatError as e:  # name the user's file, not the temporary one
+                raise MapFormatError(str(e).replace(str(main), display).replace(tmp + "/", "")) \
+                    from None
+        cid = self.directory.put_costmap(map_id, cm.values, display) if self.directory is not None \
+            else costmap_id(map_id, cm.values)
+        return self._put_costmap(cid, map_id, display, cm)
+
+    def get_costmap(self, cid: str) -> StoredCostmap:
+        """The costmap with id ``cid`` (from this process or the directory); UnknownCostmap."""
+        with self._lock:
+            c = self._costmaps.get(cid)
+        if c is not None:
+            return c
+        found = self.directory.get_costmap(cid) if self.directory is not None else None
+        if found is None:
+            raise UnknownCostmap(cid)
+        mid, values, name = found
+        grid = self.get(mid).grid  # UnknownMap when its map is gone
+        return self._put_costmap(cid, mid, name, Costmap(values, grid.resolution, grid.origin))
+
+    def costmap_grid(self, cid: str, inscribed: bool, radius_m: float) -> OccupancyGrid:
+        """The grid a plan on costmap ``cid`` runs on (cached): its blocked cells (with the
+        inscribed ones for a point robot, without for a robot whose footprint is checked) and
+        its map's obstacles, inflated by ``radius_m``."""
+        key = (cid, bool(inscribed), round(float(radius_m), 9))
+        with self._lock:
+            g = self._costmap_grids.get(key)
+            if g is not None:
+                self._costmap_grids.move_to_end(key)
+                return g
+        c = self.get_costmap(cid)
+        base = self.get(c.map_id).grid
+        g = OccupancyGrid(base.occupied | c.costmap.blocked(inscribed), base.resolution, base.origin,
+                          {**base.meta, "costmap": cid}).inflate(radius_m)
+        with self._lock:
+            self._costmap_grids[key] = g
+            while len(self._costmap_grids) > self.limits.inflated_cache:
+                self._costmap_grids.popitem(last=False)
+        return g
+
+    def _put_costmap(self, cid: str, mid: str, name: str, cm: Costmap) -> StoredCostmap:
+        stored = StoredCostmap(cid, mid, name, cm, cm.cell_cost(), cm.lethal_distance())
+        with self._lock:
+            self._costmaps[cid] = stored
+            self._costmaps.move_to_end(cid)
+            while len(self._costmaps) > self.limits.max_uploaded_maps:
+                old, _ = self._costmaps.popitem(last=False)
+                for key in [k for k in self._costmap_grids if k[0] == old]:
+                    del self._costmap_grids[key]
+        return stored
+
     # ------------------------------------------------------------------ adding
     def add_shared(self, maps_dir: Path | None) -> list[str]:
         """Load every map file one folder below ``maps_dir`` (ros/, movingai/, ...); a file that
@@ -144,27 +249,36 @@ class MapStore:
             added.append(map_id)
         return added
 
+    def _yaml_pair(self, named: list[tuple[str, bytes]], tmp: str, stem: str,
+                   what: str) -> tuple[Path, str] | None:
+        """An upload of a YAML and its image written to ``tmp`` (the YAML as ``stem``.yaml, the
+        image under the name the YAML gives it, its pixels checked): (the YAML's path, its
+        name), or None when no YAML was sent; MapFormatError naming ``what`` otherwise."""
+        yamls = [f for f in named if Path(f[0]).suffix.lower() in YAML_EXTENSIONS]
+        if not yamls:
+            return None
+        if len(yamls) != 1 or len(named) != 2:
+            raise MapFormatError(f"{what} is one .yaml plus the one image it names; "
+                                 f"got {len(named)} file(s) with {len(yamls)} YAML")
+        (yname, ydata), = yamls
+        iname, idata = next(f for f in named if f is not yamls[0])
+        main = Path(tmp) / f"{stem}.yaml"
+        main.write_bytes(ydata)
+        image = Path(tmp) / _yaml_image_name(ydata, yname)
+        image.write_bytes(idata)
+        self._check_image_pixels(image, iname)
+        return main, yname
+
     def add_upload(self, files: list[tuple[str, bytes]]) -> StoredMap:
         """Store an uploaded map: one file (image, Moving AI ``.map``, ``.npy``) or a ROS YAML
         plus its image. Raises MapFormatError (bad files) or LimitExceeded (too many pixels)."""
         if not files:
             raise MapFormatError("no file uploaded (send the map as 'files')")
         named = [(_safe_name(name), data) for name, data in files]
-        yamls = [f for f in named if Path(f[0]).suffix.lower() in YAML_EXTENSIONS]
         with tempfile.TemporaryDirectory(prefix="cprpn-upload-") as tmp:
-            if yamls:
-                if len(yamls) != 1 or len(named) != 2:
-                    raise MapFormatError("a ROS map is one .yaml plus the one image it names; "
-                                         f"got {len(named)} file(s) with {len(yamls)} YAML")
-                (yname, ydata), = yamls
-                iname, idata = next(f for f in named if f is not yamls[0])
-                image_ref = _yaml_image_name(ydata, yname)
-                main = Path(tmp) / "map.yaml"
-                main.write_bytes(ydata)
-                image = Path(tmp) / image_ref  # saved under the name the YAML gives it
-                image.write_bytes(idata)
-                self._check_image_pixels(image, iname)
-                display = yname
+            pair = self._yaml_pair(named, tmp, "map", "a ROS map")
+            if pair is not None:
+                main, display = pair
             else:
                 if len(named) != 1:
                     raise MapFormatError(f"upload one map file, or a ROS .yaml plus its image; "
