@@ -82,7 +82,7 @@ def test_default_planner_follows_the_shipped_weights():
         assert default_planner() == "anyangle"
     else:
         from cprpn.models.checkpoint import default_weights_path
-        assert default_planner() == ("cprpn" if default_weights_path().is_file() else "anyangle")
+        assert default_planner() == ("auto" if default_weights_path().is_file() else "anyangle")
 
 
 # ----------------------------------------------------------------------------- exact planners

@@ -142,7 +142,7 @@ def node_log(tmp_path_factory):
     """``cprpn ros`` in its own process (as a robot would run it); yields its log file. The
     time limit is given as an integer ROS parameter (``-p time_limit:=5``), as people write it."""
     log = tmp_path_factory.mktemp("ros") / "cprpn_ros.log"
-    proc = start_node(log, "--robot-radius", str(RADIUS_M), "--ros-args", "-p", "time_limit:=5")
+    proc = start_node(log, "--planner", "cprpn", "--robot-radius", str(RADIUS_M), "--ros-args", "-p", "time_limit:=5")
     yield proc, log
     rc, _ = stop_node(proc, log, signal.SIGINT)
     text = log.read_text()

@@ -95,7 +95,7 @@ def test_plan_json_is_what_cprpn_plan_out_writes(client, tmp_path):
 
 @needs_shared
 def test_learned_plan_carries_region_and_probability(client):
-    r = client.post("/v1/plan", json=TB3)
+    r = client.post("/v1/plan", json={**TB3, "planner": "cprpn"})
     assert r.status_code == 200, r.text
     d = r.json()
     assert d["planner"] == "cprpn" and d["success"] and d["validation"]["ok"]
@@ -243,11 +243,11 @@ def test_chunked_body_over_the_limit_is_413():
 @needs_shared
 def test_threshold_and_threshold_range_for_the_learned_planner(client):
     """HTTP sets the region rule as `cprpn plan --threshold` / `--threshold-range` do."""
-    fixed = client.post("/v1/plan", json={**TB3, "threshold": 0.3})
+    fixed = client.post("/v1/plan", json={**TB3, "planner": "cprpn", "threshold": 0.3})
     assert fixed.status_code == 200, fixed.text
     assert fixed.json()["success"] and fixed.json()["info"]["threshold"] == pytest.approx(0.3)
     assert fixed.json()["info"]["region_rule"] == {"kind": "fixed", "cutoff": 0.3}
-    ranged = client.post("/v1/plan", json={**TB3, "threshold_range": [0.2, 0.6]})
+    ranged = client.post("/v1/plan", json={**TB3, "planner": "cprpn", "threshold_range": [0.2, 0.6]})
     assert ranged.status_code == 200, ranged.text
     assert ranged.json()["info"]["region_rule"] == {"kind": "connecting", "lo": 0.2, "hi": 0.6}
     assert 0.2 <= ranged.json()["info"]["threshold"] <= 0.6

@@ -17,7 +17,7 @@ from fastapi.testclient import TestClient
 from cprpn.serve import Limits, create_app
 
 SIDE = 1000
-OVERHEAD_CPU_S = 0.010  # generous for a busy CI machine: ~4 ms measured, ~45 ms before
+OVERHEAD_CPU_S = 0.030  # a regression guard (~4 ms quiet, 12 ms seen in a loaded full run, ~45 ms before): the 3 ms target is benchmarks/http_overhead.py's
 
 
 def _occupancy() -> np.ndarray:

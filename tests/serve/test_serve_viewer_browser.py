@@ -66,7 +66,7 @@ def test_click_start_and_goal_draws_the_path(page, live_server, capsys):
     grid = load_map(SHARED / "ros" / "tb3_sandbox.yaml").inflate(0.1)
     (sx, sy), (gx, gy) = np.floor(grid.world_to_pixel(np.array([[-1.5, -0.5], [1.5, 0.5]])))
     assert grid.free[int(sy), int(sx)] and grid.free[int(gy), int(gx)]
-    page.goto(f"{live_server}/?map=ros-tb3_sandbox")
+    page.goto(f"{live_server}/?map=ros-tb3_sandbox&planner=cprpn")  # the corridor planner: its layers
     page.wait_for_function("document.body.dataset.state === 'ready'", timeout=30000)
     assert page.input_value("#map-select") == "ros-tb3_sandbox"
     # the CLI pictures' colours: free light, obstacles dark (cprpn.viz)

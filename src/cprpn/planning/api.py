@@ -24,12 +24,13 @@ KINEMATIC_FALLBACK = "hybrid-astar"  # ... and its kinematic (car, dubins) count
 
 
 def default_planner(kinematic: bool = False) -> str:
-    """"cprpn" when the learned planner and its shipped weights are installed, else "anyangle";
-    for a kinematic robot (car, dubins) "cprpn-hybrid", else "hybrid-astar".
+    """"auto" (per query the faster of exact A* and CP-RPN's corridor,
+    :mod:`cprpn.planning.auto`) when the learned planner and its shipped weights are installed,
+    else "anyangle"; for a kinematic robot (car, dubins) "cprpn-hybrid", else "hybrid-astar".
 
     Looks at the package's weights folder first, so that without weights torch is not imported.
     """
-    learned, fallback = ("cprpn-hybrid", KINEMATIC_FALLBACK) if kinematic else ("cprpn", FALLBACK_PLANNER)
+    learned, fallback = ("cprpn-hybrid", KINEMATIC_FALLBACK) if kinematic else ("auto", FALLBACK_PLANNER)
     if importlib.util.find_spec("cprpn.planning.learned") is None:
         return fallback
     weights_dir = Path(__file__).resolve().parents[1] / "weights"

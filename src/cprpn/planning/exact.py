@@ -76,11 +76,18 @@ class _ExactPlanner(PlannerBase):
         self.masked = bool(masked)
         self.region_role = "restriction" if self.masked else None
 
-    def _search(self, free: np.ndarray, start, goal, should_stop):
+    def _search(self, free: np.ndarray, start, goal, should_stop, max_expansions: int | None = None):
         raise NotImplementedError
 
     def _solve(self, problem: Problem, stop: StopCondition | None) -> PlanResult:
-        """Plan on the whole free mask (or restriction ∩ free when masked)."""
+        return self.search(problem, stop)
+
+    def search(self, problem: Problem, stop: StopCondition | None,
+               max_expansions: int | None = None) -> PlanResult:
+        """Plan on the whole free mask (or restriction ∩ free when masked), at most
+        ``max_expansions`` node expansions (then TIMEOUT with ``info["capped"]``): how the
+        default planner tries exact search first for what the corridor would cost. ``stop``
+        as :meth:`solve`'s once clocked; no ``timings["total"]``."""
         t0 = time.perf_counter()
         free, start, goal = problem.free, problem.start, problem.goal
         mask, region_px = free, None
@@ -93,10 +100,12 @@ class _ExactPlanner(PlannerBase):
             except InvalidPointError as e:
                 return restricted_failure(self.name, problem, stop, f"{e} (outside restriction ∩ free)",
                                           region_px, info)
-        res = self._search(mask, start, goal, stop_callback(stop))
+        res = self._search(mask, start, goal, stop_callback(stop), max_expansions)
         info["expanded"] = int(res.expanded)
         timings = {"search": time.perf_counter() - t0}
         if getattr(res, "stopped", False):
+            if max_expansions is not None and res.expanded >= max_expansions:
+                info["capped"] = True
             info[REASON_KEY] = "stop condition fired before the search finished"
             return PlanResult(TIMEOUT, planner=self.name, region_px=region_px, timings=timings, info=info)
         if not res.found:
@@ -140,10 +149,11 @@ class AStarPlanner(_ExactPlanner):
             raise ConfigError(f"heuristic_weight must be >= 1, got {heuristic_weight}")
         self.heuristic_weight = float(heuristic_weight)
 
-    def _search(self, free, start, goal, should_stop):
+    def _search(self, free, start, goal, should_stop, max_expansions=None):
         from cprpn.search.astar import astar
         kw = {} if should_stop is None else {"should_stop": should_stop}
-        return astar(free, start, goal, heuristic_weight=self.heuristic_weight, **kw)
+        return astar(free, start, goal, heuristic_weight=self.heuristic_weight,
+                     max_expansions=max_expansions, **kw)
 
 
 class AnyAnglePlanner(_ExactPlanner):
@@ -151,6 +161,7 @@ class AnyAnglePlanner(_ExactPlanner):
 
     name = "anyangle"
 
-    def _search(self, free, start, goal, should_stop):
+    def _search(self, free, start, goal, should_stop, max_expansions=None):
         from cprpn.search.anyangle import theta_star
-        return theta_star(free, start, goal, **({} if should_stop is None else {"should_stop": should_stop}))
+        return theta_star(free, start, goal, max_expansions=max_expansions,
+                          **({} if should_stop is None else {"should_stop": should_stop}))

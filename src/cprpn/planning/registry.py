@@ -14,6 +14,8 @@ from cprpn.errors import ConfigError
 # name: (module, class, fixed keyword arguments)
 PLANNERS: dict[str, tuple[str, str, dict]] = {
     "cprpn": ("cprpn.planning.learned", "LearnedPlanner", {}),
+    # the default: per query the faster of astar and cprpn, by a cost model it measures
+    "auto": ("cprpn.planning.auto", "AutoPlanner", {}),
     "cprpn-rrtstar": ("cprpn.planning.learned", "cprpn_masked", {"algorithm": "rrtstar", "name": "cprpn-rrtstar"}),
     "region": ("cprpn.planning.region", "RegionPlanner", {}),
     "cprpn-hybrid": ("cprpn.planning.learned", "cprpn_hybrid", {}),
@@ -48,7 +50,7 @@ PLANNERS: dict[str, tuple[str, str, dict]] = {
 
 # planners built on CP-RPN's weights and region rule: --weights / --threshold / --threshold-range
 # (and the services' threshold fields) apply to these; the one place that knows
-CPRPN_PLANNERS = ("cprpn", "cprpn-rrtstar", "cprpn-hybrid", "cprpn-rs-rrtstar")
+CPRPN_PLANNERS = ("cprpn", "auto", "cprpn-rrtstar", "cprpn-hybrid", "cprpn-rs-rrtstar")
 
 
 # planners for car / dubins robots in (x, y, θ) (PlannerBase.kinematic); the others plan for a point
