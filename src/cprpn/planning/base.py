@@ -97,19 +97,33 @@ class PlanResult:
             "length_px": self.length_px if self.success else None,
             "rung": self.rung, "region_px": self.region_px,
             "timings_s": {k: float(v) for k, v in self.timings.items()},
-            "path_px": np.asarray(self.path, dtype=float).tolist(),
-            **({"poses_px": np.asarray(self.poses, dtype=float).tolist()} if self.poses is not None else {}),
+            "path_px": json_array(self.path),
+            **({"poses_px": json_array(self.poses)} if self.poses is not None else {}),
             "info": strict_json(self.info),
         }
         if grid is not None:
             d["resolution_m"] = grid.resolution
             d["origin_m"] = list(grid.origin)
             d["length_m"] = self.length_px * grid.resolution if self.success else None
-            d["path_m"] = grid.pixel_to_world(self.path).tolist() if self.success else []
+            d["path_m"] = json_array(grid.pixel_to_world(self.path)) if self.success else []
             if self.poses is not None:  # θ is already in the map frame; x, y to metres
                 poses = np.asarray(self.poses, dtype=float)
-                d["poses_m"] = np.column_stack([grid.pixel_to_world(poses[:, :2]), poses[:, 2:4]]).tolist()
+                d["poses_m"] = json_array(np.column_stack([grid.pixel_to_world(poses[:, :2]), poses[:, 2:4]]))
         return d
+
+
+class JsonArray(list):
+    """A nested list of finite floats, already strict JSON: :func:`strict_json` passes it on
+    unwalked (a report's paths are most of its numbers: walking them was ~2 ms a request)."""
+
+
+def json_array(a) -> list:
+    """A float array as strict-JSON nested lists: checked finite at once by numpy (a
+    :class:`JsonArray`), else walked by :func:`strict_json` (non-finite values as None)."""
+    arr = np.asarray(a, dtype=float)
+    if np.isfinite(arr).all():
+        return JsonArray(arr.tolist())
+    return strict_json(arr.tolist())
 
 
 def strict_json(obj):
@@ -118,6 +132,8 @@ def strict_json(obj):
     kind = type(obj)
     if kind is float:  # the bulk of a report (its paths): first, and math's check, not numpy's
         return obj if math.isfinite(obj) else None
+    if kind is JsonArray:
+        return obj
     if kind is list:
         return [strict_json(v) for v in obj]
     if isinstance(obj, dict):

@@ -47,7 +47,7 @@ try:  # optional: encodes a plan's JSON ten times faster (json_bytes)
 except ImportError:
     orjson = None
 
-from cprpn.planning.base import strict_json  # the one JSON rule, as `cprpn plan --out`
+from cprpn.planning.base import json_array, strict_json  # the one JSON rule, as `cprpn plan --out`
 from cprpn.errors import ConfigError, CprpnError, InvalidPointError, MapFormatError
 from cprpn.kinematics.robot import DEFAULT_FOOTPRINT_M, DEFAULT_TURNING_RADIUS_M
 from cprpn.maps.grid import ROBOT_RADIUS_M, OccupancyGrid, check_robot_radius
@@ -401,8 +401,8 @@ class PlanningService:
             report["costmap"] = strict_json({"id": costmap.id, **costs})
         if req.dense:
             dense = densify(result.path, DENSE_STEP_PX) if result.success else np.zeros((0, 2))
-            report.update(path_dense_px=strict_json(dense),
-                          path_dense_m=strict_json(grid.pixel_to_world(dense)) if len(dense) else [])
+            report.update(path_dense_px=json_array(dense),
+                          path_dense_m=json_array(grid.pixel_to_world(dense)) if len(dense) else [])
         report.update(_layers(result.proposal, grid.free) if req.layers else
                       {"region": None, "probability": None})
         return report
