@@ -1,107 +1,123 @@
-"""Where the learned planner's time goes, stage by stage, beside the exact planners.
+"""The learned planner's time budget, stage by stage, per map side, beside exact search.
 
-On the same problems, in one process, interleaved so that machine-speed drift hits every row
-alike: the network view, the input encoding (the hint's two distance fields live here), the
-forward pass, the region rule (+ mapping back), the region planner and the whole ``solve``; and
-the exact any-angle and A* searches. Prints p50 / p99 in ms and the ratios of the medians. With
-``--baseline`` a second set of weights runs interleaved too (how the hint's cost was measured:
-``--weights`` the hint model, ``--baseline`` run 3's 2-channel weights).
+For each side (dense forests at the 480² obstacle scale, inflated as the bench does) it poses
+far start/goal pairs that A* connects and the network must see (no straight line), and solves
+each with ``cprpn``, ``auto``, ``astar`` and ``anyangle`` in turn (one process, every planner
+warmed up first). The cprpn stages are the planner's own ``timings``: the proposal (``inference``:
+view, hint and forward; ``threshold``: the region rule and the mask drawn back on the map) and
+the region planner (``planner``). With ``--car-sizes`` it adds full-map ``hybrid-astar`` and
+``cprpn-hybrid`` for a car (R 0.5 m, 0.5 x 0.3 m) on the kinematic bench's forests. Prints one
+table of medians (ms) and the ratios to A*.
 
-    python benchmarks/bench_stages.py --n 30                         # dense 480² forests
-    python benchmarks/bench_stages.py --large-size 1920 --n 20       # a large-suite size
-    python benchmarks/bench_stages.py --baseline out/v5-shipped-backup.pt --n 30
+    OMP_NUM_THREADS=1 python benchmarks/bench_stages.py [--sizes 480 1920 3840 7680] [--n 5]
+        [--car-sizes 480 1920] [--json out/bench-stages.json]
 """
 from __future__ import annotations
 
 import argparse
+import json
+import os
+import statistics
+import sys
 import time
+from pathlib import Path
 
-import numpy as np
+os.environ.setdefault("OMP_NUM_THREADS", "1")
 
-from cprpn.bench.problem_maps import problem_free, problem_resolution
-from cprpn.bench.suites import build_problems, suite_specs
-from cprpn.planning.learned import LearnedPlanner, fast_path
-from cprpn.planning.problem import Problem
-from cprpn.planning.registry import get_planner
+import numpy as np  # noqa: E402
 
-STAGES = ("view", "encode", "forward", "rule", "planner", "solve")
+from cprpn.maps.forest import random_forest  # noqa: E402
+from cprpn.planning.compose import fast_path  # noqa: E402
+from cprpn.planning.problem import Problem  # noqa: E402
+from cprpn.planning.registry import get_planner  # noqa: E402
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_default import far_pairs  # noqa: E402
 
-def _stages(lp: LearnedPlanner, pr: Problem) -> dict[str, float]:
-    pv = lp.predictor
-    t0 = time.perf_counter()
-    v = pv.view(pr)
-    t1 = time.perf_counter()
-    x = pv.encode(v)
-    t2 = time.perf_counter()
-    pv.session.predict_proba(x)
-    t3 = time.perf_counter()
-    proposal = lp.propose(pr)  # its rule_s: the rule + mapping the region back
-    t4 = time.perf_counter()
-    lp.region_planner.solve(pr.with_region(proposal.region))
-    t5 = time.perf_counter()
-    lp.solve(pr)
-    t6 = time.perf_counter()
-    return dict(zip(STAGES, (t1 - t0, t2 - t1, t3 - t2, proposal.rule_s, t5 - t4, t6 - t5)))
+POINT = ("cprpn", "auto", "astar", "anyangle")
+CAR = ("hybrid-astar", "cprpn-hybrid")
+STAGES = ("inference", "threshold", "planner")  # cprpn's own timings
 
 
-def _exact(planner, pr: Problem) -> float:
+def point_problems(size: int, n: int, seed: int) -> list[Problem]:
+    free = random_forest(seed, "dense", size_px=size, keep_scale=size != 480).inflate().free
+    rng = np.random.default_rng(seed)
+    out = [Problem(free, s, g) for s, g in far_pairs(free, 3 * n, rng, min_share=0.5)]
+    return [p for p in out if fast_path(p) is None][:n]
+
+
+def car_problems(size: int, n: int) -> list[Problem]:
+    from cprpn.bench.kinematic import _grid, make_queries
+    from cprpn.kinematics.robot import robot_from_options
+
+    robot = robot_from_options("car", 0.5, (0.5, 0.3))
+    return [Problem(_grid(q), q.start, q.goal, robot=robot) for q in make_queries(f"large-{size}", n, robot)]
+
+
+def timed(planner, problem: Problem):
     t = time.perf_counter()
-    planner.solve(pr)
-    return time.perf_counter() - t
+    r = planner.solve(problem)
+    return time.perf_counter() - t, r
 
 
-def _ms(values: list[float]) -> str:
-    v = np.sort(values)
-    return f"{1000 * np.median(v):7.2f} / {1000 * v[min(len(v) - 1, int(round(0.99 * (len(v) - 1))))]:7.2f}"
+def run(names: tuple[str, ...], problems: list[Problem]) -> dict:
+    """Median ms per planner (and cprpn's stages), success counts."""
+    planners = {n: get_planner(n) for n in names}
+    for p in planners.values():
+        p.solve(problems[0])  # one-time costs before the clock
+    total = {n: [] for n in names}
+    stages = {s: [] for s in STAGES}
+    ok = {n: 0 for n in names}
+    for i, pr in enumerate(problems):
+        for n in (names if i % 2 == 0 else names[::-1]):
+            t, r = timed(planners[n], pr)
+            total[n].append(t)
+            ok[n] += bool(r.success)
+            if n == "cprpn":
+                for s in STAGES:
+                    stages[s].append(r.timings.get(s, 0.0))
+    med = {n: 1e3 * statistics.median(v) for n, v in total.items()}
+    if "cprpn" in names:
+        med.update({f"cprpn.{s}": 1e3 * statistics.median(v) for s, v in stages.items()})
+    return {"median_ms": med, "ok": ok, "n": len(problems)}
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--weights", help="CP-RPN weights (default: shipped)")
-    ap.add_argument("--baseline", help="second weights, run interleaved with the first")
-    ap.add_argument("--suite", default="dense", help="a bench suite (dense, sparse, family-NAME)")
-    ap.add_argument("--large-size", type=int, help="use the large suite at this map side instead")
-    ap.add_argument("--n", type=int, default=30)
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--sizes", type=int, nargs="*", default=[480, 1920, 3840, 7680])
+    ap.add_argument("--car-sizes", type=int, nargs="*", default=[])
+    ap.add_argument("--n", type=int, default=5)
+    ap.add_argument("--seed", type=int, default=7)
+    ap.add_argument("--json", type=Path)
     args = ap.parse_args()
-    planners = {"shipped": LearnedPlanner(weights=args.weights)}
-    if args.baseline:
-        planners["baseline"] = LearnedPlanner(weights=args.baseline)
-    exact = {"anyangle": get_planner("anyangle"), "astar": get_planner("astar")}
-    if args.large_size:
-        specs = suite_specs(["large"], 1, large_sizes=[args.large_size], large_n=args.n)
-    else:
-        specs = suite_specs([args.suite], args.n)
-    problems = [(bp, Problem(problem_free(bp), bp.start, bp.goal, resolution=problem_resolution(bp)))
-                for bp in build_problems(specs)]
-    problems = [(bp, pr) for bp, pr in problems if fast_path(pr) is None]  # the network runs
-    times = {k: {s: [] for s in STAGES} for k in planners}
-    times.update({k: {"solve": []} for k in exact})
-    for i, (_, pr) in enumerate(problems):
-        names = list(planners) + list(exact)
-        for name in names if i % 2 == 0 else names[::-1]:
-            if name in planners:
-                if i == 0:
-                    _stages(planners[name], pr)  # warm-up (first inference, JIT)
-                for s, t in _stages(planners[name], pr).items():
-                    times[name][s].append(t)
-            else:
-                if i == 0:
-                    _exact(exact[name], pr)
-                times[name]["solve"].append(_exact(exact[name], pr))
-    where = f"large {args.large_size}²" if args.large_size else args.suite
-    print(f"{where}: {len(problems)} problems where the network runs, p50 / p99 in ms "
-          f"(interleaved, one process, {planners['shipped'].predictor.session.threads} inference thread(s))")
-    print(f"{'':9s} " + " ".join(f"{s:>17s}" for s in STAGES))
-    for name, t in times.items():
-        print(f"{name:9s} " + " ".join(f"{_ms(t[s]) if s in t else '':>17s}" for s in STAGES))
-    med = {k: np.median(t["solve"]) for k, t in times.items()}
-    for name in planners:
-        print(f"{name} solve median / anyangle {med[name] / med['anyangle']:.2f}x, / astar "
-              f"{med[name] / med['astar']:.2f}x")
-    if args.baseline:
-        a, b = (np.median([e + f for e, f in zip(times[k]["encode"], times[k]["forward"])]) for k in planners)
-        print(f"encode + forward shipped / baseline: {a / b:.2f} ({1000 * (a - b):+.1f} ms)")
+    report = {}
+    print("| side | n | proposal: inference | threshold | region planner | cprpn total | auto | "
+          "astar | anyangle | cprpn / astar | auto / astar |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    for size in args.sizes:
+        problems = point_problems(size, args.n, args.seed)
+        if not problems:
+            continue
+        res = run(POINT, problems)
+        m = res["median_ms"]
+        report[f"point-{size}"] = res
+        print(f"| {size}² | {res['n']} | {m['cprpn.inference']:.1f} | {m['cprpn.threshold']:.1f} | "
+              f"{m['cprpn.planner']:.1f} | {m['cprpn']:.1f} | {m['auto']:.1f} | {m['astar']:.1f} | "
+              f"{m['anyangle']:.1f} | {m['cprpn'] / m['astar']:.2f} | {m['auto'] / m['astar']:.2f} |",
+              flush=True)
+    if args.car_sizes:
+        print("\n| side (car) | n | hybrid-astar | cprpn-hybrid | cprpn-hybrid / hybrid-astar | success |")
+        print("|---|---|---|---|---|---|")
+    for size in args.car_sizes:
+        res = run(CAR, car_problems(size, args.n))
+        m = res["median_ms"]
+        report[f"car-{size}"] = res
+        print(f"| {size}² | {res['n']} | {m['hybrid-astar']:.1f} | {m['cprpn-hybrid']:.1f} | "
+              f"{m['cprpn-hybrid'] / m['hybrid-astar']:.2f} | "
+              f"{res['ok']['hybrid-astar']}/{res['ok']['cprpn-hybrid']} |", flush=True)
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(report, indent=1))
 
 
 if __name__ == "__main__":
