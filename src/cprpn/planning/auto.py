@@ -109,6 +109,8 @@ class AutoPlanner(PlannerBase):
 
         t0 = time.perf_counter()
         self._warmed().add((robot, role))
+        if robot is not None:  # a car's query is refused (point robots only): nothing to load
+            return 0.0
         self.learned.warm_up(robot, role, resolution)
         self.exact.warm_up(robot, role, resolution)
         free, start, goal = _warmup_forest(CALIBRATION_SIDE)
