@@ -98,3 +98,10 @@ def test_auto_takes_the_networks_options():
     assert "auto" in CPRPN_PLANNERS and "cprpn" in CPRPN_PLANNERS
     planner = get_planner("auto", threshold=0.4)
     assert planner.learned.rule is not None and planner.name == "auto"
+
+
+def test_warm_up_calibrates_the_corridors_prediction_on_warm_forwards(auto):
+    """The proposer's scale and the region planner's share come from warm plans at warm-up
+    (the cold first forward is no measure; a prediction never corrected would keep A* chosen)."""
+    assert auto.learned.proposer.cost.scale != 1.0
+    assert auto.cost.region_share != ChoiceCost().region_share

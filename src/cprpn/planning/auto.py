@@ -6,8 +6,9 @@ the corridor wins; a fixed choice loses on one side. Before either runs, the two
 predicted from what this process has measured:
 
 - the corridor: the proposer's own :class:`~cprpn.planning.proposal.ProposalCost` (its model
-  times the scale it keeps calibrating from every forward) plus the region planner's seconds per
-  map pixel (an average of what it took);
+  times the scale it keeps calibrating from every forward, first on warm forwards at warm-up)
+  times 1 + the region planner's share of it (an average of what it took: 0.1-0.4 from 480² to
+  7680², where a cost per map pixel was off by 4x);
 - A*: seconds per expansion times ``kappa`` x d² expansions (d the start-goal octile distance,
   at most the free pixels), both averaged over the A* runs so far (``kappa`` in log space: it
   spans 100x between maps) and measured first on a seeded forest at warm-up.
@@ -32,7 +33,8 @@ from cprpn.planning.problem import Problem
 from cprpn.planning.stop import StopCondition
 
 EMA = 0.2                 # weight of one observation in the running averages
-CALIBRATION_SIDE = 400    # px: the seeded forest A* is timed on at warm-up
+CALIBRATION_SIDE = 400    # px: the seeded forest both planners are timed on at warm-up
+CALIBRATION_RUNS = 4      # warm corridor plans there (the proposer's scale moves 30 % a run)
 MIN_TIMED_EXPANSIONS = 2000  # fewer expansions say little about the time per expansion
 
 
@@ -40,10 +42,10 @@ class ChoiceCost:
     """The two predictions and what calibrates them (shared by a service's threads: a lock)."""
 
     def __init__(self, s_per_expansion: float = 2e-7, kappa: float = 0.05,
-                 region_s_per_px: float = 6e-9) -> None:
+                 region_share: float = 0.3) -> None:
         self.s_per_expansion = s_per_expansion
         self.log_kappa = math.log(kappa)
-        self.region_s_per_px = region_s_per_px
+        self.region_share = region_share
         self._lock = threading.Lock()
 
     def exact_s(self, d_px: float, free_px: int) -> float:
@@ -59,8 +61,7 @@ class ChoiceCost:
         proposer = learned.proposer
         k = proposer.view_factor(problem) or 1.0
         cost = proposer.cost
-        return cost.scale * cost.model(problem.free.size, _view_px(problem.shape, k)) + \
-            self.region_s_per_px * problem.free.size
+        return cost.scale * cost.model(problem.free.size, _view_px(problem.shape, k)) * (1.0 + self.region_share)
 
     def observe_exact(self, d_px: float, expanded: int, seconds: float, capped: bool) -> None:
         """One A* run: its expansions per d² (a capped run only ever raises the estimate) and,
@@ -72,9 +73,12 @@ class ChoiceCost:
             if not capped or obs > self.log_kappa:
                 self.log_kappa += EMA * (obs - self.log_kappa)
 
-    def observe_learned(self, map_px: int, region_s: float) -> None:
+    def observe_learned(self, proposal_s: float, region_s: float) -> None:
+        """One corridor plan: the region planner's time as a share of its proposal's."""
+        if proposal_s <= 0:
+            return
         with self._lock:
-            self.region_s_per_px += EMA * (region_s / map_px - self.region_s_per_px)
+            self.region_share += EMA * (region_s / proposal_s - self.region_share)
 
 
 def octile_px(a, b) -> float:
@@ -104,7 +108,8 @@ class AutoPlanner(PlannerBase):
         return self.learned.predictor
 
     def warm_up(self, robot=None, role: str | None = None, resolution: float | None = None) -> float:
-        """Both planners' warm-ups, then A* timed on a seeded forest (the first prediction)."""
+        """Both planners' warm-ups, then each timed warm on a seeded forest: the first
+        predictions (the proposer's cost model sees warm forwards, not the cold first one)."""
         from cprpn.planning.base import _warmup_forest
 
         t0 = time.perf_counter()
@@ -123,6 +128,11 @@ class AutoPlanner(PlannerBase):
         seconds, r = min(runs, key=lambda x: x[0])
         if r.status == OK:
             self.cost.observe_exact(octile_px(start, goal), r.info["expanded"], seconds, False)
+        for _ in range(CALIBRATION_RUNS):  # each forward moves the proposer's scale (observe)
+            r = self.learned.solve(problem)
+            proposal_s = sum(r.timings.get(k, 0.0) for k in ("inference", "threshold"))
+            if r.timings.get("planner") is not None:
+                self.cost.observe_learned(proposal_s, r.timings["planner"])
         return time.perf_counter() - t0
 
     def _solve(self, problem: Problem, stop: StopCondition | None) -> PlanResult:
@@ -150,7 +160,7 @@ class AutoPlanner(PlannerBase):
         result = self.learned.solve(problem, stop)
         proposal_s = sum(result.timings.get(k, 0.0) for k in ("inference", "threshold"))
         if result.timings.get("planner") is not None:
-            self.cost.observe_learned(problem.free.size, result.timings["planner"])
+            self.cost.observe_learned(proposal_s, result.timings["planner"])
         result.timings.update(spent)
         result.planner = self.name
         result.info["auto"] = {"chose": self.learned.name, **choice, "proposal_ms": 1e3 * proposal_s}
