@@ -1,7 +1,7 @@
 """The default planner against the two it chooses between: ``auto`` vs ``cprpn`` and ``astar``.
 
 Per suite (dense and sparse 480² forests, dense forests of larger sides at the 480² obstacle
-scale, the real maps in ../shared/maps) it poses far-apart start/goal pairs that A* connects,
+scale, the real maps in ../shared/maps) it poses far-apart start/goal connected pairs (the dataset's sampler),
 warms every planner up on the suite's first map, and times one ``solve`` of each planner per
 query, interleaved. Prints per suite the medians, ``auto``'s median ratio to the faster of the
 two on the same query (the target: <= 1.2), the ratio of medians, how often ``auto`` chose A*,
@@ -23,32 +23,22 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 
+from cprpn.data.build import sample_pairs  # noqa: E402
 from cprpn.maps.forest import random_forest  # noqa: E402
 from cprpn.maps.io import load_map  # noqa: E402
 from cprpn.planning.problem import Problem  # noqa: E402
 from cprpn.planning.registry import get_planner  # noqa: E402
-from cprpn.search.astar import astar  # noqa: E402
 
 PLANNERS = ("auto", "cprpn", "astar")
 MAP_SUFFIXES = (".map", ".yaml")
 
 
-def far_pairs(free: np.ndarray, n: int, rng: np.random.Generator, min_share: float = 0.4,
-              tries: int = 400) -> list[tuple[tuple[float, float], tuple[float, float]]]:
-    """Up to ``n`` start/goal pairs at least ``min_share`` of the map's smaller side apart that
-    A* connects (tries bounded: a map of small pockets gives fewer)."""
-    cells = np.argwhere(free)
-    out = []
-    for _ in range(tries):
-        if len(out) == n or len(cells) < 2:
-            break
-        a, b = cells[rng.integers(len(cells), size=2)]
-        if np.hypot(*(a - b)) < min_share * min(free.shape):
-            continue
-        s, g = (float(a[1]), float(a[0])), (float(b[1]), float(b[0]))
-        if astar(free, s, g).found:
-            out.append((s, g))
-    return out
+def far_pairs(free: np.ndarray, n: int, rng: np.random.Generator,
+              min_share: float = 0.4) -> list[tuple[tuple[float, float], tuple[float, float]]]:
+    """Up to ``n`` connected start/goal pairs at least ``min_share`` of the map's smaller side
+    apart: the dataset's pair sampler (:func:`cprpn.data.build.sample_pairs`), as (x, y) floats."""
+    pairs = sample_pairs(free, rng, n, min_share * min(free.shape))
+    return [(tuple(map(float, s)), tuple(map(float, g))) for s, g in pairs]
 
 
 def suites(sizes: list[int], queries: int, maps: Path | None, seed: int):

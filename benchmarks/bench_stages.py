@@ -1,7 +1,7 @@
 """The learned planner's time budget, stage by stage, per map side, beside exact search.
 
 For each side (dense forests at the 480² obstacle scale, inflated as the bench does) it poses
-far start/goal pairs that A* connects and the network must see (no straight line), and solves
+far connected start/goal pairs (the dataset's sampler) that the network must see (no straight line), and solves
 each with ``cprpn``, ``auto``, ``astar`` and ``anyangle`` in turn (one process, every planner
 warmed up first). The cprpn stages are the planner's own ``timings``: the proposal (``inference``:
 view, hint and forward; ``threshold``: the region rule and the mask drawn back on the map) and

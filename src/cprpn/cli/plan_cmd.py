@@ -311,14 +311,12 @@ def run(args: argparse.Namespace) -> int:
     grid = load_map(args.map)
     costmap = None
     if penalty is not None:
-        from cprpn.maps.grid import OccupancyGrid
         from cprpn.search.costmap import read_costmap
 
         costmap = read_costmap(args.costmap, grid)
         if args.robot_radius_m is None:
             radius = 0.0  # the costmap's inscribed cells already hold the robot's radius
-        grid = OccupancyGrid(grid.occupied | costmap.blocked(), grid.resolution, grid.origin,
-                             dict(grid.meta, costmap=str(args.costmap)))
+        grid = costmap.on_map(grid, costmap=str(args.costmap))
     grid = grid.inflate(radius)
     start, goal = metre_points(grid, start_in, goal_in) if args.units == "m" else (start_in, goal_in)
     try:

@@ -56,12 +56,12 @@ class ChoiceCost:
 
     def learned_s(self, learned, problem: Problem) -> float:
         """Seconds the corridor planner is expected to take on ``problem`` (no network run)."""
-        from cprpn.planning.learned import _view_px
+        from cprpn.planning.learned import view_px
 
         proposer = learned.proposer
         k = proposer.view_factor(problem) or 1.0
         cost = proposer.cost
-        return cost.scale * cost.model(problem.free.size, _view_px(problem.shape, k)) * (1.0 + self.region_share)
+        return cost.scale * cost.model(problem.free.size, view_px(problem.shape, k)) * (1.0 + self.region_share)
 
     def observe_exact(self, d_px: float, expanded: int, seconds: float, capped: bool) -> None:
         """One A* run: its expansions per d² (a capped run only ever raises the estimate) and,
@@ -129,10 +129,7 @@ class AutoPlanner(PlannerBase):
         if r.status == OK:
             self.cost.observe_exact(octile_px(start, goal), r.info["expanded"], seconds, False)
         for _ in range(CALIBRATION_RUNS):  # each forward moves the proposer's scale (observe)
-            r = self.learned.solve(problem)
-            proposal_s = sum(r.timings.get(k, 0.0) for k in ("inference", "threshold"))
-            if r.timings.get("planner") is not None:
-                self.cost.observe_learned(proposal_s, r.timings["planner"])
+            self._observe_corridor(self.learned.solve(problem))
         return time.perf_counter() - t0
 
     def _solve(self, problem: Problem, stop: StopCondition | None) -> PlanResult:
@@ -158,13 +155,18 @@ class AutoPlanner(PlannerBase):
             spent = {"astar_capped": took}
             choice.update(astar_capped_at=cap)
         result = self.learned.solve(problem, stop)
-        proposal_s = sum(result.timings.get(k, 0.0) for k in ("inference", "threshold"))
-        if result.timings.get("planner") is not None:
-            self.cost.observe_learned(proposal_s, result.timings["planner"])
+        proposal_s = self._observe_corridor(result)
         result.timings.update(spent)
         result.planner = self.name
         result.info["auto"] = {"chose": self.learned.name, **choice, "proposal_ms": 1e3 * proposal_s}
         return result
+
+    def _observe_corridor(self, result: PlanResult) -> float:
+        """Feed one corridor plan's region-planner share to the model; its proposal's seconds."""
+        proposal_s = sum(result.timings.get(k, 0.0) for k in ("inference", "threshold"))
+        if result.timings.get("planner") is not None:
+            self.cost.observe_learned(proposal_s, result.timings["planner"])
+        return proposal_s
 
     def _exact_result(self, problem: Problem, result: PlanResult, choice: dict) -> PlanResult:
         """A*'s answer, its grid path shortcut by line of sight (the region planner's length)."""

@@ -13,7 +13,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from cprpn.errors import ConfigError, InvalidPointError
+from cprpn.errors import InvalidPointError
 from cprpn.maps.grid import check_point
 from cprpn.planning.base import NO_PATH, NOT_FOUND, OK, REASON_KEY, TIMEOUT, PlannerBase, PlanResult
 from cprpn.planning.problem import Problem
@@ -145,9 +145,9 @@ class AStarPlanner(_ExactPlanner):
 
     def __init__(self, masked: bool = False, heuristic_weight: float = 1.0) -> None:
         super().__init__(masked)
-        if not np.isfinite(heuristic_weight) or heuristic_weight < 1.0:
-            raise ConfigError(f"heuristic_weight must be >= 1, got {heuristic_weight}")
-        self.heuristic_weight = float(heuristic_weight)
+        from cprpn.search.astar import check_heuristic_weight
+
+        self.heuristic_weight = check_heuristic_weight(heuristic_weight)
 
     def _search(self, free, start, goal, should_stop, max_expansions=None):
         from cprpn.search.astar import astar

@@ -44,7 +44,9 @@ MIN_VIEW_SIDE = 64      # px: a coarser view is not worth a forward; plan withou
 _COARSEN = 1.25         # factor by which a deadline view shrinks until it fits
 
 
-def _view_px(shape: tuple[int, int], k: float) -> int:
+def view_px(shape: tuple[int, int], k: float) -> int:
+    """Pixels of the network's padded view of a map of ``shape`` at factor ``k`` (what a
+    forward costs is modelled on)."""
     h, w = network_shape(shape, k)
     return (h + (-h % 32)) * (w + (-w % 32))  # the network pads to multiples of 32
 
@@ -86,7 +88,7 @@ class CPRPNProposer(ProposerBase):
         if k is None:
             return None
         if deadline_of(stop) is not None and \
-                self.cost.estimate(problem.free.size, _view_px(problem.shape, k)) > PROPOSAL_SHARE * remaining_s(stop):
+                self.cost.estimate(problem.free.size, view_px(problem.shape, k)) > PROPOSAL_SHARE * remaining_s(stop):
             return None
         return self._propose_at(problem, k, stop, {"weights": self.predictor.name})
 
@@ -102,7 +104,7 @@ class CPRPNProposer(ProposerBase):
     def _fitting_factor(self, problem: Problem, k: float, left_s: float) -> float | None:
         """The finest factor >= ``k`` whose estimated cost fits in PROPOSAL_SHARE x ``left_s``."""
         budget = PROPOSAL_SHARE * left_s
-        while self.cost.estimate(problem.free.size, _view_px(problem.shape, k)) > budget:
+        while self.cost.estimate(problem.free.size, view_px(problem.shape, k)) > budget:
             k *= _COARSEN
             if max(network_shape(problem.shape, k)) < MIN_VIEW_SIDE:
                 return None
@@ -122,7 +124,7 @@ class CPRPNProposer(ProposerBase):
         region, cutoff = apply_rule(self.rule, view.free, prob, view.start, view.goal, view.strict)
         region = upsample_mask(region, problem.shape)
         t4 = time.perf_counter()
-        self.cost.observe(problem.free.size, _view_px(problem.shape, view.factor), t4 - t0)
+        self.cost.observe(problem.free.size, view_px(problem.shape, view.factor), t4 - t0)
         info.update(network_input=list(prob.shape), network_factor=view.factor,
                     region_rule=self.rule.to_dict())
         batch = self.predictor.last_batch()

@@ -63,6 +63,12 @@ class Costmap:
     def lethal(self) -> np.ndarray:
         return self.values == LETHAL
 
+    def on_map(self, grid: OccupancyGrid, inscribed: bool = True, **meta) -> OccupancyGrid:
+        """``grid`` (the map this costmap is of) with the costmap's :meth:`blocked` cells added
+        to its obstacles: what a plan on the costmap runs on (the CLI's and the service's)."""
+        return OccupancyGrid(grid.occupied | self.blocked(inscribed), grid.resolution, grid.origin,
+                             {**grid.meta, **meta})
+
     def blocked_grid(self, inscribed: bool = True) -> OccupancyGrid:
         """:meth:`blocked` as a planning grid with the costmap's geometry."""
         return OccupancyGrid(self.blocked(inscribed), self.resolution, self.origin,
@@ -184,13 +190,11 @@ def cost_astar(free: np.ndarray, cost: np.ndarray, start, goal, *, penalty: floa
     c = np.ascontiguousarray(cost, dtype=np.float32)
     if c.shape != f.shape:
         raise ConfigError(f"cost shape {c.shape} does not match the map {f.shape}")
-    if not np.isfinite(penalty) or penalty < 0:
-        raise ConfigError(f"cost penalty must be a number >= 0, got {penalty!r}")
+    p = check_cost_penalty(penalty)
     s = _cell_index(f, start, "start")
     g = _cell_index(f, goal, "goal")
     dist, parent, hf, hg, hn, pos, _, _, stamp, gen = workspace().take(f.size)
     state = np.zeros(2, np.int64)
-    p = float(penalty)
     expanded, stopped = run_search(
         lambda budget: _cost_astar_core(f, c, p, s, g, dist, parent, hf, hg, hn, pos, stamp, gen,
                                         state, budget),

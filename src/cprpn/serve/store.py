@@ -21,6 +21,8 @@ import tempfile
 import threading
 import warnings
 from collections import OrderedDict
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -177,11 +179,8 @@ class MapStore:
                 display, data = named[0]
                 main = Path(tmp) / "costmap.npy"
                 main.write_bytes(data)
-            try:
+            with _named_as(display, main, tmp):
                 cm = read_costmap(main, grid)
-            except MapFormatError as e:  # name the user's file, not the temporary one
-                raise MapFormatError(str(e).replace(str(main), display).replace(tmp + "/", "")) \
-                    from None
         cid = self.directory.put_costmap(map_id, cm.values, display) if self.directory is not None \
             else costmap_id(map_id, cm.values)
         return self._put_costmap(cid, map_id, display, cm)
@@ -211,8 +210,7 @@ class MapStore:
                 return g
         c = self.get_costmap(cid)
         base = self.get(c.map_id).grid
-        g = OccupancyGrid(base.occupied | c.costmap.blocked(inscribed), base.resolution, base.origin,
-                          {**base.meta, "costmap": cid}).inflate(radius_m)
+        g = c.costmap.on_map(base, inscribed, costmap=cid).inflate(radius_m)
         with self._lock:
             self._costmap_grids[key] = g
             while len(self._costmap_grids) > self.limits.inflated_cache:
@@ -292,11 +290,8 @@ class MapStore:
                 main.write_bytes(data)
                 if ext in IMAGE_EXTENSIONS:
                     self._check_image_pixels(main, display)
-            try:
+            with _named_as(display, main, tmp):
                 grid = load_map(main)
-            except MapFormatError as e:  # name the user's file, not the temporary one
-                raise MapFormatError(str(e).replace(str(main), display).replace(tmp + "/", "")) \
-                    from None
         self._check_pixels(grid.width * grid.height, display)
         meta = {k: v for k, v in grid.meta.items() if k not in ("source", "image")}
         grid = OccupancyGrid(grid.occupied, grid.resolution, grid.origin,
@@ -365,6 +360,15 @@ def _yaml_image_name(data: bytes, name: str) -> str:
     if image.lower() in ("map.yaml",):
         raise MapFormatError(f"{name}: 'image' names the YAML itself")
     return image
+
+
+@contextmanager
+def _named_as(display: str, main: Path, tmp: str) -> Iterator[None]:
+    """A MapFormatError raised inside names the user's file, not its temporary copy."""
+    try:
+        yield
+    except MapFormatError as e:
+        raise MapFormatError(str(e).replace(str(main), display).replace(tmp + "/", "")) from None
 
 
 def shared_map_id(path: Path) -> str:
