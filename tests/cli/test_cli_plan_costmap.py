@@ -107,3 +107,13 @@ def test_bad_cost_penalty_is_bad_input(tmp_path, room, capsys, extra, words):
     assert main(args) == EXIT_BAD_INPUT
     err = capsys.readouterr().err
     assert words in err and len(err.strip().splitlines()) == 1, err
+
+
+def test_a_car_is_checked_against_the_lethal_cells_not_the_inscribed_ring(tmp_path, room):
+    """A car's footprint is checked itself: the inscribed cells (a disk robot's radius) would
+    inflate it twice; a pose whose centre is in the ring but whose footprint is clear plans, as
+    over HTTP and in the Nav2 server."""
+    assert room[2][30, 2] == 99  # the start's centre cell is inscribed
+    assert main(["plan", "--map", str(room[0]), "--costmap", str(room[1]), "--planner", "hybrid-astar",
+                 "--robot", "car", "--turning-radius", "0.3", "--footprint", "0.1,0.1",
+                 "--start", "2,30,0", "--goal", "94,30,0", "--time-limit", "20"]) == 0

@@ -316,7 +316,8 @@ def run(args: argparse.Namespace) -> int:
         costmap = read_costmap(args.costmap, grid)
         if args.robot_radius_m is None:
             radius = 0.0  # the costmap's inscribed cells already hold the robot's radius
-        grid = costmap.on_map(grid, costmap=str(args.costmap))
+        # a car's footprint is checked itself: the inscribed ring would inflate it twice
+        grid = costmap.on_map(grid, inscribed=robot is None, costmap=str(args.costmap))
     grid = grid.inflate(radius)
     start, goal = metre_points(grid, start_in, goal_in) if args.units == "m" else (start_in, goal_in)
     try:
