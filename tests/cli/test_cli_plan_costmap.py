@@ -96,7 +96,7 @@ def test_bad_costmap_is_one_line_of_bad_input(tmp_path, room, capsys, make, word
     (["--cost-penalty", "2"], "give --costmap"),
     (["--costmap", "C", "--cost-penalty", "-1"], "--cost-penalty must be a number >= 0"),
     (["--costmap", "C", "--cost-penalty", "nan"], "--cost-penalty must be a number >= 0"),
-    (["--costmap", "C", "--cost-penalty", "2", "--planner", "anyangle"], "applies to the planners astar"),
+    (["--costmap", "C", "--cost-penalty", "2", "--planner", "anyangle"], "applies to the planners cprpn, auto, cprpn-rrtstar, astar"),
     (["--costmap", "C", "--cost-penalty", "2", "--planner", "astar", "--smooth"], "--smooth would not apply"),
 ])
 def test_bad_cost_penalty_is_bad_input(tmp_path, room, capsys, extra, words):

@@ -11,7 +11,7 @@ import pytest
 from cprpn.planning.auto import AutoPlanner, ChoiceCost, octile_px
 from cprpn.planning.base import NO_PATH, OK, _warmup_forest
 from cprpn.planning.problem import Problem
-from cprpn.planning.registry import CPRPN_PLANNERS, get_planner
+from cprpn.planning.registry import capabilities, get_planner
 from cprpn.planning.validate import assert_valid
 
 pytest.importorskip("torch")
@@ -95,7 +95,7 @@ def test_the_cost_model_learns_from_what_it_measures():
 
 
 def test_auto_takes_the_networks_options():
-    assert "auto" in CPRPN_PLANNERS and "cprpn" in CPRPN_PLANNERS
+    assert capabilities("auto").region_rule and capabilities("cprpn").region_rule
     planner = get_planner("auto", threshold=0.4)
     assert planner.learned.rule is not None and planner.name == "auto"
 

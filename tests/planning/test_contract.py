@@ -23,7 +23,7 @@ from cprpn.models.cprpn import build_model
 from cprpn.planning.api import plan
 from cprpn.planning.base import REASON_KEY, PlanResult, Status
 from cprpn.planning.problem import Problem
-from cprpn.planning.registry import get_planner, is_kinematic, planner_names
+from cprpn.planning.registry import capabilities, get_planner, planner_names
 from cprpn.planning.stop import first_solution, iterations, time_limit
 from cprpn.planning.validate import validate_path
 from cprpn.search.connectivity import free_components, reachable
@@ -33,8 +33,8 @@ QUICK = first_solution() | time_limit(3.0)  # for the sampling planners; exact o
 # CP-RPN's region): they may give up on a connected problem, with NOT_FOUND (never NO_PATH, which
 # is a proof of disconnection); every other rule of the contract still holds for them
 INCOMPLETE = {"mpnet-neural", "cprpn-rrtstar", "cprpn-rs-rrtstar"}
-POINT = [n for n in planner_names() if not is_kinematic(n)]   # plan for a point robot
-KINEMATIC = [n for n in planner_names() if is_kinematic(n)]   # car / dubins robots, poses
+POINT = [n for n in planner_names() if not capabilities(n).kinematic]   # plan for a point robot
+KINEMATIC = [n for n in planner_names() if capabilities(n).kinematic]   # car / dubins robots, poses
 
 
 class _Planners(dict):

@@ -21,8 +21,11 @@ CAR = robot_from_options("car", 0.5, (0.5, 0.3))
 
 
 def _arrays(obj) -> list[np.ndarray]:
+    """The search's arrays, its collision context's and its lazy 2-D heuristic's, each once."""
     out = [v for v in vars(obj).values() if isinstance(v, np.ndarray)]
-    return out + [a for a in obj.col if isinstance(a, np.ndarray)]
+    out += [a for a in obj.col if isinstance(a, np.ndarray)]
+    out += [a for a in (*vars(obj.heuristic).values(), *obj.heuristic.lz) if isinstance(a, np.ndarray)]
+    return list({id(a): a for a in out}.values())
 
 
 def test_the_search_holds_memory_for_what_it_touches_not_for_every_heading(monkeypatch):
@@ -40,7 +43,10 @@ def test_the_search_holds_memory_for_what_it_touches_not_for_every_heading(monke
     rest = sum(a.nbytes for a in _arrays(search) if a.size < free.size)
     # before: a (pixel, bin) node index and memo of 72 x 5 bytes per pixel (1.4 GB here)
     assert crop_sized <= 16 * free.size, crop_sized  # run lengths, corridor, map, heuristic
-    assert rest <= 64 * 2 ** 20, rest  # node slots, heap, node table, memo tiles
+    assert rest <= 64 * 2 ** 20, rest  # node slots, heap, node table, memo tiles, heuristic's heap
+    # the estimate the refusal below rests on bounds what the search holds for its crop
+    heap = search.heuristic.hk.nbytes + search.heuristic.hv.nbytes
+    assert crop_sized + heap <= hybrid.search_memory_bytes(side, side)
 
 
 def test_a_map_too_large_for_the_memory_available_is_refused_at_once(monkeypatch):

@@ -52,7 +52,7 @@ def test_parameters_only_nav2s_plugins_read_are_named_not_refused():
     ({"planner_plugins": ["A"], "A.max_planning_time": -1.0}, "A.max_planning_time"),
     ({"planner_plugins": ["A", "A"]}, "distinct"),
     ({"planner_plugins": ["A"], "A.plugin": "rrtstar", "A.cost_penalty": 2.0},
-     "A.cost_penalty applies to the planners astar"),
+     "A.cost_penalty applies to the planners cprpn, auto, cprpn-rrtstar, astar"),
     ({"planner_plugins": ["A"], "A.plugin": "astar", "A.cost_penalty": -1.0},
      "A.cost_penalty must be a number >= 0"),
 ])

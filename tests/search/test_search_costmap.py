@@ -79,7 +79,7 @@ def test_a_corridor_planner_searches_inside_its_corridor():
     (-1.0, "astar", False, "must be a number >= 0"),
     (float("nan"), "astar", False, "must be a number >= 0"),
     (True, "astar", False, "must be a number >= 0"),
-    (2.0, "anyangle", False, "applies to the planners astar, auto, cprpn, cprpn-rrtstar"),
+    (2.0, "anyangle", False, "applies to the planners cprpn, auto, cprpn-rrtstar, astar"),
     (2.0, "cprpn-hybrid", True, "for a car or dubins robot"),
 ])
 def test_bad_penalties_are_refused_naming_the_option(value, planner, kinematic, words):

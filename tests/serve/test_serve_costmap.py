@@ -99,7 +99,7 @@ def test_another_process_on_the_store_finds_the_costmap(ids):
     ({"cost_penalty": -1.0}, 422, "cost_penalty must be a number >= 0"),
     ({"cost_penalty": True}, 422, "cost_penalty must be a number >= 0"),
     ({"cost_penalty": "2"}, 422, "cost_penalty must be a number >= 0"),
-    ({"cost_penalty": 2.0, "planner": "anyangle"}, 422, "cost_penalty applies to the planners astar"),
+    ({"cost_penalty": 2.0, "planner": "anyangle"}, 422, "cost_penalty applies to the planners cprpn, auto, cprpn-rrtstar, astar"),
     ({"cost_penalty": 2.0, "costmap_id": None}, 422, "give costmap_id"),
     ({"cost_penalty": 2.0, "heuristic_weight": 2.0}, 422, "heuristic_weight would not apply"),
     ({"costmap_id": "c-" + "0" * 64}, 404, "no costmap with id"),

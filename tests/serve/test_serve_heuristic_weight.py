@@ -1,6 +1,6 @@
 """``heuristic_weight`` over HTTP means what ``cprpn plan --heuristic-weight`` means: weighted
-search for the planners the registry names (WEIGHTED_PLANNERS), W >= 1, refused (422, naming the
-field) for any other planner or value."""
+search for the planners whose capabilities say so (the registry's ``weighted``), W >= 1, refused
+(422, naming the field) for any other planner or value."""
 import io
 
 import numpy as np
@@ -12,7 +12,7 @@ pytest.importorskip("httpx2")
 from fastapi.testclient import TestClient
 
 from cprpn.planning.problem import Problem
-from cprpn.planning.registry import WEIGHTED_PLANNERS, get_planner
+from cprpn.planning.registry import get_planner
 from cprpn.serve import Limits, create_app
 
 
@@ -55,7 +55,7 @@ def test_heuristic_weight_is_the_planners_weighted_search(client_and_map):
     ({"heuristic_weight": True}, "heuristic_weight must be a number >= 1"),
     ({"heuristic_weight": "2"}, "heuristic_weight must be a number >= 1"),
     ({"heuristic_weight": 2.0, "planner": "anyangle"},
-     f"heuristic_weight applies to planner {', '.join(WEIGHTED_PLANNERS)} only, not anyangle"),
+     "heuristic_weight applies to planner cprpn-hybrid, astar, hybrid-astar only, not anyangle"),
 ])
 def test_bad_heuristic_weights_are_422_naming_the_field(client_and_map, extra, words):
     c, map_id = client_and_map
@@ -66,5 +66,8 @@ def test_bad_heuristic_weights_are_422_naming_the_field(client_and_map, extra, w
 def test_planners_lists_the_weighted_planners(client_and_map):
     c, _ = client_and_map
     body = c.get("/v1/planners").json()
-    assert body["weighted_planners"] == list(WEIGHTED_PLANNERS)
+    assert body["weighted_planners"] == ["cprpn-hybrid", "astar", "hybrid-astar"]  # registry order
+    assert body["threshold_planners"] == ["cprpn", "auto", "cprpn-rrtstar", "cprpn-hybrid", "cprpn-rs-rrtstar"]
+    assert body["kinematic_planners"] == ["cprpn-hybrid", "hybrid-astar", "rs-rrtstar", "rs-bitstar",
+                                          "rs-rrtstar-masked", "cprpn-rs-rrtstar"]
     assert body["defaults"]["heuristic_weight"] is None

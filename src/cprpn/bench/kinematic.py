@@ -49,8 +49,11 @@ REFERENCE = "hybrid-astar"
 
 
 def is_sampling(method: str) -> bool:
-    """The OMPL methods (Reeds–Shepp / Dubins RRT*, BIT*, masked or on CP-RPN's corridor)."""
-    return method.startswith("rs-") or method.startswith("cprpn-rs-")
+    """The OMPL methods (Reeds–Shepp / Dubins RRT*, BIT*, masked or on CP-RPN's corridor): the
+    registry's ``sampling`` capability (a name it does not know, e.g. in an old results file: no)."""
+    from cprpn.planning.registry import capabilities, planner_names
+
+    return method in planner_names() and capabilities(method).sampling
 
 
 @dataclass(frozen=True)
@@ -269,14 +272,14 @@ def summarize(records: list[dict], robot, time_limit_s: float) -> str:
                          f"{_median([r['length_px'] for r in ok]):.1f} | {_median([r['cusps'] for r in ok]):.0f} | "
                          f"{_median([r['clearance_px'] for r in ok]):.2f} | {rung0}/{len(ok)} | "
                          f"{sum(1 for r in ok if r.get('valid'))}/{len(ok)} |")
-        base = by.get("hybrid-astar")
+        base = by.get(REFERENCE)
         if base:
             solved = {p for p, r in base.items() if r["status"] == "ok"}
             lines += ["", f"against full-map hybrid-astar on the {len(solved)} queries it solved:", "",
                       "| method | solved | speed-up (median time ratio) | speed-up (ratio of medians) | "
                       "length ratio median |", "|---|---|---|---|---|"]
             for m, recs in by.items():
-                if m == "hybrid-astar":
+                if recs is base:  # the reference itself
                     continue
                 both = [p for p in solved if recs.get(p, {}).get("status") == "ok"]
                 ratios = [base[p]["time_s"] / recs[p]["time_s"] for p in both]

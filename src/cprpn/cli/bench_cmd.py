@@ -161,13 +161,13 @@ def run_kinematic(args) -> int:
     footprint = DEFAULT_FOOTPRINT_M if args.footprint is None else parse_footprint(args.footprint)
     robot = robot_from_options(args.robot, args.turning_radius, footprint)
     methods = args.methods or list(K.DEFAULT_METHODS)
-    from cprpn.planning.registry import CPRPN_PLANNERS, is_kinematic
+    from cprpn.planning.registry import capabilities, planner_names
 
-    bad = [m for m in methods if not is_kinematic(m)]
+    bad = [m for m in methods if m not in planner_names() or not capabilities(m).kinematic]
     if bad:
         raise ConfigError(f"--robot {args.robot}: {', '.join(bad)} plan for a point robot; use kinematic "
                           f"planners (hybrid-astar, cprpn-hybrid, rs-rrtstar, cprpn-rs-rrtstar, ...)")
-    kw = {m: {"weights": args.weights} for m in methods if m in CPRPN_PLANNERS and args.weights}
+    kw = {m: {"weights": args.weights} for m in methods if capabilities(m).region_rule and args.weights}
     suites = []
     for name in args.suite or ["dense"]:  # large: one suite per --sizes (default 1920)
         suites += [f"large-{side}" for side in (args.sizes or [1920])] if name == "large" else [name]

@@ -15,8 +15,6 @@ from pathlib import Path
 
 from cprpn.errors import ConfigError, InvalidPointError
 
-SAMPLING_MODULES = ("cprpn.planning.sampling", "cprpn.planning.sampling_kinematic")  # the OMPL planners
-
 
 def register(sub: argparse._SubParsersAction) -> None:
     sub.add_parser("plan", help="plan a path from --start to --goal on a map file", fill=add_arguments)
@@ -179,12 +177,6 @@ def robot_from_args(args: argparse.Namespace):
     return robot, 0.0 if radius is None else radius
 
 
-def is_sampling(name: str) -> bool:
-    """True for the OMPL planners (their stop conditions are protocols), without importing OMPL."""
-    from cprpn.planning.registry import PLANNERS
-    return PLANNERS[name][0] in SAMPLING_MODULES
-
-
 def _seconds(value: float | None, option: str, positive: bool = True) -> float | None:
     """``value`` unless it is not a finite number > 0 (``positive``) or >= 0: ConfigError naming
     the option the user typed (the stop module's own message names its parameter)."""
@@ -197,6 +189,7 @@ def _seconds(value: float | None, option: str, positive: bool = True) -> float |
 def stop_from_args(args: argparse.Namespace, name: str, reference=None):
     """The stop condition the options ask for, or None (the planner's own default)."""
     from cprpn.planning import stop as st
+    from cprpn.planning.registry import capabilities
 
     _seconds(args.time_limit, "--time-limit")
     _seconds(args.budget, "--budget")
@@ -205,7 +198,7 @@ def stop_from_args(args: argparse.Namespace, name: str, reference=None):
         if args.delta is not None:
             raise ConfigError("--delta goes with --protocol target")
         return None if args.time_limit is None else st.time_limit(args.time_limit)
-    if not is_sampling(name):
+    if not capabilities(name).protocols:  # the OMPL planners
         raise ConfigError(f"--protocol/--budget apply to the sampling planners "
                           f"(rrtstar, informed-rrtstar and their -masked variants), not {name!r}")
     protocol = args.protocol or "budget"
@@ -230,7 +223,7 @@ def network_options(args: argparse.Namespace, name: str) -> dict:
     """--weights/--threshold/--threshold-range as planner keyword arguments, each checked by its
     one rule (planning.region_rule), for the learned planner only."""
     from cprpn.planning.region_rule import check_threshold, check_threshold_range
-    from cprpn.planning.registry import CPRPN_PLANNERS, takes_region_rule
+    from cprpn.planning.registry import capabilities, planners_with
 
     kwargs: dict = {}
     if args.weights is not None:
@@ -239,21 +232,21 @@ def network_options(args: argparse.Namespace, name: str) -> dict:
         kwargs["threshold"] = check_threshold(args.threshold, "--threshold")
     if args.threshold_range is not None:
         kwargs["threshold_range"] = check_threshold_range(args.threshold_range, "--threshold-range")
-    if kwargs and not takes_region_rule(name):
+    if kwargs and not capabilities(name).region_rule:
         raise ConfigError(f"--weights/--threshold/--threshold-range apply to --planner "
-                          f"{' or '.join(CPRPN_PLANNERS)} only")
+                          f"{' or '.join(planners_with('region_rule'))} only")
     return kwargs
 
 
 def weight_option(args: argparse.Namespace, name: str) -> dict:
     """--heuristic-weight as a planner keyword argument, for the planners that take one."""
-    from cprpn.planning.registry import WEIGHTED_PLANNERS
+    from cprpn.planning.registry import capabilities, planners_with
 
     w = args.heuristic_weight
     if w is None:
         return {}
-    if name not in WEIGHTED_PLANNERS:
-        raise ConfigError(f"--heuristic-weight applies to --planner {', '.join(WEIGHTED_PLANNERS)} only")
+    if not capabilities(name).weighted:
+        raise ConfigError(f"--heuristic-weight applies to --planner {', '.join(planners_with('weighted'))} only")
     from cprpn.search.astar import check_heuristic_weight
 
     return {"heuristic_weight": check_heuristic_weight(w, "--heuristic-weight")}

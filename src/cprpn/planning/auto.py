@@ -27,6 +27,7 @@ import threading
 import time
 
 from cprpn.planning.base import OK, PlannerBase, PlanResult
+from cprpn.planning.capabilities import Capabilities
 from cprpn.planning.compose import fast_path
 from cprpn.planning.exact import AStarPlanner
 from cprpn.planning.problem import Problem
@@ -92,6 +93,8 @@ class AutoPlanner(PlannerBase):
     arguments build the :class:`~cprpn.planning.learned.LearnedPlanner` (weights, threshold, ...)."""
 
     name = "auto"
+    # the network's options build its cprpn; a cost penalty plans on the whole map, as astar
+    capabilities = Capabilities(region_rule=True, cost_aware=True)
 
     def __init__(self, *, learned=None, **learned_kwargs) -> None:
         if learned is None:

@@ -23,11 +23,12 @@ import threading
 import time
 from dataclasses import dataclass, field
 from enum import Enum
-from typing import Protocol, runtime_checkable
+from typing import ClassVar, Protocol, runtime_checkable
 
 import numpy as np
 
 from cprpn.errors import ConfigError, InvalidPointError
+from cprpn.planning.capabilities import NONE, Capabilities
 from cprpn.planning.problem import REGION_ROLES, Problem
 from cprpn.planning.proposal import Proposal
 from cprpn.planning.stop import StopCondition, start_clock
@@ -204,7 +205,13 @@ class PlannerBase:
 
     name: str = ""
     region_role: str | None = None  # "corridor", "restriction" or None (see Planner)
-    kinematic: bool = False  # plans in (x, y, θ) for the problem's robot (else: a point robot)
+    # what the class can do, declared once here (the registry answers from it without building)
+    capabilities: ClassVar[Capabilities] = NONE
+
+    @property
+    def kinematic(self) -> bool:
+        """Plans in (x, y, θ) for the problem's robot (else: a point robot): its capabilities'."""
+        return self.capabilities.kinematic
 
     def default_stop(self) -> StopCondition | None:
         """The stop condition used when ``solve`` is given none (None: run to completion)."""

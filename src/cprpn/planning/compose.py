@@ -24,6 +24,7 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 
 from cprpn.planning.base import INVALID, OK, PlannerBase, PlanResult
+from cprpn.planning.capabilities import NONE, Capabilities
 from cprpn.planning.problem import Problem
 from cprpn.planning.proposal import Proposal
 from cprpn.planning.stop import StopCondition, deadline_of
@@ -49,9 +50,12 @@ class RegionProposer(Protocol):
 
 
 class ProposerBase:
-    """Defaults for proposers: no second look, no description beyond the name, no view factor."""
+    """Defaults for proposers: no second look, no description beyond the name, no view factor,
+    no capabilities (``capabilities``: what it gives the planner it is paired with, see
+    :meth:`~cprpn.planning.capabilities.Capabilities.composed`)."""
 
     name: str = ""
+    capabilities: Capabilities = NONE
 
     def view_factor(self, problem: Problem) -> float | None:
         """Map pixels per pixel of the view this proposer looks at ``problem`` through (None:
@@ -132,9 +136,11 @@ class ProposeThenPlan(PlannerBase):
         return self.proposer.propose(problem, stop)
 
     @property
-    def kinematic(self) -> bool:  # type: ignore[override]
-        """Plans for the problem's robot in (x, y, θ) when its planner does (``cprpn-hybrid``)."""
-        return self.planner.kinematic
+    def capabilities(self) -> Capabilities:  # type: ignore[override]
+        """Its proposer's and its planner's
+        (:meth:`~cprpn.planning.capabilities.Capabilities.composed`): e.g. it plans for the
+        problem's robot in (x, y, θ) when its planner does (``cprpn-hybrid``)."""
+        return Capabilities.composed(getattr(self.proposer, "capabilities", NONE), self.planner.capabilities)
 
     def _solve(self, problem: Problem, stop: StopCondition | None) -> PlanResult:
         # a kinematic query has no straight-line shortcut (headings), and its fallback is the

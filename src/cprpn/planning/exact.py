@@ -16,6 +16,7 @@ import numpy as np
 from cprpn.errors import InvalidPointError
 from cprpn.maps.grid import check_point
 from cprpn.planning.base import NO_PATH, NOT_FOUND, OK, REASON_KEY, TIMEOUT, PlannerBase, PlanResult
+from cprpn.planning.capabilities import Capabilities
 from cprpn.planning.problem import Problem
 from cprpn.planning.stop import Progress, StopCondition, kernel_flag
 from cprpn.search.geometry import line_of_sight
@@ -142,6 +143,7 @@ class AStarPlanner(_ExactPlanner):
     """
 
     name = "astar"
+    capabilities = Capabilities(weighted=True, cost_aware=True)  # cost-aware: search.costmap's cost_astar
 
     def __init__(self, masked: bool = False, heuristic_weight: float = 1.0) -> None:
         super().__init__(masked)

@@ -9,17 +9,20 @@ The search itself is :mod:`cprpn.search.hybrid_astar` (numba); this module poses
   half-pixel step is certified by the 2 x 2 pixel block it spans, for both ends' bins), exact
   next to the start and the goal (so a tight start or goal stays reachable);
 - heuristic: max(Euclidean, the obstacle-free Reeds–Shepp / Dubins length from a lookup table,
-  an exact 2-D distance field from the goal through the pixels where the footprint fits at some
-  heading — inside the corridor only when there is one);
+  the exact 2-D distance from the goal through the pixels where the footprint fits at some
+  heading — inside the corridor only when there is one), the last computed lazily
+  (:mod:`cprpn.search.lazy_heuristic`: a resumable 2-D A* from the goal, run as far as the
+  search's queries need, so its cost follows the search, not the crop);
 - analytic expansion towards the exact goal pose with a Reeds–Shepp / Dubins curve
   (:mod:`cprpn.kinematics.curves`, OMPL's state spaces) between chunks of expansions;
 - the deadline: every stage that scales with the map (run lengths, C-space projections, the
-  heuristic's distance field, the proposer's view, a corridor's growth, the curve table's build)
-  polls the deadline's flag or checks it between bands, and the search polls it in its kernel
-  and between chunks, so a short limit is met on any map size;
-- memory that follows the search: the node table, the node slots and the validity memo grow
-  with what the search touches (never map x headings); the crop-sized arrays (heuristic field,
-  run lengths) are estimated before they are allocated, and a search that would not fit in the
+  proposer's view, a corridor's growth, the curve table's build) polls the deadline's flag or
+  checks it between bands, and the search polls it in its kernel (and its lazy 2-D heuristic
+  search) and between chunks, so a short limit is met on any map size;
+- memory that follows the search: the node table, the node slots, the validity memo and the
+  2-D heuristic's heap grow with what the search touches (never map x headings); the crop-sized
+  arrays (the heuristic's distances and flags, run lengths) are estimated before they are
+  allocated, and a search that would not fit in the
   memory available is refused with ResourceLimitError (one line) instead of dying in numpy.
 
 With a corridor the search runs on the corridor grown by what the robot needs beyond a point
@@ -42,6 +45,7 @@ import numpy as np
 from cprpn.errors import ConfigError, ResourceLimitError
 from cprpn.maps.grid import DEFAULT_RESOLUTION_M, inflate_mask
 from cprpn.planning.base import INVALID, NOT_FOUND, OK, REASON_KEY, TIMEOUT, PlannerBase, PlanResult
+from cprpn.planning.capabilities import Capabilities
 from cprpn.planning.problem import Problem
 from cprpn.planning.stop import Progress, StopCondition, deadline_of, kernel_flag, remaining_s
 from cprpn.search.astar import astar, distance_field
@@ -54,8 +58,8 @@ CHUNK = 512            # expansions between deadline checks and analytic-expansi
 MAX_NODES = 1 << 22    # continuous poses kept at most (the arrays start small and double)
 START_NODES = 1 << 14  # ... and at first
 NODE_BYTES = 130       # per node slot: pose, g, parent, direction, flags, 4 heap and 2 table entries
-CROP_BYTES_PER_PX = 20  # per pixel of a search's crop: heuristic field and its Dijkstra (~11),
-#                        run lengths (4), crop, corridor and projection masks (~4), memo index
+CROP_BYTES_PER_PX = 16  # per pixel of a search's crop: the lazy heuristic's distances and flags
+#                        (9), run lengths (4), crop and corridor masks (2), memo index (1/16)
 GROW_BAND = 512        # rows per band of a corridor's growth (the deadline is checked between bands)
 TABLE_RADII = 4        # the curve-length table spans +-4 turning radii (beyond: Euclidean)
 MAX_TABLE_PX = 96      # ... and at most this many pixels (a 193 x 193 x bins float32 table)
@@ -66,6 +70,10 @@ NO_TABLE = np.zeros((1, 1, 1), np.float32)
 VIEW_CSPACE_SIDE = 480  # px: a larger map's C-space view is projected on blocks (proposer's factor unknown)
 VIEW_BLOCK_SHARE = 0.5  # ... else on blocks of half the proposer's view pixel (see view_block)
 HEURISTIC_BINS = 16    # coarse bins for the heuristic's C-space projection (see _Setup._heuristic)
+# private switch: True computes the 2-D heuristic eagerly, the whole crop's projection and field
+# before the search (the code before the lazy heuristic, kept for tests and measurements; its
+# crop-sized arrays, ~20 bytes a pixel, exceed CROP_BYTES_PER_PX)
+_EAGER_HEURISTIC = False
 
 
 class HybridAStarPlanner(PlannerBase):
@@ -80,7 +88,7 @@ class HybridAStarPlanner(PlannerBase):
     """
 
     name = "hybrid-astar"
-    kinematic = True
+    capabilities = Capabilities(kinematic=True, weighted=True)
     region_role = "corridor"
 
     def __init__(self, headings: int = DEFAULT_HEADINGS, reverse_penalty: float = 2.0,
@@ -146,14 +154,14 @@ class HybridAStarPlanner(PlannerBase):
         label = "" if rung is None else f"_rung{rung}"
         t = time.perf_counter()
         allowed = region() if callable(region) else region
-        col, h2d, box = setup.context(allowed, self.name, stop)
-        tm["heuristic" + label] = time.perf_counter() - t
+        col, heuristic, box = setup.context(allowed, self.name, stop)
+        tm["heuristic" + label] = time.perf_counter() - t  # (lazy: its set-up only, the rest is in the search)
         # a corridor rung has a share of the time left: a corridor the car can only weave
         # through can cost more than the full map (seen: 5 s in a 78,000 px corridor of a 1920²
         # forest against 0.4 s on the full map); the last rung has all of it
         left = remaining_s(stop)
         until = time.perf_counter() + RUNG_TIME_SHARE * left if rung in (0, 1) and math.isfinite(left) else math.inf
-        search = HybridSearch(col, h2d, setup, self, stop, box, until)
+        search = HybridSearch(col, heuristic, setup, self, stop, box, until)
         t = time.perf_counter()
         poses, how = search.run()
         tm["search" + label] = time.perf_counter() - t
@@ -191,6 +199,7 @@ class _Setup:
         self.r_px = robot.turning_radius_px(res)
         self.rho_px = robot.footprint.circumscribed_radius_m / res
         self.offsets, self.runs, self.kh = kernel_run_table(robot.footprint, res, n_bins)
+        self.h_table = kernel_run_table(robot.footprint, res, HEURISTIC_BINS)  # the heuristic's projection
         self.shape = footprint_shape_px(robot.footprint, res)
         self.free = problem.free
         extent = int(min(MAX_TABLE_PX, math.ceil(TABLE_RADII * self.r_px)))
@@ -208,8 +217,9 @@ class _Setup:
         return max(rows[0] - m, 0), min(rows[-1] + 1 + m, h), max(cols[0] - m, 0), min(cols[-1] + 1 + m, w)
 
     def context(self, allowed: np.ndarray | None, name: str = "hybrid-astar", stop: StopCondition | None = None):
-        """(collision context, 2-D heuristic field, crop (r0, c0)) for a search in ``allowed``;
-        ResourceLimitError before anything crop-sized is allocated when it would not fit."""
+        """(collision context, 2-D obstacle heuristic (a LazyObstacleHeuristic), crop (r0, c0)) for
+        a search in ``allowed``; ResourceLimitError before anything crop-sized is allocated when
+        it would not fit."""
         from cprpn.kinematics.collision import free_run_lengths, new_memo
 
         r0, r1, c0, c1 = self.crop_of(allowed)
@@ -228,13 +238,26 @@ class _Setup:
         return col, self._heuristic(free, runlen, inside, (r0, c0), flag), (r0, c0)
 
     def _heuristic(self, free: np.ndarray, runlen: np.ndarray, inside: np.ndarray, origin: tuple[int, int],
-                   flag: np.ndarray) -> np.ndarray:
-        """Flat exact 8-connected distance to the goal through the pixels where the footprint
+                   flag: np.ndarray):
+        """The exact 8-connected distance to the goal through the pixels where the footprint
         fits at some heading bin (the search's own collision model, projected on the plane),
         inside ``inside``, plus disks about the start and the goal where the search checks
         exactly: a lower bound on the search's path (up to the octile metric's <= 8 % on
         oblique runs), far tighter than the map inflated by the inscribed radius, which lets a
-        long car through gaps it only fits sideways. Both O(crop) passes poll ``flag``."""
+        long car through gaps it only fits sideways. Lazy (:mod:`cprpn.search.lazy_heuristic`):
+        nothing is computed here beyond the goal's pixel; the search's kernel resumes the 2-D
+        search as it asks, polling ``flag``. With the private switch _EAGER_HEURISTIC, the
+        whole crop's projection and field first, as before (both O(crop) passes poll ``flag``)."""
+        from cprpn.search.lazy_heuristic import LazyObstacleHeuristic
+
+        ends = [(x - origin[1], y - origin[0]) for x, y in (self.start[:2], self.goal[:2])]
+        lazy = LazyObstacleHeuristic(runlen, *self.h_table, inside, ends[0], ends[1], self.near_px, flag)
+        return lazy.settle_all(self._field(free, runlen, inside, origin, flag)) if _EAGER_HEURISTIC else lazy
+
+    def _field(self, free: np.ndarray, runlen: np.ndarray, inside: np.ndarray, origin: tuple[int, int],
+               flag: np.ndarray) -> np.ndarray:
+        """The eager heuristic (before issue 29): the flat field of :meth:`_heuristic` over the
+        whole crop, from the projection of every pixel."""
         from cprpn.kinematics.collision import cspace_projection
 
         ends = [(x - origin[1], y - origin[0]) for x, y in (self.start[:2], self.goal[:2])]
@@ -253,9 +276,12 @@ def _check(stop: StopCondition | None, stage: str) -> None:
 
 def search_memory_bytes(height: int, width: int) -> int:
     """Estimated bytes of one search on a ``height`` x ``width`` crop before its node arrays
-    grow: the crop-sized arrays (CROP_BYTES_PER_PX) and the first node arrays. Why no heading
-    term: the node table and the validity memo follow the search (MAX_NODES bounds the first)."""
-    return CROP_BYTES_PER_PX * height * width + NODE_BYTES * START_NODES
+    grow: the crop-sized arrays (CROP_BYTES_PER_PX) and the first node arrays and 2-D heuristic
+    heap. Why no heading term: the node table, the validity memo and the heuristic's heap follow
+    the search (MAX_NODES bounds the first)."""
+    from cprpn.search.lazy_heuristic import HEAP_ENTRY_BYTES, START_HEAP
+
+    return CROP_BYTES_PER_PX * height * width + NODE_BYTES * START_NODES + HEAP_ENTRY_BYTES * START_HEAP
 
 
 def available_memory_bytes() -> float:
@@ -374,11 +400,11 @@ class HybridSearch:
     at START_NODES slots and double when the kernel runs short (up to MAX_NODES), and the
     validity memo's tile pool doubles when half used: memory follows the search."""
 
-    def __init__(self, col, h2d, setup: _Setup, planner: HybridAStarPlanner, stop: StopCondition | None,
+    def __init__(self, col, heuristic, setup: _Setup, planner: HybridAStarPlanner, stop: StopCondition | None,
                  box: tuple[int, int], until: float = math.inf) -> None:
         h, w = col[7].shape
         n_bins = setup.n_bins
-        self.col, self.h2d, self.setup, self.box = col, h2d, setup, box
+        self.col, self.heuristic, self.setup, self.box = col, heuristic, setup, box
         self.model, self.r_px = setup.robot.model, setup.r_px
         shift = np.array([box[1], box[0], 0.0])
         self.shift = shift
@@ -418,9 +444,10 @@ class HybridSearch:
         self.state[:] = [1, 1, 1, -1, -1, 0]
 
     def nbytes(self) -> int:
-        """Bytes held by the search's own arrays (node slots, heap, node table, memo pool)."""
+        """Bytes held by the search's own arrays (node slots, heap, node table, memo pool, the 2-D
+        heuristic's heap)."""
         arrays = (self.nx, self.ny, self.nth, self.ng, self.nparent, self.ndir, self.nclosed, self.hk, self.hv,
-                  self.keys, self.vals, self.col[0], self.col[1])
+                  self.keys, self.vals, self.col[0], self.col[1], self.heuristic.hk, self.heuristic.hv)
         return sum(int(a.nbytes) for a in arrays)
 
     def _grow(self) -> bool:
@@ -456,11 +483,13 @@ class HybridSearch:
         curve = self._analytic(self.start)  # the start may see the goal by one curve
         if curve is not None:
             return curve, "analytic"
+        lazy = self.heuristic
         while True:
-            self.expanded += int(hybrid_core(self.col, self.h2d, self.setup.table, self.goal, self.params,
-                                             self.keys, self.vals, self.nx, self.ny, self.nth, self.ng, self.nparent,
-                                             self.ndir, self.nclosed, self.hk, self.hv, self.state, self.chunk,
-                                             self.flag))
+            n, lazy.hk, lazy.hv = hybrid_core(self.col, lazy.lz, lazy.hk, lazy.hv, self.setup.table, self.goal,
+                                              self.params, self.keys, self.vals, self.nx, self.ny, self.nth, self.ng,
+                                              self.nparent, self.ndir, self.nclosed, self.hk, self.hv, self.state,
+                                              self.chunk, self.flag)
+            self.expanded += int(n)
             if self.state[3] >= 0:
                 return self._trace(int(self.state[3])), "search"
             if self.state[1] == _FULL:

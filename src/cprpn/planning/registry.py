@@ -4,12 +4,20 @@ Imports are lazy so that asking for A* does not import torch or OMPL. An entry n
 a factory function; the learned planners are all one composition
 (:class:`cprpn.planning.compose.ProposeThenPlan`: a region proposer + a planner), built by
 ``LearnedPlanner`` / ``cprpn_masked`` / ``masked_baseline``.
+
+What a planner can do (:class:`~cprpn.planning.capabilities.Capabilities`: a car or point robot,
+CP-RPN's options, a heuristic weight, a cost penalty, OMPL) is declared once, on its class (a
+composition: on its proposer's and its planner's classes); :func:`capabilities` answers for one
+name, importing that planner's modules only and building nothing, and :func:`planners_with`
+lists the names with one capability (importing every planner's module).
 """
 from __future__ import annotations
 
+import functools
 import importlib
 
 from cprpn.errors import ConfigError
+from cprpn.planning.capabilities import FIELDS, Capabilities
 
 # name: (module, class, fixed keyword arguments)
 PLANNERS: dict[str, tuple[str, str, dict]] = {
@@ -48,29 +56,54 @@ PLANNERS: dict[str, tuple[str, str, dict]] = {
 }
 
 
-# planners built on CP-RPN's weights and region rule: --weights / --threshold / --threshold-range
-# (and the services' threshold fields) apply to these; the one place that knows
-CPRPN_PLANNERS = ("cprpn", "auto", "cprpn-rrtstar", "cprpn-hybrid", "cprpn-rs-rrtstar")
+# The compositions (compose.ProposeThenPlan) an entry's class or factory builds: the proposer's
+# module and class, and the entry whose planner plans in the proposed region. Their capabilities
+# are those two's (Capabilities.composed), so the registry answers without building the network;
+# tests/planning/test_capabilities.py checks that every built planner has exactly these parts.
+COMPOSED: dict[str, tuple[str, str, str]] = {
+    "cprpn": ("cprpn.planning.learned", "CPRPNProposer", "region"),
+    "cprpn-rrtstar": ("cprpn.planning.learned", "CPRPNProposer", "rrtstar-masked"),
+    "cprpn-hybrid": ("cprpn.planning.learned", "CPRPNProposer", "hybrid-astar"),
+    "unet-rrtstar": ("cprpn.baselines.masked", "MaskProposer", "rrtstar-masked"),
+    "mpt-rrtstar": ("cprpn.baselines.masked", "MaskProposer", "rrtstar-masked"),
+    "mpt-irrtstar": ("cprpn.baselines.masked", "MaskProposer", "informed-rrtstar-masked"),
+    "mpt-rrtstar-ee": ("cprpn.baselines.masked", "MaskProposer", "rrtstar-masked"),
+    "cprpn-rs-rrtstar": ("cprpn.planning.learned", "CPRPNProposer", "rs-rrtstar-masked"),
+}
 
 
-# planners for car / dubins robots in (x, y, θ) (PlannerBase.kinematic); the others plan for a point
-KINEMATIC_PLANNERS = ("hybrid-astar", "cprpn-hybrid", "rs-rrtstar", "rs-bitstar", "rs-rrtstar-masked",
-                      "cprpn-rs-rrtstar")
+def _check_name(name: str) -> None:
+    if name not in PLANNERS:
+        raise ConfigError(f"unknown planner {name!r}; choose one of: {', '.join(PLANNERS)}")
 
 
-# planners with a heuristic weight (``heuristic_weight`` >= 1: weighted A*, length <= weight x
-# optimum for its own costs); the one place that knows (``cprpn plan --heuristic-weight``)
-WEIGHTED_PLANNERS = ("astar", "hybrid-astar", "cprpn-hybrid")
+def _load(module: str, attr: str):
+    return getattr(importlib.import_module(module), attr)
 
 
-def is_kinematic(name: str) -> bool:
-    """Whether planner ``name`` plans for a car or dubins robot (poses), without building it."""
-    return name in KINEMATIC_PLANNERS
+@functools.cache
+def capabilities(name: str) -> Capabilities:
+    """What planner ``name`` can do, from its class's declaration (a composition: its parts'),
+    without building it; imports that planner's modules only. ConfigError for an unknown name."""
+    _check_name(name)
+    if name in COMPOSED:
+        module, proposer, inner = COMPOSED[name]
+        return Capabilities.composed(_load(module, proposer).capabilities, capabilities(inner))
+    module, attr, _ = PLANNERS[name]
+    declared = getattr(_load(module, attr), "capabilities", None)
+    if not isinstance(declared, Capabilities):
+        raise TypeError(f"planner {name!r}: {module}.{attr} declares no Capabilities (its class attribute "
+                        f"'capabilities'), and the registry names no parts for it (COMPOSED)")
+    return declared
 
 
-def takes_region_rule(name: str) -> bool:
-    """Whether planner ``name`` is built with CP-RPN weights and a region rule (threshold)."""
-    return name in CPRPN_PLANNERS
+def planners_with(capability: str) -> list[str]:
+    """The registered names (in registry order) whose planner has ``capability`` (a field of
+    :class:`~cprpn.planning.capabilities.Capabilities`, e.g. "weighted"); imports every
+    planner's module, so callers list them when they must (a refusal, a listing), not per query."""
+    if capability not in FIELDS:
+        raise ValueError(f"unknown capability {capability!r}; one of: {', '.join(FIELDS)}")
+    return [n for n in PLANNERS if getattr(capabilities(n), capability)]
 
 
 def planner_names() -> list[str]:
@@ -80,8 +113,6 @@ def planner_names() -> list[str]:
 def get_planner(name: str, **kwargs):
     """Instantiate the planner registered as ``name``; extra kwargs go to its constructor (or
     factory)."""
-    if name not in PLANNERS:
-        raise ConfigError(f"unknown planner {name!r}; choose one of: {', '.join(PLANNERS)}")
+    _check_name(name)
     module, cls, fixed = PLANNERS[name]
-    klass = getattr(importlib.import_module(module), cls)
-    return klass(**{**fixed, **kwargs})
+    return _load(module, cls)(**{**fixed, **kwargs})

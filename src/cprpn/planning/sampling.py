@@ -42,6 +42,7 @@ from ompl import util as ou
 from cprpn.errors import ConfigError
 from cprpn.maps.grid import point_cell
 from cprpn.planning.base import INVALID, NO_PATH, OK, REASON_KEY, TIMEOUT, PlannerBase, PlanResult, path_length
+from cprpn.planning.capabilities import Capabilities
 from cprpn.planning.problem import Problem
 from cprpn.planning.exact import restricted_failure
 from cprpn.planning.stop import DEFAULT_BUDGET_S, Progress, StopCondition, kernel_flag, remaining_s, time_limit
@@ -118,6 +119,8 @@ class OMPLPlanner(PlannerBase):
     ``stop``. The planner is then complete, so NO_PATH is judged on the full map. With the start
     outside the mask the tree cannot grow there, and the full-map phase starts at once.
     """
+
+    capabilities = Capabilities(sampling=True, protocols=True)
 
     def __init__(self, algorithm: str = "rrtstar", masked: bool = False,
                  goal_tolerance_px: float = 2.0, range_px: float | None = None, seed: int = 0,

@@ -24,6 +24,7 @@ from ompl import geometric as og
 from cprpn.errors import ConfigError
 from cprpn.maps.grid import DEFAULT_RESOLUTION_M
 from cprpn.planning.base import INVALID, NOT_FOUND, OK, REASON_KEY, TIMEOUT, PlannerBase, PlanResult
+from cprpn.planning.capabilities import Capabilities
 from cprpn.planning.problem import Problem
 from cprpn.planning.sampling import _seed_ompl
 from cprpn.planning.stop import DEFAULT_BUDGET_S, Progress, StopCondition, remaining_s, time_limit
@@ -41,7 +42,7 @@ class KinematicOMPLPlanner(PlannerBase):
     Names: ``rs-rrtstar``, ``rs-informed-rrtstar``, ``rs-bitstar`` (+ ``-masked``); the model
     (Reeds–Shepp or Dubins) is the problem's robot's."""
 
-    kinematic = True
+    capabilities = Capabilities(kinematic=True, sampling=True, protocols=True)
 
     def __init__(self, algorithm: str = "rrtstar", masked: bool = False, seed: int = 0,
                  range_px: float | None = None, corridor_grow: float = 1.0) -> None:

@@ -48,7 +48,7 @@ from cprpn.errors import ConfigError, CprpnError, InvalidPointError
 from cprpn.maps.grid import ROBOT_RADIUS_M, OccupancyGrid
 from cprpn.planning.base import NO_PATH, NOT_FOUND, OK, TIMEOUT
 from cprpn.planning.problem import Problem
-from cprpn.planning.registry import CPRPN_PLANNERS, is_kinematic, planner_names
+from cprpn.planning.registry import capabilities, planner_names
 from cprpn.planning.service import PlannerCache
 from cprpn.planning.smooth import DENSE_STEP_PX, densify
 from cprpn.planning.stop import start_clock, time_limit
@@ -115,7 +115,7 @@ class PlannerSpec:
     def options(self) -> dict:
         """The PlannerCache options (the corridor threshold, where it applies and is set)."""
         return {"threshold": self.threshold} \
-            if self.planner in CPRPN_PLANNERS and self.threshold >= 0 else {}
+            if capabilities(self.planner).region_rule and self.threshold >= 0 else {}
 
 
 def planner_specs(params: dict) -> dict[str, PlannerSpec]:
@@ -136,16 +136,17 @@ def planner_specs(params: dict) -> dict[str, PlannerSpec]:
         if "max_planning_time" in given:
             values["max_planning_time"] = _non_negative(f"{pid}.max_planning_time",
                                                         given["max_planning_time"])
-        model = values.get("robot_model", "car" if is_kinematic(name) else "holonomic")
+        kinematic = capabilities(name).kinematic
+        model = values.get("robot_model", "car" if kinematic else "holonomic")
         values["robot_model"] = model
         if "cost_penalty" in given:
             values["cost_penalty"] = check_cost_penalty(given["cost_penalty"], name,
                                                         kinematic=model != "holonomic",
                                                         name=f"{pid}.cost_penalty")
-        if model != "holonomic" and not is_kinematic(name):
+        if model != "holonomic" and not kinematic:
             raise ConfigError(f"{pid}: a {model} robot needs a kinematic planner (cprpn-hybrid or "
                               f"hybrid-astar), not {name}")
-        if model == "holonomic" and is_kinematic(name):
+        if model == "holonomic" and kinematic:
             raise ConfigError(f"{pid}: planner {name} plans for a car or dubins robot: set "
                               f"{pid}.robot_model")
         spec = PlannerSpec(pid, name, **{k: tuple(v) if k == "footprint" else v for k, v in values.items()})

@@ -58,7 +58,7 @@ from cprpn.planning.api import default_planner
 from cprpn.planning.problem import Problem
 from cprpn.planning.region_rule import check_threshold
 from cprpn.kinematics.robot import DEFAULT_TURNING_RADIUS_M, MODELS, robot_from_options
-from cprpn.planning.registry import CPRPN_PLANNERS, is_kinematic, planner_names
+from cprpn.planning.registry import capabilities, planner_names
 from cprpn.planning.service import PlannerCache
 from cprpn.planning.smooth import DENSE_STEP_PX, densify
 from cprpn.planning.stop import time_limit
@@ -71,7 +71,6 @@ NO_THRESHOLD = -1.0  # the ``threshold`` parameter's "not given": use the weight
 NO_TIME_LIMIT = 0.0  # the ``time_limit`` parameter's "not given": the planner's own stop
 PARAMETERS = ("robot_radius", "planner", "threshold", "time_limit", "robot_model", "turning_radius",
               "footprint")
-THRESHOLD_PLANNERS = CPRPN_PLANNERS  # the ``threshold`` applies to these (the registry says which)
 SPIN_PERIOD_S = 0.1  # how often the spin loop looks for a stop signal
 
 # map_server's QoS: a late subscriber still gets the last map
@@ -156,7 +155,7 @@ class PlannerNode(Node):
     def _planner(self):
         p = self._params()
         options = {"threshold": p["threshold"]} \
-            if p["planner"] in THRESHOLD_PLANNERS and p["threshold"] >= 0 else {}
+            if capabilities(p["planner"]).region_rule and p["threshold"] >= 0 else {}  # where it applies
         return self.planners.get(p["planner"], **options)
 
     # ------------------------------------------------------------------ map
@@ -263,7 +262,7 @@ class PlannerNode(Node):
             robot = robot_of(params)
         except ConfigError as e:
             return None, None, f"bad robot parameters: {e}"
-        if robot is not None and not is_kinematic(params["planner"]):
+        if robot is not None and not capabilities(params["planner"]).kinematic:
             return None, None, (f"planner {params['planner']} plans for a point robot; a {robot.model} robot "
                                 f"needs a kinematic planner (set planner to cprpn-hybrid or hybrid-astar)")
         grid = self._inflated(state, 0.0 if robot is not None else params["robot_radius"])

@@ -214,24 +214,24 @@ def warm_up_cost_search() -> None:
                penalty=1.0)
 
 
-# the planners that can weigh cell cost: A* itself (the cost-weighted search on the whole map)
-# and the corridor planners (the same search inside their corridor); the one place that knows
-COST_AWARE_PLANNERS = ("astar", "auto", "cprpn", "cprpn-rrtstar")  # auto: the whole map, as astar
-
-
 def check_cost_penalty(value, planner: str | None = None, *, kinematic: bool = False,
                        name: str = "cost_penalty") -> float:
-    """A cost penalty: a finite number >= 0, and above 0 only for :data:`COST_AWARE_PLANNERS`
-    planning for a point robot (a kinematic search has no cost-weighted twin); else ConfigError
-    naming ``name``. The one check behind ``--cost-penalty``, HTTP's ``cost_penalty`` and the
-    Nav2 parameters file."""
+    """A cost penalty: a finite number >= 0, and above 0 only for a registered ``planner`` that
+    can weigh cell cost (its ``cost_aware`` capability: A* and auto, the cost-weighted search on
+    the whole map, and the corridor planners, the same search inside their corridor) planning
+    for a point robot (a kinematic search has no cost-weighted twin); else ConfigError naming
+    ``name``. The one check behind ``--cost-penalty``, HTTP's ``cost_penalty`` and the Nav2
+    parameters file."""
     if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)) \
             or not np.isfinite(value) or value < 0:
         raise ConfigError(f"{name} must be a number >= 0, got {value!r}")
     w = float(value)
-    if w > 0 and planner is not None and (kinematic or planner not in COST_AWARE_PLANNERS):
-        raise ConfigError(f"{name} applies to the planners {', '.join(COST_AWARE_PLANNERS)} for a "
-                          f"point robot, not {planner}{' for a car or dubins robot' if kinematic else ''}")
+    if w > 0 and planner is not None:
+        from cprpn.planning.registry import capabilities, planners_with
+
+        if kinematic or not capabilities(planner).cost_aware:
+            raise ConfigError(f"{name} applies to the planners {', '.join(planners_with('cost_aware'))} for a "
+                              f"point robot, not {planner}{' for a car or dubins robot' if kinematic else ''}")
     return w
 
 

@@ -5,10 +5,12 @@ one continuous pose (x, y, θ) — the best found for it; successors are short a
 turning radius (left, straight, right; forward, and reverse for a car), checked against the
 conservative per-heading-bin pose-validity maps of :mod:`cprpn.kinematics.collision` at every
 half pixel of travel; costs are arc length with reverse and direction-change penalties; the
-heuristic is the larger of the Euclidean distance and a 2-D obstacle distance field (both
-admissible). The exact goal pose is reached by analytic expansion (a Reeds–Shepp / Dubins curve),
-which the planner tries between chunks of expansions (:class:`HybridSearch`), so the kernel is
-resumable like :func:`cprpn.search.astar.astar`: all state lives in the caller's arrays.
+heuristic is the largest of the Euclidean distance, the obstacle-free curve length and a 2-D
+obstacle distance (all admissible), the last computed lazily for the pixels the search reaches
+(:mod:`cprpn.search.lazy_heuristic`). The exact goal pose is reached by analytic expansion (a
+Reeds–Shepp / Dubins curve), which the planner tries between chunks of expansions
+(:class:`HybridSearch`), so the kernel is resumable like :func:`cprpn.search.astar.astar`: all
+state lives in the caller's arrays.
 """
 from __future__ import annotations
 
@@ -19,6 +21,7 @@ import numpy as np
 
 from cprpn.kinematics.collision import grown_footprint_hits, lazy_valid, memo_get
 from cprpn.search.lazyheap import heap_pop, heap_push
+from cprpn.search.lazy_heuristic import CLOSED, lazy_h
 
 SAMPLE_PX = 0.5   # collision samples along a primitive, at most this far apart
 _NEW, _RUNNING, _DONE, _FULL = 0, 1, 2, 3   # state[1]: phase of a resumable search
@@ -233,10 +236,11 @@ def rehash(keys, vals, new_keys, new_vals):
 
 
 @nb.njit(cache=True, nogil=True)
-def hybrid_core(col, h2d, table, goal, params, keys, vals, nx, ny, nth, ng, nparent, ndir, nclosed,
+def hybrid_core(col, lz, lhk, lhv, table, goal, params, keys, vals, nx, ny, nth, ng, nparent, ndir, nclosed,
                 hk, hv, state, budget, cancel):
-    """Run at most ``budget`` expansions; returns their number. ``state`` = [heap size, phase,
-    nodes used, goal slot (-1), last expanded slot, expansions in all].
+    """Run at most ``budget`` expansions; returns (their number, the 2-D heuristic's heap arrays:
+    new ones when it grew). ``state`` = [heap size, phase, nodes used, goal slot (-1), last
+    expanded slot, expansions in all].
 
     ``params`` = [R_px, arc_px, n_bins, reverse (0/1), reverse_penalty, change_penalty,
     steer_penalty, heuristic_weight, goal_tol_px, goal_tol_rad]. A node is a (pixel, bin) cell,
@@ -245,12 +249,18 @@ def hybrid_core(col, h2d, table, goal, params, keys, vals, nx, ny, nth, ng, npar
     slots, which keep the continuous pose, g, parent slot, direction and closed flag. Memory
     follows the search: when fewer than ROOM slots or heap entries are left the kernel stops
     before the next expansion with phase _FULL, and the caller grows the arrays (or gives up).
-    ``col``: the collision context (above); ``table``: the curve-length table (1 x 1 x 1: none);
-    ``cancel``: a deadline's flag, looked at every 256 expansions (a plain read, as an atomic
-    load measured 15 % slower here: the caller's budget of CHUNK expansions bounds the time
-    between its own deadline checks anyway)."""
+    ``col``: the collision context (above); ``lz``, ``lhk``, ``lhv``: the lazy 2-D obstacle
+    heuristic's state and heap (:class:`cprpn.search.lazy_heuristic.LazyObstacleHeuristic`): a
+    successor pixel's distance is read when it is closed there, else the 2-D search resumes until
+    it is (inf: no way to the goal, the successor is dropped); ``table``: the curve-length table
+    (1 x 1 x 1: none); ``cancel``: a deadline's flag, looked at every 256 expansions (a plain
+    read, as an atomic load measured 15 % slower here: the caller's budget of CHUNK expansions
+    bounds the time between its own deadline checks anyway) and by the 2-D search every 256 of
+    its pops (atomic): when that stops it, the expansion under way is undone (the node goes back
+    on the heap, open) and the kernel returns."""
     index, pool, used_tiles, runlen, offsets, runs, kh = col[0], col[1], col[2], col[3], col[4], col[5], col[6]
     allowed, ends = col[7], col[10]
+    ldist, lflags = lz[0], lz[1]
     h, w = allowed.shape
     R, L = params[0], params[1]
     nb_ = int(params[2])
@@ -272,6 +282,7 @@ def hybrid_core(col, h2d, table, goal, params, keys, vals, nx, ny, nth, ng, npar
             state[1] = _FULL
             break
         s = hv[0]
+        key_s = hk[0]
         size = heap_pop(hk, hv, size)
         if nclosed[s]:
             continue
@@ -283,9 +294,12 @@ def hybrid_core(col, h2d, table, goal, params, keys, vals, nx, ny, nth, ng, npar
             state[1] = _DONE
             break
         state[4] = s  # the last expanded node: where the planner tries its analytic expansion
+        interrupted = False
         for d in (1, -1):
             if d < 0 and not rev:
                 continue
+            if interrupted:
+                break
             for steer in (-1, 0, 1):
                 # simulate the arc: heading moves (cos θ, −sin θ) in pixels; left (+1) turns CCW
                 cx, cy, ct = x, y, th
@@ -305,7 +319,15 @@ def hybrid_core(col, h2d, table, goal, params, keys, vals, nx, ny, nth, ng, npar
                 ct = _wrap(ct)
                 c2 = int(math.floor(cx + 0.5))
                 r2 = int(math.floor(cy + 0.5))
-                if h2d[r2 * w + c2] == math.inf:
+                q = r2 * w + c2
+                if lflags[q] & CLOSED:
+                    h2 = ldist[q]
+                else:
+                    h2, lhk, lhv = lazy_h(lz, lhk, lhv, q, cancel)
+                    if h2 != h2:  # NaN: the deadline's flag stopped the 2-D search
+                        interrupted = True
+                        break
+                if h2 == math.inf:
                     continue  # no way to the goal from this pixel's component of the C-space
                 node = (r2 * w + c2) * nb_ + _bin(ct, nb_)
                 cost = L * (rev_pen if d < 0 else 1.0) * (1.0 + steer_pen if steer != 0 else 1.0)
@@ -327,14 +349,19 @@ def hybrid_core(col, h2d, table, goal, params, keys, vals, nx, ny, nth, ng, npar
                 ng[idx] = g2
                 nparent[idx] = s
                 ndir[idx] = d
-                hh = max(math.hypot(cx - gx, cy - gy), h2d[r2 * w + c2], _curve_h(table, cx, cy, ct, gx, gy, gth))
+                hh = max(math.hypot(cx - gx, cy - gy), h2, _curve_h(table, cx, cy, ct, gx, gy, gth))
                 size = heap_push(hk, hv, size, g2 + wgt * hh, idx)
+        if interrupted:  # undo the expansion: s is open again (its successors so far stay queued)
+            nclosed[s] = 0
+            size = heap_push(hk, hv, size, key_s, s)
+            expanded -= 1
+            break
     if size == 0 and state[1] != _DONE:
         state[1] = _DONE
     state[0] = size
     state[2] = used
     state[5] += expanded
-    return expanded
+    return expanded, lhk, lhv
 
 
 @nb.njit(cache=True)

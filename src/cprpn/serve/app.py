@@ -55,8 +55,7 @@ from cprpn.maps.io import map_picture
 from cprpn.planning.api import default_planner, metre_points, plan_report
 from cprpn.planning.problem import Problem
 from cprpn.planning.region_rule import THRESHOLD_RANGE_TEXT, check_threshold, check_threshold_range
-from cprpn.planning.registry import (CPRPN_PLANNERS, WEIGHTED_PLANNERS, get_planner, is_kinematic,
-                                     planner_names, takes_region_rule)
+from cprpn.planning.registry import capabilities, get_planner, planner_names, planners_with
 from cprpn.planning.service import PlannerCache
 from cprpn.planning.smooth import DENSE_STEP_PX, densify
 from cprpn.planning.stop import time_limit
@@ -71,7 +70,6 @@ log = logging.getLogger(__name__)
 
 API_VERSION = "1"
 WEB_DIR = Path(str(package_files("cprpn") / "web"))
-THRESHOLD_PLANNERS = CPRPN_PLANNERS  # threshold(_range) apply to these (the registry says which)
 PLANNER_VARIANTS_KEPT = 16  # planners built for a request's threshold / heuristic weight, reused
 WARM_PLANNERS = ("astar",)  # warmed at start-up besides the default planner: the exact reference
 
@@ -142,8 +140,8 @@ class PlanRequest(BaseModel):
         "[lo, hi], 0 < lo <= hi < 1: the connecting threshold for planner cprpn, as `cprpn plan "
         "--threshold-range`"))
     heuristic_weight: HeuristicWeight | None = Field(None, description=(
-        "weighted search for planner " + ", ".join(WEIGHTED_PLANNERS) + ", as `cprpn plan "
-        "--heuristic-weight`: W >= 1 trades length for speed (length <= W x the planner's optimum; "
+        "weighted search for the planners that take one (GET /v1/planners: weighted_planners), as "
+        "`cprpn plan --heuristic-weight`: W >= 1 trades length for speed (length <= W x the planner's optimum; "
         "default 1)"))
     robot: Literal["holonomic", "car", "dubins"] = Field("holonomic", description=(
         "motion model: holonomic (a point on the map inflated by robot_radius_m), car (Reeds–Shepp) "
@@ -263,15 +261,16 @@ class PlanningService:
             raise _field_error("time_limit", f"time_limit must be at most the service's request "
                                              f"timeout, {timeout:g} s; got {req.time_limit:g}")
         name = self.planner_name(req)
+        can = capabilities(name)
         for field in ("threshold", "threshold_range"):
-            if getattr(req, field) is not None and name not in THRESHOLD_PLANNERS:
+            if getattr(req, field) is not None and not can.region_rule:
                 raise _field_error(field, f"{field} applies to planner "
-                                          f"{' or '.join(THRESHOLD_PLANNERS)} only, not {name}")
+                                          f"{' or '.join(planners_with('region_rule'))} only, not {name}")
         if req.threshold is not None and req.threshold_range is not None:
             raise _field_error("threshold_range", "give threshold or threshold_range, not both")
-        if req.heuristic_weight is not None and name not in WEIGHTED_PLANNERS:
+        if req.heuristic_weight is not None and not can.weighted:
             raise _field_error("heuristic_weight", f"heuristic_weight applies to planner "
-                                                   f"{', '.join(WEIGHTED_PLANNERS)} only, not {name}")
+                                                   f"{', '.join(planners_with('weighted'))} only, not {name}")
         if req.cost_penalty is not None:
             if req.costmap_id is None:
                 raise _field_error("cost_penalty", "cost_penalty weighs the cells of a costmap: give "
@@ -302,7 +301,7 @@ class PlanningService:
         from cprpn.kinematics.robot import robot_from_options
 
         name = self.planner_name(req)
-        kinematic = is_kinematic(name)
+        kinematic = capabilities(name).kinematic
         if req.robot == "holonomic":
             for field in ("turning_radius_m", "footprint_m"):
                 if getattr(req, field) is not None:
@@ -347,7 +346,7 @@ class PlanningService:
             if variant is not None:
                 self._variants.move_to_end(key)
                 return variant
-        if takes_region_rule(name):
+        if capabilities(name).region_rule:
             options["predictor"] = planner.predictor
         variant = get_planner(name, **options)
         with self._variants_lock:
@@ -576,6 +575,9 @@ def create_app(limits: Limits | None = None, maps_dir: str | Path | None = "shar
     svc = PlanningService(limits, Path(maps_dir) if maps_dir is not None else None, store, batching)
     if warm:
         svc.warm()
+    # what GET /v1/planners lists, asked of the registry once (it imports every planner's module)
+    listed = {"threshold_planners": planners_with("region_rule"), "weighted_planners": planners_with("weighted"),
+              "kinematic_planners": planners_with("kinematic")}
 
     @asynccontextmanager
     async def lifespan(app: FastAPI):
@@ -608,9 +610,7 @@ def create_app(limits: Limits | None = None, maps_dir: str | Path | None = "shar
                 "defaults": {"robot_radius_m": ROBOT_RADIUS_M, "time_limit": None, "units": "px",
                              "threshold": None, "threshold_range": None, "heuristic_weight": None,
                              "dense": False},
-                "threshold_planners": list(THRESHOLD_PLANNERS),
-                "weighted_planners": list(WEIGHTED_PLANNERS),
-                "kinematic_planners": [n for n in planner_names() if is_kinematic(n)],
+                **{key: list(names) for key, names in listed.items()},
                 "default_kinematic": svc.default_kinematic_planner,
                 "robot_defaults": {"turning_radius_m": DEFAULT_TURNING_RADIUS_M,
                                    "footprint_m": list(DEFAULT_FOOTPRINT_M)},
