@@ -5,12 +5,14 @@ far connected start/goal pairs (the dataset's sampler) that the network must see
 each with ``cprpn``, ``auto``, ``astar`` and ``anyangle`` in turn (one process, every planner
 warmed up first). The cprpn stages are the planner's own ``timings``: the proposal (``inference``:
 view, hint and forward; ``threshold``: the region rule and the mask drawn back on the map) and
-the region planner (``planner``). With ``--car-sizes`` it adds full-map ``hybrid-astar`` and
+the region planner (``planner``); the proposal's inference is split into the view, the hint's
+distance fields and the forward. ``--weights lite nano`` runs ``cprpn`` and ``auto`` once per
+shipped network (or checkpoint path), side by side in the same run. With ``--car-sizes`` it adds full-map ``hybrid-astar`` and
 ``cprpn-hybrid`` for a car (R 0.5 m, 0.5 x 0.3 m) on the kinematic bench's forests. Prints one
 table of medians (ms) and the ratios to A*.
 
     OMP_NUM_THREADS=1 python benchmarks/bench_stages.py [--sizes 480 1920 3840 7680] [--n 5]
-        [--car-sizes 480 1920] [--json out/bench-stages.json]
+        [--weights lite nano] [--backend auto|fastest] [--car-sizes 480 1920] [--json out/bench-stages.json]
 """
 from __future__ import annotations
 
@@ -34,9 +36,9 @@ from cprpn.planning.registry import get_planner  # noqa: E402
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_default import far_pairs  # noqa: E402
 
-POINT = ("cprpn", "auto", "astar", "anyangle")
-CAR = ("hybrid-astar", "cprpn-hybrid")
-STAGES = ("inference", "threshold", "planner")  # cprpn's own timings
+EXACT = ("astar", "anyangle")
+STAGES = ("view", "hint", "forward", "inference", "threshold", "planner")  # cprpn's own timings
+LEARNED = ("cprpn", "cprpn-hybrid")  # whose stages are kept
 
 
 def point_problems(size: int, n: int, seed: int) -> list[Problem]:
@@ -60,25 +62,35 @@ def timed(planner, problem: Problem):
     return time.perf_counter() - t, r
 
 
-def run(names: tuple[str, ...], problems: list[Problem]) -> dict:
-    """Median ms per planner (and cprpn's stages), success counts."""
-    planners = {n: get_planner(n) for n in names}
+BACKEND = "auto"  # the learned planners' inference backend (--backend)
+
+
+def labelled(name: str, weights: str | None) -> tuple[str, object]:
+    """(column label, planner): a learned planner per weights, "cprpn:nano"."""
+    if weights is None:
+        return name, get_planner(name, backend=BACKEND)
+    return f"{name}:{weights}", get_planner(name, weights=weights, backend=BACKEND)
+
+
+def run(planners: dict[str, object], problems: list[Problem]) -> dict:
+    """Median ms per planner (and the learned planners' stages), success counts."""
+    names = tuple(planners)
     for p in planners.values():
         p.solve(problems[0])  # one-time costs before the clock
     total = {n: [] for n in names}
-    stages = {s: [] for s in STAGES}
+    learned = [n for n in names if n.split(":")[0] in LEARNED]
+    stages = {f"{n}.{s}": [] for n in learned for s in STAGES}
     ok = {n: 0 for n in names}
     for i, pr in enumerate(problems):
         for n in (names if i % 2 == 0 else names[::-1]):
             t, r = timed(planners[n], pr)
             total[n].append(t)
             ok[n] += bool(r.success)
-            if n == "cprpn":
+            if n in learned:
                 for s in STAGES:
-                    stages[s].append(r.timings.get(s, 0.0))
+                    stages[f"{n}.{s}"].append(r.timings.get(s, 0.0))
     med = {n: 1e3 * statistics.median(v) for n, v in total.items()}
-    if "cprpn" in names:
-        med.update({f"cprpn.{s}": 1e3 * statistics.median(v) for s, v in stages.items()})
+    med.update({k: 1e3 * statistics.median(v) for k, v in stages.items()})
     return {"median_ms": med, "ok": ok, "n": len(problems)}
 
 
@@ -88,33 +100,50 @@ def main() -> None:
     ap.add_argument("--car-sizes", type=int, nargs="*", default=[])
     ap.add_argument("--n", type=int, default=5)
     ap.add_argument("--seed", type=int, default=7)
+    ap.add_argument("--weights", nargs="*", default=[None], metavar="NAME|CKPT",
+                    help="networks to compare (shipped names or checkpoint paths; default: the "
+                         "default network)")
+    ap.add_argument("--backend", default="auto",
+                    help="the learned planners' inference backend (e.g. fastest: per view shape "
+                         "the faster of channels_last and ONNX Runtime, measured at warm-up)")
     ap.add_argument("--json", type=Path)
     args = ap.parse_args()
+    global BACKEND
+    BACKEND = args.backend
     report = {}
-    print("| side | n | proposal: inference | threshold | region planner | cprpn total | auto | "
-          "astar | anyangle | cprpn / astar | auto / astar |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    print("| side | weights | view | hint | forward | proposal: inference | threshold | "
+          "region planner | cprpn total | auto | astar | anyangle | cprpn / astar | auto / astar |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for size in args.sizes:
         problems = point_problems(size, args.n, args.seed)
         if not problems:
             continue
-        res = run(POINT, problems)
+        planners = dict(labelled(n, w) for w in args.weights for n in ("cprpn", "auto"))
+        planners.update((n, get_planner(n)) for n in EXACT)
+        res = run(planners, problems)
         m = res["median_ms"]
         report[f"point-{size}"] = res
-        print(f"| {size}² | {res['n']} | {m['cprpn.inference']:.1f} | {m['cprpn.threshold']:.1f} | "
-              f"{m['cprpn.planner']:.1f} | {m['cprpn']:.1f} | {m['auto']:.1f} | {m['astar']:.1f} | "
-              f"{m['anyangle']:.1f} | {m['cprpn'] / m['astar']:.2f} | {m['auto'] / m['astar']:.2f} |",
-              flush=True)
+        for w in args.weights:
+            c, a = (n if w is None else f"{n}:{w}" for n in ("cprpn", "auto"))
+            st = " | ".join(f"{m[f'{c}.{s}']:.1f}" for s in STAGES)
+            print(f"| {size}² ({res['n']}) | {w or 'default'} | {st} | {m[c]:.1f} | {m[a]:.1f} | "
+                  f"{m['astar']:.1f} | {m['anyangle']:.1f} | {m[c] / m['astar']:.2f} | "
+                  f"{m[a] / m['astar']:.2f} |", flush=True)
     if args.car_sizes:
-        print("\n| side (car) | n | hybrid-astar | cprpn-hybrid | cprpn-hybrid / hybrid-astar | success |")
-        print("|---|---|---|---|---|---|")
+        print("\n| side (car) | weights | hybrid-astar | cprpn-hybrid | proposal (view + hint + "
+              "forward) | cprpn-hybrid / hybrid-astar | success |")
+        print("|---|---|---|---|---|---|---|")
     for size in args.car_sizes:
-        res = run(CAR, car_problems(size, args.n))
+        planners = dict(labelled("cprpn-hybrid", w) for w in args.weights)
+        planners["hybrid-astar"] = get_planner("hybrid-astar")
+        res = run(planners, car_problems(size, args.n))
         m = res["median_ms"]
         report[f"car-{size}"] = res
-        print(f"| {size}² | {res['n']} | {m['hybrid-astar']:.1f} | {m['cprpn-hybrid']:.1f} | "
-              f"{m['cprpn-hybrid'] / m['hybrid-astar']:.2f} | "
-              f"{res['ok']['hybrid-astar']}/{res['ok']['cprpn-hybrid']} |", flush=True)
+        for w in args.weights:
+            c = "cprpn-hybrid" if w is None else f"cprpn-hybrid:{w}"
+            print(f"| {size}² ({res['n']}) | {w or 'default'} | {m['hybrid-astar']:.1f} | {m[c]:.1f} | "
+                  f"{m[f'{c}.inference']:.1f} | {m[c] / m['hybrid-astar']:.2f} | "
+                  f"{res['ok']['hybrid-astar']}/{res['ok'][c]} |", flush=True)
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(report, indent=1))

@@ -102,7 +102,7 @@ def main() -> None:
                 t1 = time.perf_counter()
                 low, used = apply_rule(rule, view.free, prob, view.start, view.goal, view.strict)
                 region = upsample_mask(low, free.shape)  # as LearnedPlanner.propose does
-                res = planner.region_planner.solve(query.with_region(region))
+                res = planner.planner.solve(query.with_region(region))  # the region planner
                 t_plan = time.perf_counter() - t1
                 ok = res.success and validate_path(free, res.path, pb.start, pb.goal).ok
                 recall = float(region[cells[:, 0], cells[:, 1]].mean()) if cells is not None else float("nan")

@@ -294,6 +294,19 @@ def topological_loss(prob: torch.Tensor, target: torch.Tensor, free: torch.Tenso
     return total / prob.shape[0]
 
 
+def distill_loss(logits: torch.Tensor, teacher_logits: torch.Tensor,
+                 temperature: float = 1.0) -> torch.Tensor:
+    """Per-pixel KL(teacher || student) of the T-softened class distributions, times T^2 (so the
+    gradient's scale does not shrink with T), mean over pixels. (B, C, H, W) logits, same shape."""
+    if logits.shape != teacher_logits.shape:
+        raise ConfigError(f"student and teacher logits differ in shape: {tuple(logits.shape)} "
+                          f"vs {tuple(teacher_logits.shape)}")
+    t = float(temperature)
+    log_p = torch.log_softmax(logits.float() / t, dim=1)
+    log_q = torch.log_softmax(teacher_logits.float() / t, dim=1)
+    return (log_q.exp() * (log_q - log_p)).sum(dim=1).mean() * (t * t)
+
+
 class CompositeLoss(nn.Module):
     """L = CE + lambda_conn * L_conn + lambda_topo * L_topo (L_topo when step % topo_every == 0).
 

@@ -127,3 +127,16 @@ def test_default_weights(monkeypatch, tmp_path, model):
         load_default_model()
     save_checkpoint(fake, model)
     assert load_default_model().config == model.config
+
+
+def test_shipped_networks_are_found_by_name(monkeypatch, tmp_path):
+    from cprpn.models.checkpoint import SHIPPED_WEIGHTS, weights_path
+
+    assert weights_path(None) == default_weights_path()
+    for name, file in SHIPPED_WEIGHTS.items():
+        p = weights_path(name)
+        assert p.name == file and p.parent == default_weights_path().parent
+    assert weights_path(tmp_path / "x.pt") == tmp_path / "x.pt"
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "nano").write_bytes(b"")  # a file of that name in the working folder wins
+    assert weights_path("nano") == __import__("pathlib").Path("nano")

@@ -154,6 +154,27 @@ def test_auto_backend_is_known(tiny, tmp_path):
     assert p.shape == (32, 32) and ((p >= 0) & (p <= 1)).all()
 
 
+def test_fastest_keeps_the_faster_backend_per_shape(tiny, tmp_path, monkeypatch):
+    pytest.importorskip("onnxruntime")
+    pytest.importorskip("onnx")
+    import cprpn.models.export as ex
+
+    x = _input(1, 50, 70, seed=4).numpy()[0]
+    want = InferenceSession(tiny, "eager").predict_proba(x)
+    key = (1, 2, 64, 96)
+    for onnx_faster in (False, True):  # the choice follows the timings
+        times = iter([1.0, 2.0] if onnx_faster else [2.0, 1.0])  # (onnx, channels_last) seconds
+        monkeypatch.setattr(ex, "_best_time", lambda run, t: next(times))
+        sess = InferenceSession(tiny, "fastest", cache_dir=tmp_path)
+        np.testing.assert_allclose(sess.predict_proba(x), want, atol=1e-4)
+        assert sess.chosen == {key: "onnx" if onnx_faster else "channels_last"}
+    assert list(tmp_path.glob("cprpn-*-1x2x64x96.onnx"))  # the export is cached for later processes
+    monkeypatch.setattr(ex, "_has_onnxruntime", lambda: False)
+    plain = InferenceSession(tiny, "fastest", cache_dir=tmp_path / "none")
+    np.testing.assert_allclose(plain.predict_proba(x), want, atol=1e-4)
+    assert plain.chosen == {key: "channels_last"} and not (tmp_path / "none").exists()
+
+
 def test_training_after_inference_mode_reuses_caches():
     """Masks/grids cached during an inference_mode call must not poison a later training step."""
     torch.manual_seed(5)
@@ -169,3 +190,29 @@ def test_training_after_inference_mode_reuses_caches():
     with torch.inference_mode():
         glob(x)
     glob(x).sum().backward()
+
+
+@pytest.mark.parametrize("stride", [2, 4])
+def test_an_early_stopping_decoder_still_answers_every_pixel(stride):
+    torch.manual_seed(0)
+    cfg = CONFIGS["tiny"].replace(out_stride=stride)
+    model = build_model(cfg).eval()
+    names = {n.split(".")[0] for n, _ in model.decoder.named_parameters()}
+    assert "up1" not in names and "conv1" not in names  # no full-resolution stage
+    assert ("conv2" in names) == (stride == 2)
+    with torch.no_grad():
+        out = model(_input(2, 50, 70))
+    assert out.shape == (2, 2, 50, 70) and torch.isfinite(out).all()
+    # the upsampled logits vary smoothly: neighbours within one output cell stay close
+    assert (out[..., 1:, :] - out[..., :-1, :]).abs().max() < out.abs().max()
+    for bad in (3, 0, True):
+        with pytest.raises(ConfigError, match="out_stride"):
+            CONFIGS["tiny"].replace(out_stride=bad)
+
+
+def test_the_nano_proposer_is_a_small_cprpn():
+    nano, lite = build_model("cpu-nano"), build_model("cpu-lite")
+    count = lambda m: sum(p.numel() for p in m.parameters())  # noqa: E731
+    assert count(nano) * 4 < count(lite)
+    assert nano.config.in_chans == lite.config.in_chans == 3 and nano.config.out_stride == 2
+    assert all(k == ["D"] for k in nano.config.block_kinds())  # deformable attention throughout

@@ -22,7 +22,8 @@ _FIELDS = {
     "log_every": "log_every_steps", "max_train_samples": "max_train_samples",
     "max_val_samples": "max_val_samples", "max_train_minutes": "max_train_minutes",
     "eval_at": "eval_at", "eval_problems": "eval_problems", "plateau_from": "plateau_from",
-    "plateau_gain": "plateau_gain",
+    "plateau_gain": "plateau_gain", "teacher": "teacher", "lambda_distill": "lambda_distill",
+    "distill_temperature": "distill_temperature",
 }
 # store_true flags -> (field, value they set)
 _SWITCHES = {"no_conn": ("use_conn", False), "no_topo": ("use_topo", False),
@@ -83,6 +84,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     g.add_argument("--topo-every", type=int, metavar="N", help="L_topo every N steps (default 10)")
     g.add_argument("--topo-downsample", type=int, metavar="N",
                    help="max-pool factor before persistence (default 1 = full resolution)")
+    g.add_argument("--teacher", metavar="CKPT",
+                   help="distil from this network (e.g. src/cprpn/weights/cprpn_cpu.pt): its "
+                        "corridor probabilities become soft targets beside the ground truth")
+    g.add_argument("--lambda-distill", type=float, metavar="X",
+                   help="weight of the distillation term (default 1.0)")
+    g.add_argument("--distill-temperature", type=float, metavar="T",
+                   help="softening of both networks' logits (default 1.0)")
     g.add_argument("--class-weight", type=float, nargs=2, metavar=("BG", "CORRIDOR"),
                    help="cross-entropy class weights (default none)")
     g = p.add_argument_group("run control")

@@ -29,7 +29,9 @@ from .cprpn import CPRPN, ModelConfig
 __all__ = [
     "CHECKPOINT_FORMAT",
     "CHECKPOINT_VERSION",
+    "SHIPPED_WEIGHTS",
     "default_weights_path",
+    "weights_path",
     "load_checkpoint",
     "load_default_model",
     "load_model",
@@ -159,9 +161,29 @@ def model_from_checkpoint(ck: dict, path: str | os.PathLike = "<checkpoint>") ->
     return model.eval()
 
 
+# The networks shipped in the package, by the name ``--weights NAME`` (and ``Predictor``)
+# accepts beside a path: "lite" the paper-family model of run 6 (MODEL.md), "nano" the fast
+# proposer of issue 28 distilled from it (both in MODEL.md).
+SHIPPED_WEIGHTS: dict[str, str] = {"lite": "cprpn_cpu.pt", "nano": "cprpn_nano.pt"}
+DEFAULT_WEIGHTS = "lite"  # what the learned planners load when no weights are named (MODEL.md: nano
+# misses one quality target, the length ratio, so it ships by name only)
+
+
 def default_weights_path() -> Path:
-    """Where the shipped "cpu" weights live inside the package."""
-    return Path(__file__).resolve().parents[1] / "weights" / "cprpn_cpu.pt"
+    """Where the default shipped weights (``DEFAULT_WEIGHTS``) live inside the package."""
+    return weights_path(None)
+
+
+def weights_path(weights: str | os.PathLike | None) -> Path:
+    """A shipped network's name (``SHIPPED_WEIGHTS``), a checkpoint path, or None (the default
+    network) -> the checkpoint file. A name wins over a same-named file in the working folder
+    only when no such file exists."""
+    if weights is None:
+        weights = DEFAULT_WEIGHTS
+    name = str(weights)
+    if name in SHIPPED_WEIGHTS and not Path(name).exists():
+        return Path(__file__).resolve().parents[1] / "weights" / SHIPPED_WEIGHTS[name]
+    return Path(weights)
 
 
 def load_default_model(map_location: str | torch.device = "cpu") -> CPRPN:

@@ -79,6 +79,10 @@ class ModelConfig:
     global_from: int = 2  # with attention="global": first stage (0-based) using global MHSA
     decoder: str = "deconv"  # "deconv" (transposed convs) | "bilinear" (ablation)
     decoder_dims: tuple[int, ...] = (64, 32, 16, 16, 8)  # decoder channels at strides 16..1
+    # stride of the decoder's last map (1, 2 or 4): above 1 the decoder stops early and its
+    # logits are bilinearly upsampled to the input; on a CPU the full-resolution stages are a
+    # quarter of a small network's time (the fast proposers of issue 28)
+    out_stride: int = 1
 
     def __post_init__(self) -> None:
         set_ = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731 (frozen dataclass)
@@ -114,6 +118,8 @@ class ModelConfig:
                               f"got {self.deform_max_side!r}")
         if self.window < 1 or self.na_block < 1:
             raise ConfigError("model config: window and na_block must be >= 1")
+        if self.out_stride not in (1, 2, 4) or isinstance(self.out_stride, bool):
+            raise ConfigError(f"model config: out_stride must be 1, 2 or 4, got {self.out_stride!r}")
         if self.attention not in ("dat", "global"):
             raise ConfigError(f"model config: attention must be 'dat' or 'global', "
                               f"got {self.attention!r}")
@@ -185,6 +191,15 @@ CONFIGS: dict[str, ModelConfig] = {
     # Same widths as "cpu-hint", so its weights seed it (cprpn.models.checkpoint.shrink_depth).
     "cpu-lite": _CPU.replace(in_chans=3, depths=(1, 1, 2, 2), stage_types=("N", "D", "ND", "DD"),
                              offset_strides=(4, 2, 1, 1)),
+    # The fast proposer (issue 28): a quarter of "cpu-lite"'s widths, one block per stage, all
+    # deformable (no halo gathers at stride 4), offset kernels 7 / 5 / 3 / 3, and the decoder
+    # stopping at stride 2 (logits upsampled): measured ~5x cheaper than "cpu-lite" on a 128 px
+    # view (benchmarks/bench_inference.py); trained by distillation from it (--teacher).
+    "cpu-nano": _CPU.replace(in_chans=3, dims=(16, 32, 64, 128), depths=(1, 1, 1, 1),
+                             heads=(1, 1, 2, 4), groups=(1, 1, 2, 4),
+                             stage_types=("D", "D", "D", "D"), offset_kernels=(7, 5, 3, 3),
+                             offset_strides=(4, 2, 1, 1), decoder_dims=(32, 16, 8, 8, 8),
+                             out_stride=2, drop_path=0.0),
     # Ablations of the paper's Table III, each one switch away from "cpu".
     "cpu-global": _CPU.replace(attention="global"),  # standard transformer instead of DAT
     "cpu-bilinear": _CPU.replace(decoder="bilinear"),  # no transposed convolutions
@@ -221,7 +236,7 @@ class CPRPN(nn.Module):
         self.config = config
         self.encoder = DATEncoder(config)
         self.decoder = Decoder(config.dims, config.decoder_dims, config.in_chans,
-                               config.num_classes, config.decoder)
+                               config.num_classes, config.decoder, config.out_stride)
 
     def _check(self, x: torch.Tensor) -> None:
         if not isinstance(x, torch.Tensor) or x.dim() != 4 or x.shape[1] != self.config.in_chans:
@@ -249,7 +264,11 @@ class CPRPN(nn.Module):
 
         Maps run in channels-last memory: 2-3x faster convolutions and LayerNorms on CPU."""
         x = x.contiguous(memory_format=torch.channels_last)
-        return self.decoder(self.encoder(x), x)
+        logits = self.decoder(self.encoder(x), x)
+        if self.config.out_stride > 1:
+            logits = F.interpolate(logits, size=tuple(x.shape[-2:]), mode="bilinear",
+                                   align_corners=False)
+        return logits
 
     def forward_features(self, x: torch.Tensor) -> list[torch.Tensor]:
         """The four encoder stage outputs (strides 4, 8, 16, 32) of the padded input."""

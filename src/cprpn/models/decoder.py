@@ -8,6 +8,9 @@ boundaries are available exactly. A 1x1 conv gives the logits. Separable convs a
 finest strides keep the decoder cheap: a full 3x3 conv there costs more than the whole
 stride-16 and stride-8 fusion (0.3 of 0.7 GMAC at 480 x 480 with the "cpu" widths).
 
+``out_stride`` 2 or 4 stops the decoder at that stride (the head then reads the stride-2 map,
+or the stride-4 fusion; no full-resolution input concatenation); the model upsamples its logits.
+
 ``mode="deconv"`` upsamples with ConvTranspose2d(kernel 2, stride 2) (the paper's decoder);
 ``mode="bilinear"`` (the ablation) with a 1x1 conv followed by bilinear interpolation, which has
 the same channel mixing and the same cost but a fixed, non-learned upsampling kernel.
@@ -64,8 +67,9 @@ class Decoder(nn.Module):
     """
 
     def __init__(self, dims: tuple[int, ...], dec_dims: tuple[int, ...], in_chans: int,
-                 num_classes: int, mode: str = "deconv") -> None:
+                 num_classes: int, mode: str = "deconv", out_stride: int = 1) -> None:
         super().__init__()
+        self.out_stride = out_stride
         self.ups = nn.ModuleList()
         self.fuses = nn.ModuleList()
         cin = dims[3]
@@ -73,16 +77,22 @@ class Decoder(nn.Module):
             self.ups.append(Up2(cin, dec_dims[i], mode))
             self.fuses.append(ConvBNAct(dec_dims[i] + skip, dec_dims[i]))
             cin = dec_dims[i]
-        self.up2 = Up2(cin, dec_dims[3], mode)  # stride 2
-        self.conv2 = SepConvBNAct(dec_dims[3], dec_dims[3])
-        self.up1 = Up2(dec_dims[3], dec_dims[4], mode)  # stride 1
-        self.conv1 = SepConvBNAct(dec_dims[4] + in_chans, dec_dims[4])
-        self.head = nn.Conv2d(dec_dims[4], num_classes, 1)
+        if out_stride <= 2:
+            self.up2 = Up2(cin, dec_dims[3], mode)  # stride 2
+            self.conv2 = SepConvBNAct(dec_dims[3], dec_dims[3])
+            cin = dec_dims[3]
+        if out_stride == 1:
+            self.up1 = Up2(dec_dims[3], dec_dims[4], mode)  # stride 1
+            self.conv1 = SepConvBNAct(dec_dims[4] + in_chans, dec_dims[4])
+            cin = dec_dims[4]
+        self.head = nn.Conv2d(cin, num_classes, 1)
 
     def forward(self, feats: list[torch.Tensor], image: torch.Tensor) -> torch.Tensor:
         x = feats[3]  # (B, d3, H/32, W/32)
         for up, fuse, skip in zip(self.ups, self.fuses, (feats[2], feats[1], feats[0])):
             x = fuse(torch.cat([up(x), skip], dim=1))  # (B, dec_i, 2x size)
-        x = self.conv2(self.up2(x))  # (B, dec_3, H/2, W/2)
-        x = self.conv1(torch.cat([self.up1(x), image], dim=1))  # (B, dec_4, H, W)
-        return self.head(x)  # (B, num_classes, H, W)
+        if self.out_stride <= 2:
+            x = self.conv2(self.up2(x))  # (B, dec_3, H/2, W/2)
+        if self.out_stride == 1:
+            x = self.conv1(torch.cat([self.up1(x), image], dim=1))  # (B, dec_4, H, W)
+        return self.head(x)  # (B, num_classes, H / out_stride, W / out_stride)

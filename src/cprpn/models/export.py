@@ -30,16 +30,31 @@ hypervisor steal, so compare rows of one run only):
 
 channels_last was the fastest in every run (1-5 % ahead of inference_mode, within noise, but
 consistently), so it is ``AUTO_BACKEND``; inference_mode is the fallback.
+
+``fastest`` measures instead of assuming: on a new padded input shape it builds
+``channels_last`` and, with onnxruntime installed (the ``[onnx]`` extra), ``onnx``, times each
+(best of ``AUTO_TRIALS`` after a warm call) and keeps the faster for that shape (``chosen``
+records which). Small
+networks on small views are dominated by per-operator overhead, which ONNX Runtime's fused graph
+removes: the shipped ``nano`` network at 128² takes 9.0 ms in channels_last and 3.5 ms in ONNX
+Runtime (1 thread), while from 256² on channels_last wins (13.9 vs 20.7 ms; ORT's GridSample).
+The export is cached on disk per (weights, shape), so only the first process on a machine pays
+it (1-3 s) for a shape, every later process ~0.2 s to open the graph: meant for a long-lived
+planner (a service, a ROS node, a bench) warmed on its maps, not for one-shot commands under a
+deadline, which is why ``auto`` does not measure. (A background measurement was tried: a
+process exiting while the export ran aborted in torch's C++ at interpreter shutdown.)
 """
 from __future__ import annotations
 
 import copy
 import hashlib
 import importlib
+import importlib.util
 import json
 import logging
 import os
 import tempfile
+import time
 import warnings
 from pathlib import Path
 from typing import Callable
@@ -64,6 +79,7 @@ BACKENDS = ("eager", "inference_mode", "channels_last", "torchscript", "compile"
 # 2 threads: channels_last 106.4 / 90.2 ms median vs inference_mode 107.7 / 93.8 ms in two runs;
 # the module docstring has the whole table).
 AUTO_BACKEND = "channels_last"
+AUTO_TRIALS = 3  # timed runs per backend when ``auto`` measures a new shape
 
 
 def onnx_cache_dir() -> Path:
@@ -109,8 +125,8 @@ class InferenceSession:
                  max_bytes: int | str | None = None) -> None:
         if not isinstance(model, CPRPN):
             raise ConfigError(f"InferenceSession needs a CPRPN model, got {type(model).__name__}")
-        if backend != "auto" and backend not in BACKENDS:
-            raise ConfigError(f"unknown inference backend {backend!r}; choose auto or one of "
+        if backend not in ("auto", "fastest") and backend not in BACKENDS:
+            raise ConfigError(f"unknown inference backend {backend!r}; choose auto, fastest or one of "
                               f"{', '.join(BACKENDS)}")
         self.max_bytes = max_inference_bytes(max_bytes)
         if threads is not None:
@@ -124,8 +140,9 @@ class InferenceSession:
         self._hash: str | None = None
         self._cl_model: CPRPN | None = None
         self._compiled: Callable | None = None
-        self.backend = AUTO_BACKEND if backend == "auto" else backend
-        if backend == "auto":
+        self.chosen: dict[tuple[int, ...], str] = {}  # "fastest": the measured backend per shape
+        self.backend = AUTO_BACKEND if backend in ("auto", "fastest") else backend
+        if backend in ("auto", "fastest"):
             try:
                 self._check_available(self.backend)
             except Exception as exc:  # missing onnxruntime, no compiler, ...
@@ -175,12 +192,33 @@ class InferenceSession:
             try:
                 runner = self._build(self.backend, x)
             except Exception as exc:
-                if self.requested != "auto":
+                if self.requested not in ("auto", "fastest"):
                     raise
                 self._fall_back(exc)
                 runner = self._build(self.backend, x)
+            if self.requested == "fastest":
+                runner = self._fastest(tuple(x.shape), runner)
             self._runners[key] = runner
         return runner(x)
+
+    def _fastest(self, key: tuple[int, ...], base: Callable[[torch.Tensor], torch.Tensor]
+                 ) -> Callable[[torch.Tensor], torch.Tensor]:
+        """``fastest``: ``base`` (AUTO_BACKEND) or ONNX Runtime on ``key``'s shape, whichever
+        times faster now (``chosen`` records it); ``base`` without onnxruntime or when the
+        export fails."""
+        self.chosen[key] = AUTO_BACKEND
+        if not _has_onnxruntime():
+            return base
+        x = torch.zeros(key)
+        try:
+            ort = self._build("onnx", x)
+        except Exception as exc:  # an operator the exporter cannot write, a full disk, ...
+            log.info("fastest: onnx unavailable for %s (%s); keeping %s", key, exc, AUTO_BACKEND)
+            return base
+        if _best_time(ort, x) < _best_time(base, x):
+            self.chosen[key] = "onnx"
+            return ort
+        return base
 
     # ------------------------------------------------------------------ backends
     def _fall_back(self, exc: BaseException) -> None:
@@ -271,6 +309,22 @@ class InferenceSession:
             out = sess.run(None, {name: t.detach().cpu().numpy().astype(np.float32, copy=False)})
             return torch.from_numpy(out[0])
         return run
+
+
+def _best_time(run: Callable[[torch.Tensor], torch.Tensor], x: torch.Tensor) -> float:
+    """Best of AUTO_TRIALS timed runs of ``run`` on ``x``, after a warm one."""
+    run(x)
+    times = []
+    for _ in range(AUTO_TRIALS):
+        t0 = time.perf_counter()
+        run(x)
+        times.append(time.perf_counter() - t0)
+    return min(times)
+
+
+def _has_onnxruntime() -> bool:
+    """Whether onnxruntime is installed (found, not imported)."""
+    return importlib.util.find_spec("onnxruntime") is not None
 
 
 def export_onnx(model: CPRPN, path: str | os.PathLike, shape: tuple[int, ...]) -> Path:

@@ -29,6 +29,7 @@ from pathlib import Path
 
 from cprpn.data.rescale import network_shape, upsample_mask
 from cprpn.planning.base import PlannerBase
+from cprpn.planning.capabilities import Capabilities
 from cprpn.planning.compose import ProposerBase, ProposeThenPlan
 from cprpn.planning.compose import fast_path  # noqa: F401 (re-export)
 from cprpn.planning.predictor import Predictor
@@ -56,6 +57,9 @@ class CPRPNProposer(ProposerBase):
     the map. ``rule`` None: the rule stored with the weights."""
 
     name = "cprpn"
+    # what it gives the planner it is paired with (Capabilities.composed): the network's options
+    # (weights, threshold), and a corridor that the cost-weighted search can run inside
+    capabilities = Capabilities(region_rule=True, cost_aware=True)
 
     def __init__(self, predictor: Predictor, rule: RegionRule | None = None) -> None:
         self.predictor = predictor
@@ -117,7 +121,10 @@ class CPRPNProposer(ProposerBase):
         view = self.predictor.view(problem, factor)
         if deadline is not None:
             deadline.check("the network's view")
-        prob = self.predictor.forward(view)
+        t1 = time.perf_counter()
+        x = self.predictor.encode(view)  # the map, start/goal and the hint's distance fields
+        t_hint = time.perf_counter()
+        prob = self.predictor.run(x)
         t2 = time.perf_counter()
         if deadline is not None:
             deadline.check("the network's forward")
@@ -130,7 +137,10 @@ class CPRPNProposer(ProposerBase):
         batch = self.predictor.last_batch()
         if batch is not None:
             info["batch"] = batch
-        return Proposal(region, prob, view, cutoff, {"inference": t2 - t0, "threshold": t4 - t2}, info)
+        # "inference" is the proposal's network part; view / hint / forward split it (budget tables)
+        timings = {"inference": t2 - t0, "threshold": t4 - t2, "view": t1 - t0,
+                   "hint": t_hint - t1, "forward": t2 - t_hint}
+        return Proposal(region, prob, view, cutoff, timings, info)
 
 
 class LearnedPlanner(ProposeThenPlan):

@@ -169,7 +169,8 @@ def view_at(problem: Problem, k: float) -> NetworkView:
 class Predictor:
     """CP-RPN weights behind one call: ``predict(problem) -> (H, W) float32 probability``.
 
-    ``weights``: a checkpoint path (default: the weights shipped in the package). ``backend``,
+    ``weights``: a checkpoint path or the name of a network shipped in the package
+    (``cprpn.models.checkpoint.SHIPPED_WEIGHTS``; default: ``DEFAULT_WEIGHTS``). ``backend``,
     ``threads`` (default ``DEFAULT_THREADS``: one thread, see the README's thread table; 0 keeps
     torch's setting) and ``max_bytes`` (memory limit of one forward): see
     :class:`cprpn.models.export.InferenceSession`. ``max_input_side`` overrides the weights' cap.
@@ -178,10 +179,10 @@ class Predictor:
     def __init__(self, weights: str | Path | None = None, backend: str = "auto",
                  threads: int | None = None, max_bytes: int | str | None = None,
                  max_input_side: int | None = None) -> None:
-        from cprpn.models.checkpoint import default_weights_path, load_checkpoint, model_from_checkpoint
+        from cprpn.models.checkpoint import load_checkpoint, model_from_checkpoint, weights_path
         from cprpn.models.export import InferenceSession
 
-        self.weights = Path(weights) if weights is not None else default_weights_path()
+        self.weights = weights_path(weights)
         ckpt = load_checkpoint(self.weights)
         try:
             self.meta = PlanningMeta.from_dict(ckpt.get("planning"))
@@ -249,7 +250,10 @@ class Predictor:
 
     def forward(self, view: NetworkView) -> np.ndarray:
         """Corridor probability (h, w) float32 on ``view``."""
-        x = self.encode(view)
+        return self.run(self.encode(view))
+
+    def run(self, x: np.ndarray) -> np.ndarray:
+        """Corridor probability (h, w) float32 of an encoded input (:meth:`encode`)."""
         return self.batcher(x) if self.batcher is not None else self.session.predict_proba(x)
 
     def predict(self, problem: Problem, factor: float | None = None) -> tuple[np.ndarray, NetworkView]:

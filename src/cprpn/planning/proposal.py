@@ -27,7 +27,8 @@ class Proposal:
     ``region``: (H, W) bool on the map. ``prob``: (h, w) float32 on the network's view (None
     when the proposer has no probability). ``view``: the network's view (None: the map itself).
     ``cutoff``: the threshold the region rule chose (None when not a threshold rule).
-    ``timings``: stage -> seconds ("inference": view + forward, "threshold": rule + mapping back).
+    ``timings``: stage -> seconds ("inference": view + forward, "threshold": rule + mapping back;
+    CP-RPN's proposer also splits "inference" into "view", "hint" and "forward").
     ``info``: scalars for reports (weights, view size, factor, mask statistics).
     """
 

@@ -61,6 +61,11 @@ class TrainConfig:
     conn_tau: float = 0.1  # temperature of L_conn's sigmoid
     topo_downsample: int = 1  # max-pool factor before persistence (1 = full resolution)
     topo_metric: str = "bottleneck"  # diagram distance: "bottleneck", "wasserstein", "hausdorff"
+    # --- distillation: a trained network's corridor probabilities as soft targets, beside the
+    # ground truth (a small student learns the teacher's region boundaries, not only the masks)
+    teacher: str | None = None  # teacher checkpoint (e.g. the shipped weights); None = off
+    lambda_distill: float = 1.0  # weight of the distillation term
+    distill_temperature: float = 1.0  # both networks' logits divided by T (the term x T^2)
     # --- data pipeline
     augment: bool = True  # random flips / quarter turns (dihedral), drawn per (seed, epoch, item)
     net_scale: list[float] | None = None  # [lo, hi]: show samples downsampled by k ~ U[lo, hi]
@@ -140,6 +145,10 @@ class TrainConfig:
              "topo_every >= 1, conn_tau > 0 and topo_downsample >= 1 are required")
         need(self.topo_metric in ("bottleneck", "wasserstein", "hausdorff"),
              f"topo_metric must be bottleneck, wasserstein or hausdorff, got {self.topo_metric!r}")
+        need(self.lambda_distill >= 0 and math.isfinite(self.lambda_distill)
+             and self.distill_temperature > 0 and math.isfinite(self.distill_temperature),
+             f"lambda_distill must be >= 0 and distill_temperature > 0, got "
+             f"{self.lambda_distill}, {self.distill_temperature}")
         need(self.class_weight is None or len(self.class_weight) == 2,
              f"class_weight needs 2 values, got {self.class_weight}")
         need(self.num_workers >= 0 and self.shard_group >= 1 and self.threads >= 0,

@@ -21,7 +21,7 @@ from cprpn.train.config import METRICS_CSV, METRICS_JSONL, TrainConfig
 from cprpn.train.distributed import Dist, all_sum
 from cprpn.train.sampling import make_loader
 
-CSV_FIELDS = ["kind", "step", "epoch", "elapsed_s", "lr", "loss", "ce", "conn", "topo",
+CSV_FIELDS = ["kind", "step", "epoch", "elapsed_s", "lr", "loss", "ce", "conn", "topo", "distill",
               "grad_norm", "steps_per_s", "val_loss", "val_ce", "val_conn_loss", "val_iou",
               "val_conn", "val_region_px", "val_n", "best"]
 
@@ -63,6 +63,7 @@ class LossWindow:
                 "lr": lr, "loss": w.get("total", 0) / n, "ce": w.get("ce", 0) / n,
                 "conn": w["conn"] / n if "conn" in w else None,
                 "topo": w["topo"] / self.topo_steps if self.topo_steps else None,
+                "distill": w["distill"] / n if "distill" in w else None,
                 "grad_norm": w["grad_norm"] / n if "grad_norm" in w else None,
                 "steps_per_s": n / max(self.seconds, 1e-9)}
 

@@ -34,7 +34,7 @@ from tqdm import tqdm
 from cprpn.data.store import CorridorDataset
 from cprpn.errors import ConfigError, CprpnError, DatasetError
 from cprpn.fsutil import atomic_write
-from cprpn.losses import CompositeLoss
+from cprpn.losses import CompositeLoss, distill_loss
 from cprpn.models.cprpn import build_model, resolve_config
 from cprpn.train.config import BEST, CONFIG_FILE, CURVES_PNG, LAST, SUMMARY, TrainConfig
 from cprpn.train.curve import BUDGET, RunCurve
@@ -215,6 +215,7 @@ class Trainer:
         self.loss_fn = CompositeLoss(cfg.lambda_conn, cfg.lambda_topo, cfg.topo_every,
                                      cfg.use_conn, cfg.use_topo, cfg.class_weight, cfg.conn_tau,
                                      cfg.topo_downsample, topo_metric=cfg.topo_metric)
+        self.teacher = self._load_teacher() if cfg.teacher else None
         seed_all(cfg.seed + 1000 * self.d.rank)
         self.checkpointer = Checkpointer(cfg, self.d, self.model, self.opt, self.sched,
                                          self.steps_per_epoch, self.total_steps)
@@ -234,6 +235,20 @@ class Trainer:
             raise ConfigError(f"--init-weights {self.cfg.init_weights} holds a different model "
                               f"config than --model {self.cfg.model!r}; pass the matching --model")
         self.say(f"initialised from {self.cfg.init_weights}")
+
+    def _load_teacher(self) -> torch.nn.Module:
+        """The frozen teacher network (distillation); it must read the student's input."""
+        from cprpn.models.checkpoint import load_model
+
+        teacher = load_model(self.cfg.teacher).to(self.device).eval()
+        if teacher.config.in_chans != self.model.config.in_chans:
+            raise ConfigError(f"teacher {self.cfg.teacher} reads {teacher.config.in_chans} input "
+                              f"channels, the student {self.model.config.in_chans}")
+        for p in teacher.parameters():
+            p.requires_grad_(False)
+        self.say(f"distilling from {self.cfg.teacher} (lambda {self.cfg.lambda_distill}, "
+                 f"T {self.cfg.distill_temperature})")
+        return teacher
 
     def _wrap_and_announce(self) -> None:
         """DDP wrapper (when distributed) and the run's opening lines."""
@@ -313,6 +328,13 @@ class Trainer:
         with torch.autocast(device.type, dtype=torch.bfloat16, enabled=use_amp):
             logits = self.net(x)  # (B, 2, H, W)
         total, parts = self.loss_fn(logits, y, step=self.state.step, free=free)
+        if self.teacher is not None:
+            with torch.no_grad():
+                soft = self.teacher(x)
+            dist = distill_loss(logits, soft, cfg.distill_temperature)
+            total = total + cfg.lambda_distill * dist
+            parts["distill"] = float(dist.detach())
+            parts["total"] = float(total.detach())
         bad = 0.0 if math.isfinite(parts["total"]) else 1.0
         finite = all_max([bad], self.d, device)[0] == 0  # all ranks skip together
         self.opt.zero_grad(set_to_none=True)
