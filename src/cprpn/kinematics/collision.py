@@ -26,29 +26,16 @@ import numpy as np
 
 from cprpn.errors import ConfigError
 from cprpn.kinematics.robot import Footprint, step_px
+from cprpn.kinematics.space import TWO_PI, heading_bin
 from cprpn.search.cancel import NO_FLAG, flag_set, raise_if_set
 
-TWO_PI = 2.0 * math.pi
 KERNEL_SLACK = 1e-6  # px added to every kernel test: float noise can only grow a kernel
 ROTATION_MARGIN = 0.01  # px: largest shift of a footprint point between two sampled bin headings
 EXACT_EPS = 1e-9  # px: the exact check counts near-touches as touches (as search/geometry)
 
 
-# --------------------------------------------------------------------------- heading bins
-@nb.njit(cache=True)
-def heading_bin(theta: float, n_bins: int) -> int:
-    """Bin of heading ``theta``: bin i covers [i·2π/n − π/n, i·2π/n + π/n) (bin 0 is centred
-    on θ = 0). Compiled so numba search kernels use the same rule."""
-    width = TWO_PI / n_bins
-    return int(math.floor((theta + 0.5 * width) / width)) % n_bins
-
-
-@nb.njit(cache=True)
-def bin_heading(i: int, n_bins: int) -> float:
-    """Centre heading of bin ``i``, in [0, 2π)."""
-    return (i % n_bins) * (TWO_PI / n_bins)
-
-
+# --------------------------------------------------------------------------- pixels
+# (heading bins: cprpn.kinematics.space.heading_bin / bin_heading, the rule the search kernels use)
 @nb.njit(cache=True)
 def pixel_of(v: float) -> int:
     """Index of the pixel whose closed square holds coordinate ``v`` (pixel centres at integers;

@@ -12,20 +12,20 @@ from collections import deque
 from functools import lru_cache
 
 import numpy as np
-from ompl import base as ob
 
 from cprpn.errors import ConfigError
 from cprpn.kinematics import robot as _robot
 from cprpn.kinematics.robot import MODELS
+from cprpn.kinematics.space import SAMPLE_STEP_PX, TWO_PI, ompl_state_space, wrap_angle
 
 _CUSP_EPS_T = 1e-9  # curve fraction used to read the direction of motion just after a point
 
 
 @lru_cache(maxsize=64)
 def _space(model: str, turning_radius_px: float):
-    if model == "car":
-        return ob.ReedsSheppStateSpace(turning_radius_px)
-    return ob.DubinsStateSpace(turning_radius_px, False)  # asymmetric: a to b, forwards
+    """One shared OMPL space per (model, radius), for distances and interpolation only (no
+    bounds are set on it)."""
+    return ompl_state_space(model, turning_radius_px)
 
 
 def _check(model: str, turning_radius_px: float) -> None:
@@ -129,7 +129,7 @@ def _build(key: tuple, deadline) -> np.ndarray:
         for v in range(0, e + 1):
             for k in range(n_bins):
                 b.setXY(float(u), float(v))
-                b.setYaw(k * 2 * math.pi / n_bins)
+                b.setYaw(k * TWO_PI / n_bins)
                 d = space.distance(a, b)
                 t[e + u, e + v, k] = t[e + u, e - v, -k % n_bins] = d
                 if car:
@@ -143,7 +143,7 @@ def _build(key: tuple, deadline) -> np.ndarray:
     return t
 
 
-def sample_curve(model: str, turning_radius_px: float, a, b, step_px: float = 0.5) -> np.ndarray:
+def sample_curve(model: str, turning_radius_px: float, a, b, step_px: float = SAMPLE_STEP_PX) -> np.ndarray:
     """(N, 4) poses [x, y, θ, direction] along the shortest curve from ``a`` to ``b``, pixel
     coordinates, at most ``step_px`` of travel apart, starting exactly at ``a`` and ending
     at ``b``; θ is the body heading, unwrapped (continuous).
@@ -182,7 +182,7 @@ def sample_curve(model: str, turning_radius_px: float, a, b, step_px: float = 0.
     poses[0, :3] = a
     poses[-1, :2] = b[:2]
     poses[:, 2] = np.unwrap(poses[:, 2])
-    poses[-1, 2] = b[2] + 2 * math.pi * round((poses[-1, 2] - b[2]) / (2 * math.pi))
+    poses[-1, 2] = b[2] + TWO_PI * round((poses[-1, 2] - b[2]) / TWO_PI)
     poses[:, 3] = 1.0
     if model == "car":
         for i in range(1, len(ts)):
@@ -194,7 +194,7 @@ def sample_curve(model: str, turning_radius_px: float, a, b, step_px: float = 0.
 def _direction(at, t0: float, p0, p1) -> float:
     """+1 when the motion from p0 to p1 runs along the heading, -1 when against it; a step too
     short to tell is read from the motion just after t0."""
-    mid = p0[2] + 0.5 * _wrap(p1[2] - p0[2])
+    mid = p0[2] + 0.5 * wrap_angle(p1[2] - p0[2])
     dx, dy = p1[0] - p0[0], p1[1] - p0[1]
     if math.hypot(dx, dy) < 1e-7:
         return _direction_after(at, t0)
@@ -267,11 +267,6 @@ def _sample_line(a: np.ndarray, b: np.ndarray, step: float) -> np.ndarray:
     poses = np.empty((n + 1, 4))
     poses[:, 0] = a[0] + f * (b[0] - a[0])
     poses[:, 1] = a[1] + f * (b[1] - a[1])
-    poses[:, 2] = a[2] + f * _wrap(b[2] - a[2])
+    poses[:, 2] = a[2] + f * wrap_angle(b[2] - a[2])
     poses[:, 3] = 1.0
     return poses
-
-
-def _wrap(angle: float) -> float:
-    """Angle in [-π, π)."""
-    return (angle + math.pi) % (2 * math.pi) - math.pi

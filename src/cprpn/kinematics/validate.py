@@ -7,6 +7,13 @@ robot to be +1). Between consecutive poses the robot is taken to drive the circu
 headings imply (a straight line when they are equal); the checker samples that arc and tests
 the footprint exactly (:func:`~cprpn.kinematics.collision.first_collision`), never the
 conservative search maps.
+
+Independence: it shares with the planners only the robot model (:mod:`~cprpn.kinematics.robot`)
+and the angle arithmetic :func:`cprpn.kinematics.space.wrap_angle` ((a + π) mod 2π − π, the
+[−π, π) convention this checker has always used): a definition of what a heading difference is,
+not planner code, so a planner bug cannot hide behind it. Its sampling density (``SAMPLE_PX``)
+and step limit are its own on purpose, not the planners' ``SAMPLE_STEP_PX``: a check must not
+loosen when the checked code does.
 """
 from __future__ import annotations
 
@@ -17,9 +24,10 @@ import numpy as np
 
 from cprpn.kinematics.collision import first_collision
 from cprpn.kinematics.robot import Robot, step_px
+from cprpn.kinematics.space import wrap_angle
 
 MAX_STEP_PX = 1.0    # consecutive poses at most this far apart
-SAMPLE_PX = 0.5      # collision samples at most this much footprint travel apart
+SAMPLE_PX = 0.5      # collision samples at most this much footprint travel apart (the checker's own)
 SLACK_PX = 1e-6      # float noise allowed in the position tests
 
 
@@ -37,10 +45,6 @@ class KinematicReport:
 
     def __bool__(self) -> bool:
         return self.ok
-
-
-def _wrap(a: np.ndarray) -> np.ndarray:
-    return (a + np.pi) % (2 * np.pi) - np.pi
 
 
 def validate_kinematic_path(free: np.ndarray, resolution_m: float, robot: Robot, poses,
@@ -66,7 +70,7 @@ def validate_kinematic_path(free: np.ndarray, resolution_m: float, robot: Robot,
     r_px = robot.turning_radius_px(resolution_m) if kinematic else math.inf
 
     # per step i (poses i - 1 -> i, i >= 1): chord, heading change, travelled arc, curvature
-    dx, dy, dth = np.diff(x), np.diff(y), _wrap(np.diff(th))
+    dx, dy, dth = np.diff(x), np.diff(y), wrap_angle(np.diff(th))
     chord = np.hypot(dx, dy)
     if kinematic:
         arc = chord / np.sinc(dth / (2 * np.pi))  # chord = arc * sin(Δθ/2) / (Δθ/2)
@@ -95,7 +99,7 @@ def validate_kinematic_path(free: np.ndarray, resolution_m: float, robot: Robot,
         failures.append((i, 1, f"pose {i} reverses, which a dubins robot never does"))
     for name, i, want in (("start", 0, start), ("goal", len(p) - 1, goal)):
         gap = math.hypot(x[i] - want[0], y[i] - want[1])
-        turn = abs(float(_wrap(np.array(th[i] - want[2]))))
+        turn = abs(float(wrap_angle(np.array(th[i] - want[2]))))
         if gap > pos_tol_px or turn > angle_tol:
             failures.append((i, 2, f"pose {i} misses the {name} ({want[0]:g}, {want[1]:g}, "
                                    f"{want[2]:g}) by {gap:.3g} px and {turn:.3g} rad"))

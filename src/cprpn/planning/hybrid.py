@@ -43,6 +43,7 @@ import time
 import numpy as np
 
 from cprpn.errors import ConfigError, ResourceLimitError
+from cprpn.kinematics.space import DEFAULT_HEADING_BINS, SAMPLE_STEP_PX, TWO_PI, StateSpace
 from cprpn.maps.grid import DEFAULT_RESOLUTION_M, inflate_mask
 from cprpn.planning.base import INVALID, NOT_FOUND, OK, REASON_KEY, TIMEOUT, PlannerBase, PlanResult
 from cprpn.planning.capabilities import Capabilities
@@ -50,10 +51,10 @@ from cprpn.planning.problem import Problem
 from cprpn.planning.stop import Progress, StopCondition, deadline_of, kernel_flag, remaining_s
 from cprpn.search.astar import astar, distance_field
 from cprpn.search.hybrid_astar import (
-    _FULL, _DONE, SAMPLE_PX, _find, each_pose_ok, hybrid_core, poses_ok, rehash, trace,
+    _FULL, _DONE, _find, each_pose_ok, hybrid_core, poses_ok, rehash, trace,
 )
 
-DEFAULT_HEADINGS = 72
+DEFAULT_HEADINGS = DEFAULT_HEADING_BINS
 CHUNK = 512            # expansions between deadline checks and analytic-expansion tries
 MAX_NODES = 1 << 22    # continuous poses kept at most (the arrays start small and double)
 START_NODES = 1 << 14  # ... and at first
@@ -194,10 +195,11 @@ class _Setup:
         from cprpn.kinematics.curves import curve_length_table
 
         self.problem, self.robot, self.n_bins, self.res = problem, robot, n_bins, res
+        self.space = StateSpace(robot, res, n_bins)
         self.start = np.asarray(problem.start_pose, float)
         self.goal = np.asarray(problem.goal_pose, float)
-        self.r_px = robot.turning_radius_px(res)
-        self.rho_px = robot.footprint.circumscribed_radius_m / res
+        self.r_px = self.space.turning_radius_px
+        self.rho_px = self.space.circumscribed_radius_px
         self.offsets, self.runs, self.kh = kernel_run_table(robot.footprint, res, n_bins)
         self.h_table = kernel_run_table(robot.footprint, res, HEURISTIC_BINS)  # the heuristic's projection
         self.shape = footprint_shape_px(robot.footprint, res)
@@ -410,8 +412,8 @@ class HybridSearch:
         self.shift = shift
         self.start, self.goal = setup.start - shift, setup.goal - shift
         # an arc turns by a whole number of heading bins and is at least 1.5 px long
-        k = max(1, math.ceil(1.5 / (self.r_px * 2 * math.pi / n_bins)))
-        arc = self.r_px * k * 2 * math.pi / n_bins
+        k = max(1, math.ceil(1.5 / (self.r_px * TWO_PI / n_bins)))
+        arc = self.r_px * k * TWO_PI / n_bins
         self.params = np.array([self.r_px, arc, n_bins, 1.0 if self.model == "car" else 0.0,
                                 planner.reverse_penalty, planner.change_penalty, planner.steer_penalty,
                                 planner.heuristic_weight, planner.goal_tolerance_px,
@@ -436,8 +438,7 @@ class HybridSearch:
         x, y, th = self.start
         self.nx[0], self.ny[0], self.nth[0], self.ng[0] = x, y, th, 0.0
         self.nparent[0], self.ndir[0], self.nclosed[0] = 0, 1, 0
-        node = (int(math.floor(y + 0.5)) * w + int(math.floor(x + 0.5))) * n_bins + \
-            int(math.floor(th / (2 * math.pi / n_bins) + 0.5)) % n_bins
+        node = (int(math.floor(y + 0.5)) * w + int(math.floor(x + 0.5))) * n_bins + self.setup.space.bin(th)
         e = _find(self.keys, node)
         self.keys[e], self.vals[e] = node + 1, 0
         self.hk[0], self.hv[0] = 0.0, 0
@@ -528,7 +529,7 @@ class HybridSearch:
         coarse = sample_curve(self.model, self.r_px, tuple(pose), tuple(self.goal), COARSE_PX)
         if not each_pose_ok(self.col, np.ascontiguousarray(coarse[:, :3])):
             return None  # most curves hit something: poses 2 px apart reject them cheaply
-        curve = sample_curve(self.model, self.r_px, tuple(pose), tuple(self.goal), SAMPLE_PX)
+        curve = sample_curve(self.model, self.r_px, tuple(pose), tuple(self.goal), SAMPLE_STEP_PX)
         if len(curve) == 0 or not poses_ok(self.col, np.ascontiguousarray(curve[:, :3])):
             return None
         return curve

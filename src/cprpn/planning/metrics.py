@@ -23,6 +23,7 @@ from collections import OrderedDict
 
 import numpy as np
 
+from cprpn.kinematics.space import wrap_angle
 from cprpn.search.geometry import polyline_length
 
 CLEARANCE_STEP_PX = 0.25
@@ -133,7 +134,7 @@ def turning(path, threshold_deg: float = 10.0) -> tuple[int, float]:
     if len(v) < 2:
         return 0, 0.0
     heading = np.arctan2(v[:, 1], v[:, 0])
-    turn = np.abs((np.diff(heading) + np.pi) % (2 * np.pi) - np.pi)
+    turn = np.abs(wrap_angle(np.diff(heading)))
     deg = np.degrees(turn)
     return int((deg > threshold_deg).sum()), float(deg.max())
 

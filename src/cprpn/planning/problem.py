@@ -16,6 +16,7 @@ import copy
 import numpy as np
 
 from cprpn.errors import ConfigError
+from cprpn.kinematics.space import TWO_PI, wrap_angle_atan2
 from cprpn.maps.grid import OccupancyGrid, Point, check_point
 from cprpn.search.geometry import as_free_mask
 
@@ -118,7 +119,7 @@ class Problem:
         return f"Problem({w}x{h}, start={self.start}, goal={self.goal}, region={reg})"
 
 
-MAX_HEADING_RAD = 2 * np.pi + 1e-9  # a larger heading is degrees typed as radians: refused
+MAX_HEADING_RAD = TWO_PI + 1e-9  # a larger heading is degrees typed as radians: refused
 
 
 def _pose(p, name: str) -> tuple[object, float | None]:
@@ -133,7 +134,7 @@ def _pose(p, name: str) -> tuple[object, float | None]:
         if abs(a[2]) > MAX_HEADING_RAD:
             raise ConfigError(f"{name} heading {a[2]:g} is outside [-2π, 2π]: headings are radians "
                               f"(for degrees write {a[2]:g}deg on the command line, or convert)")
-        return (float(a[0]), float(a[1])), float(np.arctan2(np.sin(a[2]), np.cos(a[2])))
+        return (float(a[0]), float(a[1])), float(wrap_angle_atan2(a[2]))
     return p, None
 
 

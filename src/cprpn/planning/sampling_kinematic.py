@@ -4,7 +4,7 @@
 
 State validity is the exact footprint check grown by the most any footprint point can move
 between two checked states (:func:`cprpn.kinematics.collision.grown_footprint_hits`), and OMPL's
-discrete motion validator checks every curve at ``CHECK_STEP_PX`` of reference travel: so every
+discrete motion validator checks every curve at ``SAMPLE_STEP_PX`` of reference travel: so every
 tree edge, hence the returned path, is collision-free for the continuous motion, not only at its
 samples. The path is sampled back at half a pixel with the project's curves (OMPL's own
 interpolation, :mod:`cprpn.kinematics.curves`) into [x, y, θ, direction] poses.
@@ -22,6 +22,7 @@ from ompl import base as ob
 from ompl import geometric as og
 
 from cprpn.errors import ConfigError
+from cprpn.kinematics.space import SAMPLE_STEP_PX, StateSpace, wrap_angle_atan2
 from cprpn.maps.grid import DEFAULT_RESOLUTION_M
 from cprpn.planning.base import INVALID, NOT_FOUND, OK, REASON_KEY, TIMEOUT, PlannerBase, PlanResult
 from cprpn.planning.capabilities import Capabilities
@@ -30,7 +31,6 @@ from cprpn.planning.sampling import _seed_ompl
 from cprpn.planning.stop import DEFAULT_BUDGET_S, Progress, StopCondition, remaining_s, time_limit
 
 ALGORITHMS = {"rrtstar": og.RRTstar, "informed-rrtstar": og.InformedRRTstar, "bitstar": og.BITstar}
-CHECK_STEP_PX = 0.5       # OMPL checks each motion at this much reference-point travel
 GOAL_TOLERANCE_PX = 1.0   # a tree state this close (SE(2) distance) to the goal pose reaches it
 
 
@@ -85,7 +85,8 @@ class KinematicOMPLPlanner(PlannerBase):
         for name, p in (("start", start), ("goal", goal)):
             if pose_collides(free, robot.footprint, res, *p):
                 return self.failed(INVALID, f"{name} pose: the footprint overlaps an obstacle", t0)
-        r_px = robot.turning_radius_m / res
+        sspace = StateSpace(robot, res)
+        r_px = sspace.turning_radius_px
         shape = footprint_shape_px(robot.footprint, res)
         allowed = free
         if self.masked:  # grown as Hybrid-A*'s corridor; the ends belong to it
@@ -94,7 +95,7 @@ class KinematicOMPLPlanner(PlannerBase):
             allowed = free & grow_region(problem.restriction, self.corridor_grow * (r_px + shape[4]),
                                          (start[:2], goal[:2]), stop)
         # between two checked states a footprint point moves at most step + rho * step / R
-        margin = 0.5 * CHECK_STEP_PX * (1.0 + shape[4] / r_px) + 0.01
+        margin = 0.5 * SAMPLE_STEP_PX * (1.0 + shape[4] / r_px) + 0.01
         h, w = free.shape
 
         def valid(s) -> bool:
@@ -104,7 +105,7 @@ class KinematicOMPLPlanner(PlannerBase):
                 return False
             return not grown_footprint_hits(free, shape, x, y, th, margin)
 
-        space = ob.ReedsSheppStateSpace(r_px) if robot.model == "car" else ob.DubinsStateSpace(r_px, False)
+        space = sspace.ompl_space()
         bounds = ob.RealVectorBounds(2)
         bounds.setLow(0, -0.5)
         bounds.setHigh(0, w - 0.5)
@@ -114,7 +115,7 @@ class KinematicOMPLPlanner(PlannerBase):
         _seed_ompl(self.seed)
         si = ob.SpaceInformation(space)
         si.setStateValidityChecker(valid)
-        si.setStateValidityCheckingResolution(CHECK_STEP_PX / space.getMaximumExtent())
+        si.setStateValidityCheckingResolution(SAMPLE_STEP_PX / space.getMaximumExtent())
         si.setup()
         pdef = ob.ProblemDefinition(si)
         sa, sb = si.allocState(), si.allocState()
@@ -202,13 +203,13 @@ class KinematicOMPLPlanner(PlannerBase):
             pts.append(tuple(goal))
         pieces = []
         for i, (a, b) in enumerate(zip(pts[:-1], pts[1:])):
-            seg = sample_curve(model, r_px, a, b, CHECK_STEP_PX)
+            seg = sample_curve(model, r_px, a, b, SAMPLE_STEP_PX)
             if i == len(pts) - 2 and len(pts) > len(vertices) and not hop_free(seg):
                 return None
             pieces.append(seg if not pieces else seg[1:])
         if not pieces:
             return None
         out = np.concatenate(pieces)
-        out[:, 2] = np.arctan2(np.sin(out[:, 2]), np.cos(out[:, 2]))
+        out[:, 2] = wrap_angle_atan2(out[:, 2])
         out[0, 3] = out[1, 3] if len(out) > 1 else 1.0
         return out

@@ -20,25 +20,15 @@ import numba as nb
 import numpy as np
 
 from cprpn.kinematics.collision import grown_footprint_hits, lazy_valid, memo_get
+from cprpn.kinematics.space import SAMPLE_STEP_PX, TWO_PI, heading_bin, wrap_angle_atan2
 from cprpn.search.lazyheap import heap_pop, heap_push
 from cprpn.search.lazy_heuristic import CLOSED, lazy_h
 
-SAMPLE_PX = 0.5   # collision samples along a primitive, at most this far apart
+# collision samples along a primitive at most SAMPLE_STEP_PX apart; headings binned by
+# heading_bin and wrapped to (-pi, pi] by wrap_angle_atan2 (cprpn.kinematics.space)
 _NEW, _RUNNING, _DONE, _FULL = 0, 1, 2, 3   # state[1]: phase of a resumable search
 ROOM = 8  # free node slots and heap entries an expansion needs (6 successors at most)
 _EMPTY = 0  # a node table key: node + 1, 0 for an empty entry
-TWO_PI = 2.0 * math.pi
-
-
-@nb.njit(cache=True, inline="always")
-def _bin(th, n_bins):
-    b = int(math.floor(th / (TWO_PI / n_bins) + 0.5)) % n_bins
-    return b + n_bins if b < 0 else b
-
-
-@nb.njit(cache=True, inline="always")
-def _wrap(th):
-    return math.atan2(math.sin(th), math.cos(th))
 
 
 @nb.njit(cache=True, inline="always")
@@ -89,7 +79,7 @@ def _cells_ok(index, pool, used, runlen, offsets, runs, kh, allowed, x0, y0, t0,
     n_bins = offsets.shape[0] - 1
     ca, cb = int(math.floor(x0 + 0.5)), int(math.floor(x1 + 0.5))
     ra, rb = int(math.floor(y0 + 0.5)), int(math.floor(y1 + 0.5))
-    ba, bb = _bin(t0, n_bins), _bin(t1, n_bins)
+    ba, bb = heading_bin(t0, n_bins), heading_bin(t1, n_bins)
     for r in (ra, rb):
         for c in (ca, cb):
             if not _cell_ok(index, pool, used, runlen, offsets, runs, kh, allowed, r, c, ba):
@@ -133,7 +123,7 @@ def _exact_step_ok(col, x0, y0, t0, x1, y1, t1):
 def _pose_ok(col, x, y, th):
     offsets = col[4]
     if _cell_ok(col[0], col[1], col[2], col[3], offsets, col[5], col[6], col[7], int(math.floor(y + 0.5)),
-                int(math.floor(x + 0.5)), _bin(th, offsets.shape[0] - 1)):
+                int(math.floor(x + 0.5)), heading_bin(th, offsets.shape[0] - 1)):
         return True
     return _near_ends(col[10], x, y) and _exact_step_ok(col, x, y, th, x, y, th)
 
@@ -271,7 +261,7 @@ def hybrid_core(col, lz, lhk, lhv, table, goal, params, keys, vals, nx, ny, nth,
     size = state[0]
     used = state[2]
     cap = nx.shape[0]
-    n_sub = int(math.ceil(L / SAMPLE_PX))
+    n_sub = int(math.ceil(L / SAMPLE_STEP_PX))
     ds = L / n_sub
     expanded = 0
     state[1] = _RUNNING
@@ -289,7 +279,7 @@ def hybrid_core(col, lz, lhk, lhv, table, goal, params, keys, vals, nx, ny, nth,
         nclosed[s] = 1
         expanded += 1
         x, y, th = nx[s], ny[s], nth[s]
-        if math.hypot(x - gx, y - gy) <= tol_px and abs(_wrap(th - gth)) <= tol_rad:
+        if math.hypot(x - gx, y - gy) <= tol_px and abs(wrap_angle_atan2(th - gth)) <= tol_rad:
             state[3] = s
             state[1] = _DONE
             break
@@ -316,7 +306,7 @@ def hybrid_core(col, lz, lhk, lhv, table, goal, params, keys, vals, nx, ny, nth,
                         break
                 if not ok:
                     continue
-                ct = _wrap(ct)
+                ct = wrap_angle_atan2(ct)
                 c2 = int(math.floor(cx + 0.5))
                 r2 = int(math.floor(cy + 0.5))
                 q = r2 * w + c2
@@ -329,7 +319,7 @@ def hybrid_core(col, lz, lhk, lhv, table, goal, params, keys, vals, nx, ny, nth,
                         break
                 if h2 == math.inf:
                     continue  # no way to the goal from this pixel's component of the C-space
-                node = (r2 * w + c2) * nb_ + _bin(ct, nb_)
+                node = (r2 * w + c2) * nb_ + heading_bin(ct, nb_)
                 cost = L * (rev_pen if d < 0 else 1.0) * (1.0 + steer_pen if steer != 0 else 1.0)
                 if s != 0 and ndir[s] != d:
                     cost += chg_pen
@@ -379,7 +369,7 @@ def trace(nx, ny, nth, ndir, nparent, slot, params, n_out_max):
             break
         s = nparent[s]
     R, L = params[0], params[1]
-    n_sub = int(math.ceil(L / SAMPLE_PX))
+    n_sub = int(math.ceil(L / SAMPLE_STEP_PX))
     ds = L / n_sub
     out = np.empty((n * n_sub + 1, 4), np.float64)
     out[0, 0], out[0, 1], out[0, 2], out[0, 3] = nx[0], ny[0], nth[0], 1.0
@@ -394,13 +384,13 @@ def trace(nx, ny, nth, ndir, nparent, slot, params, n_out_max):
             ex, ey, ct = nx[a], ny[a], nth[a]
             for k in range(n_sub):
                 ex, ey, ct = _arc_step(ex, ey, ct, d, steer, ds, R)
-            err = math.hypot(ex - nx[b], ey - ny[b]) + abs(_wrap(ct - nth[b]))
+            err = math.hypot(ex - nx[b], ey - ny[b]) + abs(wrap_angle_atan2(ct - nth[b]))
             if err < best:
                 best = err
                 best_steer = steer
         cx, cy, ct = nx[a], ny[a], nth[a]
         for k in range(n_sub):
             cx, cy, ct = _arc_step(cx, cy, ct, d, best_steer, ds, R)
-            out[m, 0], out[m, 1], out[m, 2], out[m, 3] = cx, cy, _wrap(ct), d
+            out[m, 0], out[m, 1], out[m, 2], out[m, 3] = cx, cy, wrap_angle_atan2(ct), d
             m += 1
     return out[:m]
