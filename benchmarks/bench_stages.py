@@ -62,14 +62,11 @@ def timed(planner, problem: Problem):
     return time.perf_counter() - t, r
 
 
-BACKEND = "auto"  # the learned planners' inference backend (--backend)
-
-
-def labelled(name: str, weights: str | None) -> tuple[str, object]:
+def labelled(name: str, weights: str | None, backend: str) -> tuple[str, object]:
     """(column label, planner): a learned planner per weights, "cprpn:nano"."""
     if weights is None:
-        return name, get_planner(name, backend=BACKEND)
-    return f"{name}:{weights}", get_planner(name, weights=weights, backend=BACKEND)
+        return name, get_planner(name, backend=backend)
+    return f"{name}:{weights}", get_planner(name, weights=weights, backend=backend)
 
 
 def run(planners: dict[str, object], problems: list[Problem]) -> dict:
@@ -108,8 +105,6 @@ def main() -> None:
                          "the faster of channels_last and ONNX Runtime, measured at warm-up)")
     ap.add_argument("--json", type=Path)
     args = ap.parse_args()
-    global BACKEND
-    BACKEND = args.backend
     report = {}
     print("| side | weights | view | hint | forward | proposal: inference | threshold | "
           "region planner | cprpn total | auto | astar | anyangle | cprpn / astar | auto / astar |")
@@ -118,7 +113,7 @@ def main() -> None:
         problems = point_problems(size, args.n, args.seed)
         if not problems:
             continue
-        planners = dict(labelled(n, w) for w in args.weights for n in ("cprpn", "auto"))
+        planners = dict(labelled(n, w, args.backend) for w in args.weights for n in ("cprpn", "auto"))
         planners.update((n, get_planner(n)) for n in EXACT)
         res = run(planners, problems)
         m = res["median_ms"]
@@ -134,7 +129,7 @@ def main() -> None:
               "forward) | cprpn-hybrid / hybrid-astar | success |")
         print("|---|---|---|---|---|---|---|")
     for size in args.car_sizes:
-        planners = dict(labelled("cprpn-hybrid", w) for w in args.weights)
+        planners = dict(labelled("cprpn-hybrid", w, args.backend) for w in args.weights)
         planners["hybrid-astar"] = get_planner("hybrid-astar")
         res = run(planners, car_problems(size, args.n))
         m = res["median_ms"]

@@ -49,7 +49,6 @@ from __future__ import annotations
 import copy
 import hashlib
 import importlib
-import importlib.util
 import json
 import logging
 import os
@@ -66,7 +65,7 @@ from torch import nn
 from cprpn.errors import ConfigError
 from cprpn.fsutil import cache_dir as _cache_dir
 
-from .backends import BACKEND_MODULES
+from .backends import BACKEND_MODULES, missing_backend
 from .cprpn import CPRPN, PAD_MULTIPLE
 from .memory import check_inference_memory, max_inference_bytes
 
@@ -79,6 +78,7 @@ BACKENDS = ("eager", "inference_mode", "channels_last", "torchscript", "compile"
 # 2 threads: channels_last 106.4 / 90.2 ms median vs inference_mode 107.7 / 93.8 ms in two runs;
 # the module docstring has the whole table).
 AUTO_BACKEND = "channels_last"
+CHOOSERS = ("auto", "fastest")  # backend names that pick one of BACKENDS (falling back if needed)
 AUTO_TRIALS = 3  # timed runs per backend when ``auto`` measures a new shape
 
 
@@ -112,7 +112,8 @@ class InferenceSession:
     """Corridor probabilities from numpy inputs with the chosen (or the fastest) backend.
 
     ``backend="auto"`` uses ``AUTO_BACKEND`` and falls back to ``inference_mode`` if that backend
-    cannot be built here (``fallback_reason`` then says why). ``threads`` sets torch's (and
+    cannot be built here (``fallback_reason`` then says why); ``backend="fastest"`` also times
+    ONNX Runtime per input shape and keeps the faster (``chosen``; module docstring). ``threads`` sets torch's (and
     onnxruntime's) intra-op threads; None keeps torch's current setting. The model is put in
     eval mode; build a new session after changing its weights (most backends snapshot them).
     ``max_bytes``: inputs whose estimated peak memory (``cprpn.models.memory``) exceeds it are
@@ -125,7 +126,7 @@ class InferenceSession:
                  max_bytes: int | str | None = None) -> None:
         if not isinstance(model, CPRPN):
             raise ConfigError(f"InferenceSession needs a CPRPN model, got {type(model).__name__}")
-        if backend not in ("auto", "fastest") and backend not in BACKENDS:
+        if backend not in CHOOSERS and backend not in BACKENDS:
             raise ConfigError(f"unknown inference backend {backend!r}; choose auto, fastest or one of "
                               f"{', '.join(BACKENDS)}")
         self.max_bytes = max_inference_bytes(max_bytes)
@@ -141,8 +142,8 @@ class InferenceSession:
         self._cl_model: CPRPN | None = None
         self._compiled: Callable | None = None
         self.chosen: dict[tuple[int, ...], str] = {}  # "fastest": the measured backend per shape
-        self.backend = AUTO_BACKEND if backend in ("auto", "fastest") else backend
-        if backend in ("auto", "fastest"):
+        self.backend = AUTO_BACKEND if backend in CHOOSERS else backend
+        if backend in CHOOSERS:
             try:
                 self._check_available(self.backend)
             except Exception as exc:  # missing onnxruntime, no compiler, ...
@@ -192,7 +193,7 @@ class InferenceSession:
             try:
                 runner = self._build(self.backend, x)
             except Exception as exc:
-                if self.requested not in ("auto", "fastest"):
+                if self.requested not in CHOOSERS:
                     raise
                 self._fall_back(exc)
                 runner = self._build(self.backend, x)
@@ -203,17 +204,17 @@ class InferenceSession:
 
     def _fastest(self, key: tuple[int, ...], base: Callable[[torch.Tensor], torch.Tensor]
                  ) -> Callable[[torch.Tensor], torch.Tensor]:
-        """``fastest``: ``base`` (AUTO_BACKEND) or ONNX Runtime on ``key``'s shape, whichever
-        times faster now (``chosen`` records it); ``base`` without onnxruntime or when the
-        export fails."""
-        self.chosen[key] = AUTO_BACKEND
+        """``fastest``: ``base`` (the session's backend: AUTO_BACKEND, or its fallback) or ONNX
+        Runtime on ``key``'s shape, whichever times faster now (``chosen`` records it); ``base``
+        without onnxruntime or when the export fails."""
+        self.chosen[key] = self.backend
         if not _has_onnxruntime():
             return base
         x = torch.zeros(key)
         try:
             ort = self._build("onnx", x)
         except Exception as exc:  # an operator the exporter cannot write, a full disk, ...
-            log.info("fastest: onnx unavailable for %s (%s); keeping %s", key, exc, AUTO_BACKEND)
+            log.info("fastest: onnx unavailable for %s (%s); keeping %s", key, exc, self.backend)
             return base
         if _best_time(ort, x) < _best_time(base, x):
             self.chosen[key] = "onnx"
@@ -323,8 +324,8 @@ def _best_time(run: Callable[[torch.Tensor], torch.Tensor], x: torch.Tensor) -> 
 
 
 def _has_onnxruntime() -> bool:
-    """Whether onnxruntime is installed (found, not imported)."""
-    return importlib.util.find_spec("onnxruntime") is not None
+    """Whether backend ``onnx`` can run here (``cprpn.models.backends``' rule: found, not imported)."""
+    return missing_backend("onnx") is None
 
 
 def export_onnx(model: CPRPN, path: str | os.PathLike, shape: tuple[int, ...]) -> Path:
